@@ -1,0 +1,8 @@
+//! feedopt: feedrate optimization for CNC contour machining by pass-to-pass learning.
+//!
+//! The library follows the data flow: [`syntax`] parses G-code losslessly, [`interp`] turns
+//! blocks into motion segments, [`post`] writes programs back. See ARCHITECTURE.md.
+
+pub mod diag;
+pub mod syntax;
+pub mod post;

@@ -1,0 +1,4 @@
+//! All integration tests, compiled into one test binary.
+
+mod common;
+mod corpus;
