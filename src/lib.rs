@@ -4,5 +4,6 @@
 //! blocks into motion segments, [`post`] writes programs back. See ARCHITECTURE.md.
 
 pub mod diag;
-pub mod syntax;
+pub mod interp;
 pub mod post;
+pub mod syntax;

@@ -279,7 +279,9 @@ impl Program {
     /// The value text of a word item (the number or expression after the letter).
     pub fn word_value_text(&self, item: &Item) -> &[u8] {
         match item.kind {
-            ItemKind::Word(w) => &self.source[item.span.start as usize + w.value_at as usize..item.span.end()],
+            ItemKind::Word(w) => {
+                &self.source[item.span.start as usize + w.value_at as usize..item.span.end()]
+            }
             _ => &[],
         }
     }

@@ -111,7 +111,9 @@ pub(crate) fn number(i: &[u8]) -> IResult<&[u8], f64, NomErr<'_>> {
         } else {
             text
         };
-        text.trim_end_matches('.').parse::<f64>().map_err(|_| fail())?
+        text.trim_end_matches('.')
+            .parse::<f64>()
+            .map_err(|_| fail())?
     };
     Ok((&i[end..], if negative { -value } else { value }))
 }
@@ -241,12 +243,11 @@ pub fn parse(src: &[u8]) -> Program {
         if text_len < rest.len() {
             let after = &rest[text_len..];
             let crs = after.iter().take_while(|&&b| b == b'\r').count();
+            // `crs` CRs then LF is one line end; a bare CR (crs > 0, no LF) is one CR.
             eol_len = if after.get(crs) == Some(&b'\n') {
                 crs + 1
-            } else if crs > 0 {
-                1
             } else {
-                1 // a bare LF
+                1
             };
         }
         p.line_no += 1;
@@ -305,7 +306,11 @@ impl<'s> Parser<'s> {
                 let (r, closed) = paren_comment(rest).unwrap_or((&rest[rest.len()..], false));
                 let to = self.off(r);
                 if !closed {
-                    self.diag(from, to, "comment is not closed: expected ')' before the end of the line".into());
+                    self.diag(
+                        from,
+                        to,
+                        "comment is not closed: expected ')' before the end of the line".into(),
+                    );
                 }
                 self.push(ItemKind::ParenComment { closed }, from, to);
                 r
@@ -323,7 +328,9 @@ impl<'s> Parser<'s> {
                 self.push(ItemKind::Percent, from, from + 1);
                 at_block_start = false;
                 &rest[1..]
-            } else if at_block_start && (b == b'$' || ((b == b'?' || b == b'~' || b == b'!') && lone_command(rest))) {
+            } else if at_block_start
+                && (b == b'$' || ((b == b'?' || b == b'~' || b == b'!') && lone_command(rest)))
+            {
                 let to = rest
                     .iter()
                     .position(|&c| c == b';' || c == b'(')
@@ -381,7 +388,10 @@ impl<'s> Parser<'s> {
                 }
             } else {
                 at_block_start = false;
-                self.error_run(rest, "expected a word (letter and number), a comment or '#'")
+                self.error_run(
+                    rest,
+                    "expected a word (letter and number), a comment or '#'",
+                )
             };
             rest = next;
         }
@@ -583,7 +593,10 @@ impl<'s> Parser<'s> {
                 }
             }
         }
-        self.fail(i, "expected a number, '[', '#' or a function such as sin[…]")
+        self.fail(
+            i,
+            "expected a number, '[', '#' or a function such as sin[…]",
+        )
     }
 
     /// `[ expr ]`.
@@ -622,7 +635,9 @@ impl<'s> Parser<'s> {
         let r = ws(&i[1..]);
         match r.first() {
             Some(b'<') => match angle_name(r) {
-                Ok((r2, name)) if !name.is_empty() => Ok((r2, ParamRef::Named(self.add_name(name)))),
+                Ok((r2, name)) if !name.is_empty() => {
+                    Ok((r2, ParamRef::Named(self.add_name(name))))
+                }
                 _ => self.fail(r, "expected a parameter name closed by '>'"),
             },
             Some(b'[') => {
@@ -646,7 +661,10 @@ impl<'s> Parser<'s> {
         let (r, target) = self.param_ref(i)?;
         let r = ws(r);
         let Some(b'=') = r.first() else {
-            return self.fail(r, "expected '=' after the parameter (a parameter alone is not a block)");
+            return self.fail(
+                r,
+                "expected '=' after the parameter (a parameter alone is not a block)",
+            );
         };
         let (r, value) = self.atom(&r[1..])?;
         Ok((r, ItemKind::ParamSet { target, value }))
@@ -661,10 +679,12 @@ impl<'s> Parser<'s> {
                 _ => return self.fail(r, "expected an O-word name closed by '>'"),
             }
         } else {
-            let (r2, d) = take_while1::<_, _, NomErr>(|c: u8| c.is_ascii_digit())(r)
-                .map_err(|_| Failure {
-                    at: self.off(r),
-                    expected: "expected an O-word number",
+            let (r2, d) =
+                take_while1::<_, _, NomErr>(|c: u8| c.is_ascii_digit())(r).map_err(|_| {
+                    Failure {
+                        at: self.off(r),
+                        expected: "expected an O-word number",
+                    }
                 })?;
             let n = std::str::from_utf8(d)
                 .ok()
@@ -735,7 +755,8 @@ fn binop(i: &[u8]) -> Option<(usize, BinOp)> {
         let t = text.as_bytes();
         if i.len() >= t.len() && i[..t.len()].eq_ignore_ascii_case(t) {
             // A word operator must not run into further letters (`and` vs `andx`).
-            if t[0].is_ascii_alphabetic() && i.get(t.len()).is_some_and(|c| c.is_ascii_alphabetic()) {
+            if t[0].is_ascii_alphabetic() && i.get(t.len()).is_some_and(|c| c.is_ascii_alphabetic())
+            {
                 continue;
             }
             return Some((t.len(), op));
@@ -765,7 +786,10 @@ mod tests {
         assert_eq!(num("1 05"), Some(105.0));
         assert_eq!(num("- 2"), Some(-2.0));
         assert_eq!(num("0.1"), Some(0.1));
-        assert_eq!(num("123456789012345678901234.5"), Some(123456789012345678901234.5));
+        assert_eq!(
+            num("123456789012345678901234.5"),
+            Some(123456789012345678901234.5)
+        );
         assert_eq!(num("0.0000000000000000000000001"), Some(1e-25));
         assert_eq!(num("."), None);
         assert_eq!(num("-"), None);
@@ -792,7 +816,14 @@ mod tests {
         assert!(p.diagnostics.is_empty());
         let z = p.items[2];
         assert_eq!(p.word_value_text(&z), b"15.000");
-        assert_eq!(z.kind, ItemKind::Word(Word { letter: b'Z', value_at: 3, value: Value::Number(15.0) }));
+        assert_eq!(
+            z.kind,
+            ItemKind::Word(Word {
+                letter: b'Z',
+                value_at: 3,
+                value: Value::Number(15.0)
+            })
+        );
     }
 
     #[test]
@@ -809,14 +840,22 @@ mod tests {
         let k = kinds(" (;;))");
         assert_eq!(
             k,
-            vec![ItemKind::Whitespace, ItemKind::ParenComment { closed: true }, ItemKind::Error]
+            vec![
+                ItemKind::Whitespace,
+                ItemKind::ParenComment { closed: true },
+                ItemKind::Error
+            ]
         );
     }
 
     #[test]
     fn line_ends() {
         let p = parse(b"G1\r\r\nG2\rG3\r\nG4\nG5");
-        let ends: Vec<usize> = p.lines.iter().map(|l| l.eol.map_or(0, |e| e.len as usize)).collect();
+        let ends: Vec<usize> = p
+            .lines
+            .iter()
+            .map(|l| l.eol.map_or(0, |e| e.len as usize))
+            .collect();
         assert_eq!(ends, vec![3, 1, 2, 1, 0]);
         assert_eq!(p.lines[4].span.line, 5);
     }
@@ -831,20 +870,30 @@ mod tests {
 
     #[test]
     fn owords() {
-        let p = parse(b"o100 sub\no<Spiral Arc> call [1] [2.5]\no101 while [#1 lt 3]\nO1234 (fanuc)");
+        let p =
+            parse(b"o100 sub\no<Spiral Arc> call [1] [2.5]\no101 while [#1 lt 3]\nO1234 (fanuc)");
         assert!(p.diagnostics.is_empty(), "{:?}", p.diagnostics);
         assert_eq!(p.owords.len(), 3);
         assert_eq!(p.owords[1].label, OLabel::Name("spiralarc".into()));
         assert_eq!(p.owords[1].args.len(), 2);
-        assert!(matches!(p.items.last().unwrap().kind, ItemKind::ParenComment { .. }));
+        assert!(matches!(
+            p.items.last().unwrap().kind,
+            ItemKind::ParenComment { .. }
+        ));
     }
 
     #[test]
     fn errors_name_the_place() {
         let p = parse(b"G1 X[1+ Y2\nG1 Q");
         assert_eq!(p.diagnostics.len(), 2, "{:?}", p.diagnostics);
-        assert_eq!((p.diagnostics[0].span.line, p.diagnostics[0].span.col), (1, 4));
-        assert_eq!((p.diagnostics[1].span.line, p.diagnostics[1].span.col), (2, 4));
+        assert_eq!(
+            (p.diagnostics[0].span.line, p.diagnostics[0].span.col),
+            (1, 4)
+        );
+        assert_eq!(
+            (p.diagnostics[1].span.line, p.diagnostics[1].span.col),
+            (2, 4)
+        );
         assert!(p.diagnostics[1].message.contains("expected a number"));
     }
 

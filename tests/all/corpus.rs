@@ -8,9 +8,17 @@ fn every_corpus_file_prints_back_byte_for_byte() {
     for rel in corpus_files() {
         let bytes = std::fs::read(corpus_dir().join(&rel)).unwrap();
         let prog = syntax::parse(&bytes);
-        assert!(prog.print() == bytes, "{} does not print back", rel.display());
+        assert!(
+            prog.print() == bytes,
+            "{} does not print back",
+            rel.display()
+        );
         let again = syntax::parse(&prog.print());
-        assert!(again == prog, "{}: parse(print(tree)) differs", rel.display());
+        assert!(
+            again == prog,
+            "{}: parse(print(tree)) differs",
+            rel.display()
+        );
         for d in prog.diagnostics() {
             println!("{}", d.render(&rel.display().to_string(), &bytes));
         }

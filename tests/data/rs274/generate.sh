@@ -32,33 +32,63 @@ fi
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
+# error_line SRC TBL MSG TEXT: the 1-based source line of the error rs274 reported.
+# rs274 prints the offending block's text but not its line number, so: take the lines
+# whose text (CR stripped) equals TEXT; for "File ended ..." it is the last of them;
+# otherwise the first L for which the file cut after line L gives the same message and
+# block text (exact for straight-line programs). If that proves nothing, all candidates
+# are listed followed by " (ambiguous)"; "?" if no line matches.
+error_line() {
+  local src="$1" tbl="$2" msg="$3" text="$4" cands L d="$work/cut"
+  cands="$(T="$text" awk '{ sub(/\r$/, "") } $0 == ENVIRON["T"] { print NR }' "$src")"
+  [[ -n "$cands" ]] || { echo "?"; return; }
+  if [[ "$msg" == "File ended with no percent sign or program end" ]]; then
+    tail -n1 <<<"$cands"; return
+  fi
+  [[ $(wc -l <<<"$cands") -eq 1 ]] && { echo "$cands"; return; }
+  for L in $cands; do
+    rm -rf "$d"; mkdir -p "$d"
+    cp "$here/rs274.var" "$d/rs274.var"
+    cp "$tbl" "$d/tool.tbl"
+    head -n "$L" "$src" >"$d/cut.ngc"
+    ( cd "$d" && exec timeout 20 "$rs274" -g -t "$d/tool.tbl" -v "$d/rs274.var" "$d/cut.ngc" \
+          </dev/null >/dev/null 2>"$d/stderr" ) || true
+    if [[ "$(grep -v -x executing "$d/stderr" | tail -n2)" == "$(printf '%s\n%s' "$msg" "$text")" ]]; then
+      echo "$L"; return
+    fi
+  done
+  echo "$(paste -sd, <<<"$cands") (ambiguous)"
+}
+
 # run_one SRC OUT [TOOLTABLE]
 run_one() {
   local src="$1" out="$2" tbl="${3:-$here/tool.tbl}"
   local d="$work/run"
   rm -rf "$d"; mkdir -p "$d"
   cp "$here/rs274.var" "$d/rs274.var"
+  cp "$tbl" "$d/tool.tbl"   # private copy too, in case G10 L1/L10 write it back
   local rc=0
   # -g: batch mode (no start menu on stdin); default -n 2: stop at first error.
   # stdin is /dev/null so nothing can ever block on input; timeout guards endless loops.
-  ( cd "$d" && exec timeout 20 "$rs274" -g -t "$tbl" -v "$d/rs274.var" "$src" \
+  ( cd "$d" && exec timeout 20 "$rs274" -g -t "$d/tool.tbl" -v "$d/rs274.var" "$src" \
         </dev/null >"$d/stdout" 2>"$d/stderr" ) || rc=$?
   local msg="" text=""
-  # stderr layout (driver.cc report_error): "executing", then error text, then block text.
+  # stderr: the "executing" banner, any (print,...) output, and on an error (driver.cc
+  # report_error, after which rs274 stops) the error text then the offending block's text.
   mapfile -t errl < <(grep -v -x 'executing' "$d/stderr" || true)
+  local n=${#errl[@]}
   if [[ $rc -ne 0 ]]; then
     if [[ $rc -eq 124 ]]; then msg="timeout after 20 s"
-    else msg="${errl[0]:-}"; text="${errl[1]:-}"; fi
+    elif (( n >= 2 )); then msg="${errl[n-2]}"; text="${errl[n-1]}"
+    elif (( n == 1 )); then msg="${errl[0]}"; fi
   fi
   {
     cat "$d/stdout"
     local l
     for l in "${errl[@]+"${errl[@]}"}"; do printf '# stderr: %s\n' "$l"; done
     if [[ $rc -ne 0 && $rc -ne 124 ]]; then
-      # source line(s) whose text (CR stripped) is exactly the reported block text
-      local lines
-      lines="$(T="$text" awk '{ sub(/\r$/, "") } $0 == ENVIRON["T"] { printf "%s%d", (n++ ? "," : ""), NR }' "$src")"
-      printf '# error-line: %s\n' "${lines:-?}"
+      # 1-based source line of the block rs274 reported (see error_line)
+      printf '# error-line: %s\n' "$(error_line "$src" "$tbl" "$msg" "$text")"
     fi
     printf '# exit: %d %s\n' "$rc" "$msg"
   } >"$out"

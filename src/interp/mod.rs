@@ -1,0 +1,1346 @@
+//! Interpretation: blocks to motion, with RS274/NGC modal state as LinuxCNC implements it.
+//!
+//! [`interpret`] executes a parsed [`Program`] — parameters, expressions and O-word control
+//! flow included — and returns the [`Segment`]s the machine would move along, in mm and
+//! machine coordinates, each carrying the span of its source block, plus diagnostics. Like
+//! LinuxCNC it stops at the first error; warnings (unknown codes carried through) do not stop it.
+//!
+//! Within a block, things happen in RS274/NGC's order of execution: comments, feed mode, F, S,
+//! T, M6, spindle, coolant, dwell, plane, units, cutter compensation, tool length offset,
+//! coordinate system, path mode, distance mode, retract mode, G10/G28/G30/G92, motion (as
+//! modified by G53), stops. Parameter assignments on a line take effect after every value on
+//! the line has been read, as in LinuxCNC.
+//!
+//! # Units
+//! Program values are in the program's units (G20 inch, G21 mm) and converted to mm on the
+//! way in; feeds become mm/min. Offsets (G5x, G92, tool length) are held in mm.
+
+mod arc;
+mod canned;
+mod eval;
+mod flow;
+mod tools;
+
+use crate::diag::{Diagnostic, Span};
+use crate::syntax::{ItemKind, OKeyword, Program, Value};
+use eval::{EvalError, Machine, Params, Target};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+pub use arc::{CENTER_RADIUS_TOL_INCH_AS_MM, CENTER_RADIUS_TOL_MM};
+pub use tools::{ToolTableError, parse_tool_table};
+
+const MM_PER_INCH: f64 = 25.4;
+
+/// What kind of motion a segment is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SegmentKind {
+    Rapid,
+    Line,
+    Arc,
+}
+
+/// The plane of an arc (G17, G18, G19).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Plane {
+    Xy,
+    Zx,
+    Yz,
+}
+
+impl Plane {
+    /// Axis indices (first, second, normal) so that counter-clockwise is positive seen from the
+    /// positive normal axis.
+    pub fn axes(self) -> (usize, usize, usize) {
+        match self {
+            Plane::Xy => (0, 1, 2),
+            Plane::Zx => (2, 0, 1),
+            Plane::Yz => (1, 2, 0),
+        }
+    }
+}
+
+/// Program length units.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Units {
+    Mm,
+    Inch,
+}
+
+impl Units {
+    /// mm per program unit.
+    pub fn mm(self) -> f64 {
+        match self {
+            Units::Mm => 1.0,
+            Units::Inch => MM_PER_INCH,
+        }
+    }
+}
+
+/// Feed-rate mode (G93 inverse time, G94 units per minute, G95 units per revolution).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FeedMode {
+    InverseTime,
+    PerMinute,
+    PerRevolution,
+}
+
+/// The arc part of an arc segment.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ArcGeom {
+    /// Centre, mm, machine coordinates; its coordinate along the plane normal is the start's.
+    pub center: [f64; 3],
+    /// Radius at the start, mm.
+    pub radius_mm: f64,
+    pub ccw: bool,
+    pub plane: Plane,
+    /// The P word: 1 for an ordinary arc (or one full circle when start and end coincide),
+    /// each further turn adds a full circle.
+    pub turns: u32,
+    /// Signed sweep angle in radians, positive counter-clockwise about the plane normal.
+    pub sweep_rad: f64,
+}
+
+/// One motion segment.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Segment {
+    pub kind: SegmentKind,
+    /// Start point, mm, machine coordinates.
+    pub start: [f64; 3],
+    /// End point, mm, machine coordinates (for a helix, the end along the normal axis too).
+    pub end: [f64; 3],
+    /// Feed along the path in mm/min; `None` for rapids. In G93 and G95 this is the feed the
+    /// block works out to (length × F, F × S).
+    pub feed_mm_min: Option<f64>,
+    pub arc: Option<ArcGeom>,
+    /// Index of the source line in [`Program::lines`] (0-based).
+    pub line_index: u32,
+    /// The block's line text span (line numbers in spans are 1-based).
+    pub span: Span,
+    /// Program units in force at the block (what an F word in it is written in).
+    pub units: Units,
+    pub feed_mode: FeedMode,
+    /// Machine minus work coordinates at this block (G5x + G92 + tool length), mm.
+    pub offset_mm: [f64; 3],
+    /// Spindle speed in rev/min (0 when stopped); positive for M3, negative for M4.
+    pub spindle_rpm: f64,
+    /// The tool in the spindle.
+    pub tool: u32,
+}
+
+impl Segment {
+    /// 1-based source line.
+    pub fn line(&self) -> u32 {
+        self.span.line
+    }
+
+    /// Path length, mm.
+    pub fn length_mm(&self) -> f64 {
+        match self.arc {
+            None => dist3(self.start, self.end),
+            Some(a) => {
+                let (_, _, n) = a.plane.axes();
+                let planar = a.radius_mm * a.sweep_rad.abs();
+                let axial = self.end[n] - self.start[n];
+                (planar * planar + axial * axial).sqrt()
+            }
+        }
+    }
+}
+
+/// A tool table entry (LinuxCNC `T1 P1 Z… D…`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct Tool {
+    /// Tool length offset, mm.
+    pub length_mm: f64,
+    /// Diameter, mm.
+    pub diameter_mm: f64,
+}
+
+/// Settings of the interpreter.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    /// Tools by number. Default: none (every tool has zero length and zero diameter).
+    pub tools: BTreeMap<u32, Tool>,
+    /// Whether `/` blocks are skipped. Default: false (the block-delete switch is off, as in
+    /// LinuxCNC's standalone interpreter, which executes them).
+    pub block_delete: bool,
+    /// Upper bound on executed blocks, so an endless O-word loop ends with an error rather than
+    /// hanging. Default: 20 million.
+    pub max_blocks: u64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            tools: BTreeMap::new(),
+            block_delete: false,
+            max_blocks: 20_000_000,
+        }
+    }
+}
+
+/// The result of interpretation.
+#[derive(Debug, Clone, Default)]
+pub struct Interpretation {
+    pub segments: Vec<Segment>,
+    pub diagnostics: Vec<Diagnostic>,
+    /// True when execution stopped early at an error.
+    pub aborted: bool,
+}
+
+impl Interpretation {
+    pub fn has_errors(&self) -> bool {
+        self.diagnostics.iter().any(Diagnostic::is_error)
+    }
+}
+
+/// Interprets a program. Parse diagnostics are not repeated here, but a block containing a
+/// syntax error stops execution (as LinuxCNC would refuse it).
+pub fn interpret(prog: &Program, settings: &Settings) -> Interpretation {
+    let mut it = Interp::new(prog, settings);
+    it.run();
+    Interpretation {
+        segments: it.segments,
+        diagnostics: it.diags,
+        aborted: it.aborted,
+    }
+}
+
+/// A block's words after evaluation.
+#[derive(Default)]
+struct Block {
+    /// Letter values (index = letter - 'A'), G and M excluded.
+    words: [Option<f64>; 26],
+    spans: [Span; 26],
+    /// G codes ×10 (G91.1 → 911), with spans.
+    g: Vec<(i32, Span)>,
+    m: Vec<(i32, Span)>,
+    sets: Vec<(Target, f64)>,
+    comments: Vec<Span>,
+}
+
+impl Block {
+    fn get(&self, l: u8) -> Option<f64> {
+        self.words[(l - b'A') as usize]
+    }
+    fn has(&self, l: u8) -> bool {
+        self.get(l).is_some()
+    }
+    fn span(&self, l: u8) -> Span {
+        self.spans[(l - b'A') as usize]
+    }
+    fn has_g(&self, code: i32) -> bool {
+        self.g.iter().any(|(c, _)| *c == code)
+    }
+}
+
+/// Modal motion: what a block with axis words and no motion code does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Motion {
+    Rapid,
+    Feed,
+    Cw,
+    Ccw,
+    /// A canned cycle, by G number ×10 (810, 820, 830, 730, 840, 740, 850..890).
+    Cycle(i32),
+    None,
+}
+
+/// The sticky values of canned cycles, as written (converted to mm; in G91 relative).
+#[derive(Debug, Clone, Copy, Default)]
+struct CycleState {
+    /// R plane and bottom (drill-axis word), mm.
+    r: Option<f64>,
+    /// Drill-axis work coordinate where the cycle series began, mm.
+    initial: Option<f64>,
+    z: Option<f64>,
+    q: Option<f64>,
+    p: Option<f64>,
+}
+
+struct Frame {
+    return_to: usize,
+    saved: [f64; 30],
+    /// Repeat counters of loops inside this frame, by loop head line.
+    repeats: BTreeMap<usize, i64>,
+}
+
+struct Interp<'p> {
+    prog: &'p Program,
+    settings: &'p Settings,
+    flow: flow::Flow,
+    params: Params,
+    segments: Vec<Segment>,
+    diags: Vec<Diagnostic>,
+    aborted: bool,
+
+    /// Current position, mm, machine coordinates.
+    pos: [f64; 3],
+    motion: Motion,
+    plane: Plane,
+    units: Units,
+    absolute: bool,
+    arc_absolute: bool,
+    feed_mode: FeedMode,
+    /// Modal feed, mm/min (or 1/min in G93, mm/rev in G95).
+    feed: f64,
+    spindle_rpm: f64,
+    spindle_dir: f64,
+    tool: u32,
+    next_tool: u32,
+    /// The tool table, changed by G10 L1.
+    tools: BTreeMap<u32, Tool>,
+    /// Work coordinate systems G54..G59.3 offsets (mm), and the active one (0 = G54).
+    g5x: [[f64; 3]; 9],
+    cs: usize,
+    g92: [f64; 3],
+    tlo_z: f64,
+    comp_radius: Option<f64>,
+    /// G99 (retract to R) when true, G98 (to the initial level) when false. LinuxCNC starts
+    /// in G99.
+    retract_r: bool,
+    cycle: CycleState,
+    /// Line being executed, for spans.
+    line: usize,
+    block_span: Span,
+    stack: Vec<Frame>,
+    main_repeats: BTreeMap<usize, i64>,
+    ended: bool,
+}
+
+impl Machine for Interp<'_> {
+    fn predefined(&self, name: &str) -> Option<f64> {
+        let w = self.work();
+        let u = self.units.mm();
+        let b = |t: bool| if t { 1.0 } else { 0.0 };
+        Some(match name {
+            "_x" => w[0] / u,
+            "_y" => w[1] / u,
+            "_z" => w[2] / u,
+            "_metric" => b(self.units == Units::Mm),
+            "_imperial" => b(self.units == Units::Inch),
+            "_absolute" => b(self.absolute),
+            "_incremental" => b(!self.absolute),
+            "_feed" => self.feed / u,
+            "_rpm" => self.spindle_rpm,
+            "_current_tool" => f64::from(self.tool),
+            "_selected_tool" => f64::from(self.next_tool),
+            "_call_level" => self.stack.len() as f64,
+            "_coord_system" => [
+                540.0, 550.0, 560.0, 570.0, 580.0, 590.0, 591.0, 592.0, 593.0,
+            ][self.cs],
+            "_plane" => match self.plane {
+                Plane::Xy => 170.0,
+                Plane::Zx => 180.0,
+                Plane::Yz => 190.0,
+            },
+            "_task" => 0.0,
+            _ => return None,
+        })
+    }
+
+    fn computed(&self, n: usize) -> Option<f64> {
+        let w = self.work();
+        let u = self.units.mm();
+        match n {
+            5220 => Some((self.cs + 1) as f64),
+            5400 => Some(f64::from(self.tool)),
+            5420..=5422 => Some(w[n - 5420] / u),
+            5423..=5428 => Some(0.0),
+            _ => None,
+        }
+    }
+}
+
+/// What a block tells the executor to do next.
+enum Next {
+    Line,
+    Jump(usize),
+    End,
+}
+
+type Res<T> = Result<T, Diagnostic>;
+
+impl<'p> Interp<'p> {
+    fn new(prog: &'p Program, settings: &'p Settings) -> Self {
+        let (flow, diags) = flow::scan(prog);
+        let aborted = diags.iter().any(Diagnostic::is_error);
+        let mut params = Params::default();
+        params.set(5220, 1.0);
+        Interp {
+            prog,
+            settings,
+            flow,
+            params,
+            segments: Vec::new(),
+            diags,
+            aborted,
+            pos: [0.0; 3],
+            motion: Motion::None,
+            plane: Plane::Xy,
+            units: Units::Mm,
+            absolute: true,
+            arc_absolute: false,
+            feed_mode: FeedMode::PerMinute,
+            feed: 0.0,
+            spindle_rpm: 0.0,
+            spindle_dir: 0.0,
+            tool: 0,
+            next_tool: 0,
+            tools: settings.tools.clone(),
+            g5x: [[0.0; 3]; 9],
+            cs: 0,
+            g92: [0.0; 3],
+            tlo_z: 0.0,
+            comp_radius: None,
+            retract_r: true,
+            cycle: CycleState::default(),
+            line: 0,
+            block_span: Span::default(),
+            stack: Vec::new(),
+            main_repeats: BTreeMap::new(),
+            ended: false,
+        }
+    }
+
+    /// Machine minus work coordinates, mm.
+    fn offset(&self) -> [f64; 3] {
+        let g = self.g5x[self.cs];
+        [
+            g[0] + self.g92[0],
+            g[1] + self.g92[1],
+            g[2] + self.g92[2] + self.tlo_z,
+        ]
+    }
+
+    /// Current position in work coordinates, mm.
+    fn work(&self) -> [f64; 3] {
+        let o = self.offset();
+        [self.pos[0] - o[0], self.pos[1] - o[1], self.pos[2] - o[2]]
+    }
+
+    fn err(&self, span: Span, msg: impl Into<String>) -> Diagnostic {
+        Diagnostic::error(span, msg)
+    }
+
+    fn warn(&mut self, span: Span, msg: impl Into<String>) {
+        self.diags.push(Diagnostic::warning(span, msg));
+    }
+
+    fn run(&mut self) {
+        if self.aborted {
+            return;
+        }
+        let lines = self.prog.lines().len();
+        let mut pc = 0;
+        let mut executed: u64 = 0;
+        while pc < lines && !self.ended {
+            executed += 1;
+            if executed > self.settings.max_blocks {
+                let span = self.prog.lines()[pc].span;
+                let d = self.err(
+                    span,
+                    format!(
+                        "more than {} blocks executed: an endless loop? (stopped here)",
+                        self.settings.max_blocks
+                    ),
+                );
+                self.fail(d);
+                return;
+            }
+            self.line = pc;
+            match self.exec_line(pc) {
+                Ok(Next::Line) => pc += 1,
+                Ok(Next::Jump(t)) => pc = t,
+                Ok(Next::End) => return,
+                Err(d) => {
+                    self.fail(d);
+                    return;
+                }
+            }
+        }
+        if !self.stack.is_empty() && !self.ended {
+            let d = self.err(self.block_span, "program ended inside a subroutine call");
+            self.fail(d);
+        }
+    }
+
+    fn fail(&mut self, d: Diagnostic) {
+        self.diags.push(d);
+        self.aborted = true;
+    }
+
+    fn eval_value(&self, v: Value, span: Span) -> Res<f64> {
+        match v {
+            Value::Number(n) => Ok(n),
+            Value::Expr(e) => self
+                .params
+                .eval(self.prog, e, self)
+                .map_err(|EvalError(m)| self.err(span, m)),
+        }
+    }
+
+    fn exec_line(&mut self, li: usize) -> Res<Next> {
+        let prog = self.prog;
+        let line = &prog.lines()[li];
+        let items = prog.line_items(line);
+        self.block_span = line.span;
+        if items.iter().any(|i| i.kind == ItemKind::Error) {
+            // The parser has reported it; LinuxCNC would refuse the block.
+            return Err(self.err(
+                line.span,
+                "block not executed: it has a syntax error (see above)",
+            ));
+        }
+        if self.settings.block_delete && items.iter().any(|i| i.kind == ItemKind::BlockDelete) {
+            return Ok(Next::Line);
+        }
+        if let Some(&(ow, span)) = self.flow.stmt.get(&li) {
+            return self.exec_oword(li, ow, span);
+        }
+        let mut b = Block::default();
+        for item in items {
+            match item.kind {
+                ItemKind::Word(w) => {
+                    let v = self.eval_value(w.value, item.span)?;
+                    if !v.is_finite() {
+                        return Err(self.err(item.span, "value is not a finite number"));
+                    }
+                    match w.letter {
+                        b'G' => b.g.push((code10(v, item.span)?, item.span)),
+                        b'M' => b.m.push((code10(v, item.span)? / 10, item.span)),
+                        l if l.is_ascii_uppercase() => {
+                            let i = (l - b'A') as usize;
+                            if b.words[i].is_some() && l != b'N' {
+                                return Err(self.err(
+                                    item.span,
+                                    format!("two {} words in one block", l as char),
+                                ));
+                            }
+                            b.words[i] = Some(v);
+                            b.spans[i] = item.span;
+                        }
+                        _ => {}
+                    }
+                }
+                ItemKind::ParamSet { target, value } => {
+                    let t = self
+                        .params
+                        .target(prog, target, self)
+                        .map_err(|EvalError(m)| self.err(item.span, m))?;
+                    let v = self
+                        .params
+                        .eval(prog, value, self)
+                        .map_err(|EvalError(m)| self.err(item.span, m))?;
+                    b.sets.push((t, v));
+                }
+                ItemKind::ParenComment { .. } => b.comments.push(item.span),
+                _ => {}
+            }
+        }
+        for (t, v) in std::mem::take(&mut b.sets) {
+            self.params.assign(&t, v);
+        }
+        self.exec_block(&b)
+    }
+
+    fn exec_oword(&mut self, li: usize, ow: u32, span: Span) -> Res<Next> {
+        let o = self.prog.oword(ow);
+        let cond = |this: &Self| -> Res<f64> {
+            match o.args.first() {
+                Some(&e) => this
+                    .params
+                    .eval(this.prog, e, this)
+                    .map_err(|EvalError(m)| this.err(span, m)),
+                None => Err(this.err(
+                    span,
+                    format!("{} {:?} needs a [condition]", o.label, o.keyword).to_lowercase(),
+                )),
+            }
+        };
+        let f = &self.flow;
+        Ok(match o.keyword {
+            OKeyword::Sub => match f.sub_end.get(&li) {
+                Some(&end) => Next::Jump(end + 1),
+                None => return Err(self.err(span, "subroutine without endsub")),
+            },
+            OKeyword::Call => {
+                let Some(&sub) = f.subs.get(&o.label) else {
+                    return Err(self.err(
+                        span,
+                        format!("subroutine {} is not defined in this file (external subroutine files are not searched)", o.label),
+                    ));
+                };
+                let mut args = Vec::with_capacity(o.args.len());
+                for &e in &o.args {
+                    args.push(
+                        self.params
+                            .eval(self.prog, e, self)
+                            .map_err(|EvalError(m)| self.err(span, m))?,
+                    );
+                }
+                if self.stack.len() >= 64 {
+                    return Err(self.err(span, "subroutine calls nested more than 64 deep"));
+                }
+                let saved = self.params.enter(&args);
+                self.stack.push(Frame {
+                    return_to: li + 1,
+                    saved,
+                    repeats: BTreeMap::new(),
+                });
+                Next::Jump(sub + 1)
+            }
+            OKeyword::Return | OKeyword::Endsub => {
+                let value = match o.args.first() {
+                    Some(_) => Some(cond(self)?),
+                    None => None,
+                };
+                match self.stack.pop() {
+                    Some(frame) => {
+                        self.params.leave(&frame.saved);
+                        match value {
+                            Some(v) => {
+                                self.params.set_named("_value", v);
+                                self.params.set_named("_value_returned", 1.0);
+                            }
+                            None => self.params.set_named("_value_returned", 0.0),
+                        }
+                        Next::Jump(frame.return_to)
+                    }
+                    None if o.keyword == OKeyword::Endsub => Next::Line,
+                    None => return Err(self.err(span, "return outside a subroutine")),
+                }
+            }
+            OKeyword::If | OKeyword::Elseif => {
+                if cond(self)? != 0.0 {
+                    Next::Line
+                } else {
+                    // Next branch: an elseif is evaluated, an else entered, an endif passed.
+                    let nb = *f
+                        .next_branch
+                        .get(&li)
+                        .ok_or_else(|| self.err(span, "if without endif"))?;
+                    let kw = self.stmt_keyword(nb);
+                    if kw == Some(OKeyword::Else) {
+                        Next::Jump(nb + 1)
+                    } else {
+                        Next::Jump(nb)
+                    }
+                }
+            }
+            OKeyword::Else => {
+                // Reached by falling out of a taken branch: skip to endif. (An else entered
+                // from a failed condition jumps past this line.)
+                Next::Jump(
+                    *f.endif
+                        .get(&li)
+                        .ok_or_else(|| self.err(span, "else without endif"))?,
+                )
+            }
+            OKeyword::Endif | OKeyword::Do => Next::Line,
+            OKeyword::While if f.do_tail.contains(&li) => {
+                if cond(self)? != 0.0 {
+                    Next::Jump(f.loop_head[&li] + 1)
+                } else {
+                    Next::Line
+                }
+            }
+            OKeyword::While => {
+                if cond(self)? != 0.0 {
+                    Next::Line
+                } else {
+                    Next::Jump(f.loop_end[&li] + 1)
+                }
+            }
+            OKeyword::Endwhile => Next::Jump(f.loop_head[&li]),
+            OKeyword::Repeat => {
+                let n = cond(self)?.round() as i64;
+                let repeats = match self.stack.last_mut() {
+                    Some(fr) => &mut fr.repeats,
+                    None => &mut self.main_repeats,
+                };
+                let left = repeats.entry(li).or_insert(n);
+                if *left > 0 {
+                    *left -= 1;
+                    Next::Line
+                } else {
+                    repeats.remove(&li);
+                    Next::Jump(f.loop_end[&li] + 1)
+                }
+            }
+            OKeyword::Endrepeat => Next::Jump(f.loop_head[&li]),
+            OKeyword::Break => {
+                let head = f.loop_of[&li];
+                if let Some(fr) = self.stack.last_mut() {
+                    fr.repeats.remove(&head);
+                } else {
+                    self.main_repeats.remove(&head);
+                }
+                Next::Jump(f.loop_end[&head] + 1)
+            }
+            OKeyword::Continue => {
+                let head = f.loop_of[&li];
+                if self.flow.do_tail.contains(&f.loop_end[&head]) {
+                    Next::Jump(f.loop_end[&head])
+                } else {
+                    Next::Jump(head)
+                }
+            }
+        })
+    }
+
+    fn stmt_keyword(&self, li: usize) -> Option<OKeyword> {
+        self.flow
+            .stmt
+            .get(&li)
+            .map(|&(ow, _)| self.prog.oword(ow).keyword)
+    }
+
+    fn exec_block(&mut self, b: &Block) -> Res<Next> {
+        let bs = self.block_span;
+        // Reject what changes geometry and is not implemented; warn about the rest.
+        let mut motion_code: Option<(i32, Span)> = None;
+        let mut non_modal: Option<(i32, Span)> = None;
+        for &(g, span) in &b.g {
+            match g {
+                0 | 10 | 20 | 30 | 800 | 810 | 820 | 830 | 730 | 840 | 740 | 850 | 860 | 880
+                | 890 | 331 => {
+                    if g == 800 && motion_code.is_some() {
+                        // `G0 … G80` in one block (Vectric, Mach3 headers): LinuxCNC accepts it
+                        // and the other motion code wins.
+                        continue;
+                    }
+                    if let Some((other, _)) = motion_code
+                        && other != 800
+                    {
+                        return Err(self.err(
+                            span,
+                            format!(
+                                "two motion codes in one block: G{} and G{}",
+                                fmt10(other),
+                                fmt10(g)
+                            ),
+                        ));
+                    }
+                    if motion_code.is_none() || g != 800 {
+                        motion_code = Some((g, span));
+                    }
+                }
+                40 | 100 | 280 | 281 | 300 | 301 | 920 | 921 | 922 | 923 | 530 => {
+                    if g != 530 {
+                        if let Some((other, _)) = non_modal {
+                            return Err(self.err(
+                                span,
+                                format!(
+                                    "two non-modal codes in one block: G{} and G{}",
+                                    fmt10(other),
+                                    fmt10(g)
+                                ),
+                            ));
+                        }
+                        non_modal = Some((g, span));
+                    }
+                }
+                170 | 180 | 190 | 200 | 210 | 700 | 710 | 400 | 410 | 420 | 411 | 421 | 430
+                | 431 | 490 | 540 | 550 | 560 | 570 | 580 | 590 | 591 | 592 | 593 | 610 | 611
+                | 640 | 900 | 910 | 901 | 911 | 930 | 940 | 950 | 980 | 990 | 150 | 151 | 171
+                | 181 | 191 => {}
+                50 | 51 | 52 | 53 | 160 | 161 | 680 | 690 | 500 | 510 | 511 | 60 | 70 | 80
+                | 760 | 330 | 382 | 383 | 384 | 385 | 870 | 120 | 130 | 220 | 230 | 520 => {
+                    let what = match g {
+                        50..=53 => "splines/NURBS",
+                        160 | 161 => "polar coordinates",
+                        680 | 690 => "coordinate rotation",
+                        500 | 510 | 511 => "scaling/mirroring",
+                        60 => "spline motion (G6)",
+                        70 | 80 => "lathe diameter/radius mode",
+                        760 => "the threading cycle G76",
+                        330 => "spindle-synchronized motion G33",
+                        382..=385 => "probing moves",
+                        870 => "the back-boring cycle G87",
+                        120 | 130 => "circular pockets G12/G13",
+                        220 | 230 => "G22/G23",
+                        _ => "local coordinate systems G52",
+                    };
+                    return Err(self.err(
+                        span,
+                        format!(
+                            "G{} ({what}) changes the toolpath geometry and is not supported",
+                            fmt10(g)
+                        ),
+                    ));
+                }
+                _ => self.warn(
+                    span,
+                    format!("unknown code G{} carried through untouched", fmt10(g)),
+                ),
+            }
+        }
+
+        // Comments: messages are reported as notes (LinuxCNC shows them to the operator).
+        // 1. feed mode
+        if b.has_g(930) {
+            self.feed_mode = FeedMode::InverseTime;
+        } else if b.has_g(940) {
+            self.feed_mode = FeedMode::PerMinute;
+        } else if b.has_g(950) {
+            self.feed_mode = FeedMode::PerRevolution;
+        }
+        // 2. units come before the feed here: LinuxCNC reads the whole block before acting,
+        //    so an F on a G20 line is in inches. The modal feed is held in mm/min, so a
+        //    units change needs no conversion of it.
+        if b.has_g(200) || b.has_g(700) {
+            self.units = Units::Inch;
+        } else if b.has_g(210) || b.has_g(710) {
+            self.units = Units::Mm;
+        }
+        if b.has_g(700) || b.has_g(710) {
+            self.warn(bs, "G70/G71 read as G20/G21 (Fanuc-style units)");
+        }
+        let u = self.units.mm();
+        if let Some(f) = b.get(b'F') {
+            if f < 0.0 {
+                return Err(self.err(b.span(b'F'), "negative feed rate"));
+            }
+            self.feed = if self.feed_mode == FeedMode::InverseTime {
+                f
+            } else {
+                f * u
+            };
+        }
+        // 3. spindle speed
+        if let Some(s) = b.get(b'S') {
+            if s < 0.0 {
+                return Err(self.err(b.span(b'S'), "negative spindle speed"));
+            }
+            self.spindle_rpm = s;
+        }
+        // 4. tool select, M6
+        if let Some(t) = b.get(b'T') {
+            if t < 0.0 || t.fract() != 0.0 {
+                return Err(self.err(b.span(b'T'), "tool number must be a non-negative integer"));
+            }
+            self.next_tool = t as u32;
+        }
+        for &(m, span) in &b.m {
+            match m {
+                6 => self.tool = self.next_tool,
+                61 => self.tool = b.get(b'Q').map_or(self.next_tool, |q| q.max(0.0) as u32),
+                3 => self.spindle_dir = 1.0,
+                4 => self.spindle_dir = -1.0,
+                5 => self.spindle_dir = 0.0,
+                0
+                | 1
+                | 2
+                | 30
+                | 60
+                | 7
+                | 8
+                | 9
+                | 48
+                | 49
+                | 50
+                | 51
+                | 52
+                | 53
+                | 62..=68
+                | 70..=73
+                | 98
+                | 99
+                | 100..=199 => {}
+                _ => self.warn(span, format!("unknown code M{m} carried through untouched")),
+            }
+        }
+        // 5. dwell
+        if b.has_g(40) && !b.has(b'P') {
+            self.warn(bs, "G4 without P: no dwell");
+        }
+        // 6. plane
+        if b.has_g(170) {
+            self.plane = Plane::Xy;
+        } else if b.has_g(180) {
+            self.plane = Plane::Zx;
+        } else if b.has_g(190) {
+            self.plane = Plane::Yz;
+        }
+        // 7. cutter compensation
+        if b.has_g(400) {
+            self.comp_radius = None;
+        }
+        for code in [410, 420, 411, 421] {
+            if let Some(&(_, span)) = b.g.iter().find(|(c, _)| *c == code) {
+                let radius = if code == 411 || code == 421 {
+                    b.get(b'D').unwrap_or(0.0) * u / 2.0
+                } else {
+                    let t = b.get(b'D').map_or(self.tool, |d| d.max(0.0) as u32);
+                    self.tools.get(&t).map_or(0.0, |t| t.diameter_mm / 2.0)
+                };
+                if radius.abs() > 1e-9 {
+                    return Err(self.err(
+                        span,
+                        format!(
+                            "cutter radius compensation G{} with a {:.4} mm tool radius is not supported: \
+                             feedopt needs the compensated path; post the program with compensation \
+                             computed in CAM, or use a zero wear radius",
+                            fmt10(code),
+                            radius.abs()
+                        ),
+                    ));
+                }
+                self.warn(
+                    span,
+                    format!(
+                        "cutter compensation G{} with a zero tool radius leaves the path unchanged",
+                        fmt10(code)
+                    ),
+                );
+                self.comp_radius = Some(0.0);
+            }
+        }
+        // 8. tool length offset
+        if b.has_g(490) {
+            self.tlo_z = 0.0;
+        } else if b.has_g(430) {
+            let h = b.get(b'H').map_or(self.tool, |h| h.max(0.0) as u32);
+            self.tlo_z = self.tools.get(&h).map_or(0.0, |t| t.length_mm);
+        } else if b.has_g(431) {
+            self.tlo_z = b.get(b'Z').unwrap_or(0.0) * u;
+        }
+        // G43.1's axis words are the offset, not a move.
+        let mut axes_used = b.has_g(431);
+        // 9. coordinate system
+        for (i, code) in [540, 550, 560, 570, 580, 590, 591, 592, 593]
+            .into_iter()
+            .enumerate()
+        {
+            if b.has_g(code) {
+                if self.comp_radius.is_some() {
+                    return Err(self.err(
+                        bs,
+                        "cannot change coordinate systems with cutter compensation on",
+                    ));
+                }
+                self.cs = i;
+                self.params.set(5220, (i + 1) as f64);
+            }
+        }
+        // 10. distance modes
+        if b.has_g(900) {
+            self.absolute = true;
+        } else if b.has_g(910) {
+            self.absolute = false;
+        }
+        if b.has_g(901) {
+            self.arc_absolute = true;
+        } else if b.has_g(911) {
+            self.arc_absolute = false;
+        }
+        // 11. retract mode
+        if b.has_g(980) {
+            self.retract_r = false;
+        } else if b.has_g(990) {
+            self.retract_r = true;
+        }
+        // 12. non-modal codes
+        let axis_words = [b'X', b'Y', b'Z'].iter().any(|&l| b.has(l));
+        if let Some((code, span)) = non_modal {
+            axes_used |= self.exec_non_modal(b, code, span)?;
+        }
+        // 13. motion
+        let old_motion = self.motion;
+        if let Some((code, span)) = motion_code {
+            self.motion = match code {
+                0 => Motion::Rapid,
+                10 => Motion::Feed,
+                20 => Motion::Cw,
+                30 => Motion::Ccw,
+                800 => Motion::None,
+                331 => {
+                    self.rigid_tap(b, span)?;
+                    axes_used = true;
+                    Motion::None
+                }
+                c => {
+                    if self.comp_radius.is_some() {
+                        return Err(self.err(
+                            span,
+                            "canned cycles cannot be used with cutter compensation on",
+                        ));
+                    }
+                    Motion::Cycle(c)
+                }
+            };
+        }
+        // Leaving or changing a cycle forgets R, the bottom and the initial level (P and Q
+        // stay, as in LinuxCNC).
+        if !matches!((old_motion, self.motion), (Motion::Cycle(a), Motion::Cycle(b)) if a == b) {
+            self.cycle.r = None;
+            self.cycle.z = None;
+            self.cycle.initial = None;
+        }
+        if !axes_used && (axis_words || motion_code.is_some_and(|(c, _)| c != 800 && c != 331)) {
+            let g53 = b.has_g(530);
+            match self.motion {
+                Motion::Rapid | Motion::Feed => {
+                    let end = self.target(b, g53)?;
+                    self.straight(self.motion == Motion::Rapid, end, b)?;
+                }
+                Motion::Cw | Motion::Ccw => {
+                    if g53 {
+                        return Err(self.err(bs, "G53 cannot be used with arcs"));
+                    }
+                    self.arc_move(b, self.motion == Motion::Ccw)?;
+                }
+                Motion::Cycle(c) => {
+                    if g53 {
+                        return Err(self.err(bs, "G53 cannot be used with canned cycles"));
+                    }
+                    self.canned(c, b)?;
+                }
+                Motion::None => {
+                    if axis_words {
+                        return Err(self.err(
+                            bs,
+                            "axis words with no motion mode in force (after G80 or at the start)",
+                        ));
+                    }
+                }
+            }
+        } else if b.has_g(530) && !axis_words {
+            self.warn(bs, "G53 without axis words has no effect");
+        }
+        // 14. stops
+        for &(m, _) in &b.m {
+            if m == 2 || m == 30 {
+                self.ended = true;
+                return Ok(Next::End);
+            }
+            if m == 99 && self.stack.is_empty() {
+                self.warn(
+                    bs,
+                    "M99 outside a subprogram read as the end of the program",
+                );
+                return Ok(Next::End);
+            }
+        }
+        Ok(Next::Line)
+    }
+
+    /// G4, G10, G28, G30, G92 and friends. Returns true when the block's axis words were used
+    /// up by the code (so they are not a motion).
+    fn exec_non_modal(&mut self, b: &Block, code: i32, span: Span) -> Res<bool> {
+        let u = self.units.mm();
+        Ok(match code {
+            40 => {
+                if let Some(p) = b.get(b'P')
+                    && p < 0.0
+                {
+                    return Err(self.err(b.span(b'P'), "negative dwell time"));
+                }
+                false
+            }
+            100 => {
+                let l = b.get(b'L').map(|l| l.round() as i32);
+                let p = b.get(b'P').map_or(0.0, |p| p.round());
+                if matches!(l, Some(2) | Some(20)) && b.get(b'R').is_some_and(|r| r != 0.0) {
+                    return Err(self.err(b.span(b'R'), "G10 with R (coordinate system rotation) changes geometry and is not supported"));
+                }
+                match l {
+                    Some(2) | Some(20) => {
+                        let l2 = l == Some(2);
+                        let idx = if p == 0.0 { self.cs } else { p as usize - 1 };
+                        if !(0.0..=9.0).contains(&p) {
+                            return Err(self.err(b.span(b'P'), "G10 L2/L20 P must be 0..9"));
+                        }
+                        for (i, l) in [b'X', b'Y', b'Z'].into_iter().enumerate() {
+                            if let Some(v) = b.get(l) {
+                                let v = v * u;
+                                self.g5x[idx][i] = if l2 {
+                                    v
+                                } else {
+                                    // L20: the current position becomes v in that system.
+                                    let other = self.g92[i] + if i == 2 { self.tlo_z } else { 0.0 };
+                                    self.pos[i] - other - v
+                                };
+                                self.params.set(5221 + 20 * idx + i, self.g5x[idx][i] / u);
+                            }
+                        }
+                    }
+                    Some(1) => {
+                        // G10 L1 P<tool> Z<length> R<radius>: set the table entry directly.
+                        let t = p as u32;
+                        let entry = self.tools.entry(t).or_insert(Tool {
+                            length_mm: 0.0,
+                            diameter_mm: 0.0,
+                        });
+                        if let Some(z) = b.get(b'Z') {
+                            entry.length_mm = z * u;
+                        }
+                        if let Some(r) = b.get(b'R') {
+                            entry.diameter_mm = 2.0 * r * u;
+                        }
+                        return Ok(true);
+                    }
+                    Some(10) | Some(11) => {
+                        return Err(self.err(span, "G10 L10/L11 (tool offsets from the current position) are not supported"));
+                    }
+                    _ => {
+                        return Err(self.err(
+                            span,
+                            "G10 needs L2, L20 (coordinate systems) or L1/L10/L11 (tools)",
+                        ));
+                    }
+                }
+                true
+            }
+            280 | 300 => {
+                let base = if code == 280 { 5161 } else { 5181 };
+                // LinuxCNC always makes the move to the intermediate point, even when it is
+                // the current one.
+                let mid = self.target(b, false)?;
+                self.straight(true, mid, b)?;
+                let mut home = self.pos;
+                let all = !(b.has(b'X') || b.has(b'Y') || b.has(b'Z'));
+                for (i, l) in [b'X', b'Y', b'Z'].into_iter().enumerate() {
+                    if all || b.has(l) {
+                        home[i] = self.params.get(base + i) * u;
+                    }
+                }
+                self.straight(true, home, b)?;
+                true
+            }
+            281 | 301 => {
+                let base = if code == 281 { 5161 } else { 5181 };
+                for i in 0..3 {
+                    self.params.set(base + i, self.pos[i] / u);
+                }
+                true
+            }
+            920 => {
+                let o = self.g5x[self.cs];
+                for (i, l) in [b'X', b'Y', b'Z'].into_iter().enumerate() {
+                    if let Some(v) = b.get(l) {
+                        let t = if i == 2 { self.tlo_z } else { 0.0 };
+                        self.g92[i] = self.pos[i] - o[i] - t - v * u;
+                        self.params.set(5211 + i, self.g92[i] / u);
+                    }
+                }
+                self.params.set(5210, 1.0);
+                true
+            }
+            921 | 922 => {
+                self.g92 = [0.0; 3];
+                if code == 921 {
+                    for i in 0..3 {
+                        self.params.set(5211 + i, 0.0);
+                    }
+                }
+                self.params.set(5210, 0.0);
+                false
+            }
+            923 => {
+                for i in 0..3 {
+                    self.g92[i] = self.params.get(5211 + i) * u;
+                }
+                self.params.set(5210, 1.0);
+                false
+            }
+            _ => false,
+        })
+    }
+
+    /// The end point of a straight move, mm machine coordinates.
+    fn target(&self, b: &Block, g53: bool) -> Res<[f64; 3]> {
+        let u = self.units.mm();
+        let o = self.offset();
+        let mut end = self.pos;
+        for (i, l) in [b'X', b'Y', b'Z'].into_iter().enumerate() {
+            if let Some(v) = b.get(l) {
+                end[i] = if g53 {
+                    if !self.absolute {
+                        return Err(
+                            self.err(b.span(l), "G53 cannot be used in incremental mode (G91)")
+                        );
+                    }
+                    v * u + if i == 2 { self.tlo_z } else { 0.0 }
+                } else if self.absolute {
+                    v * u + o[i]
+                } else {
+                    self.pos[i] + v * u
+                };
+            }
+        }
+        Ok(end)
+    }
+
+    /// The feed of a move of `length_mm`, mm/min.
+    fn feed_for(&self, b: &Block, length_mm: f64) -> Res<f64> {
+        let bs = self.block_span;
+        let f = match self.feed_mode {
+            FeedMode::PerMinute => self.feed,
+            FeedMode::InverseTime => {
+                if !b.has(b'F') {
+                    return Err(self.err(
+                        bs,
+                        "inverse-time feed mode (G93) needs an F word in every feed move",
+                    ));
+                }
+                self.feed * length_mm
+            }
+            FeedMode::PerRevolution => self.feed * self.spindle_rpm,
+        };
+        if f <= 0.0 && length_mm > 0.0 {
+            return Err(self.err(bs, "feed move with a zero feed rate (no F word in force)"));
+        }
+        Ok(f)
+    }
+
+    fn push(&mut self, kind: SegmentKind, end: [f64; 3], feed: Option<f64>, arc: Option<ArcGeom>) {
+        let seg = Segment {
+            kind,
+            start: self.pos,
+            end,
+            feed_mm_min: feed,
+            arc,
+            line_index: self.line as u32,
+            span: self.block_span,
+            units: self.units,
+            feed_mode: self.feed_mode,
+            offset_mm: self.offset(),
+            spindle_rpm: self.spindle_rpm * self.spindle_dir,
+            tool: self.tool,
+        };
+        self.pos = end;
+        self.segments.push(seg);
+    }
+
+    fn straight(&mut self, rapid: bool, end: [f64; 3], b: &Block) -> Res<()> {
+        if rapid {
+            self.push(SegmentKind::Rapid, end, None, None);
+        } else {
+            let len = dist3(self.pos, end);
+            let f = self.feed_for(b, len)?;
+            self.push(SegmentKind::Line, end, Some(f), None);
+        }
+        Ok(())
+    }
+
+    fn arc_move(&mut self, b: &Block, ccw: bool) -> Res<()> {
+        let bs = self.block_span;
+        let u = self.units.mm();
+        let (ia, ib, n) = self.plane.axes();
+        let end = self.target(b, false)?;
+        let letters = [b'I', b'J', b'K'];
+        let (la, lb) = (letters[ia], letters[ib]);
+        let start2 = [self.pos[ia], self.pos[ib]];
+        let end2 = [end[ia], end[ib]];
+        let turns = match b.get(b'P') {
+            Some(p) if p < 1.0 || p.fract() != 0.0 => {
+                return Err(self.err(b.span(b'P'), "arc P (turns) must be a positive integer"));
+            }
+            Some(p) => p as u32,
+            None => 1,
+        };
+        let in_plane = [b'X', b'Y', b'Z'][ia];
+        let in_plane2 = [b'X', b'Y', b'Z'][ib];
+        let center2 = if let Some(r) = b.get(b'R') {
+            if !(b.has(in_plane) || b.has(in_plane2)) {
+                return Err(self.err(bs, "R-format arc needs an end point in the plane"));
+            }
+            arc::center_from_radius(start2, end2, r * u, ccw).map_err(|e| self.err(bs, e.0))?
+        } else {
+            if !(b.has(la) || b.has(lb)) {
+                return Err(self.err(
+                    bs,
+                    format!(
+                        "arc in the {:?} plane needs {} or {} (centre) or R (radius)",
+                        self.plane, la as char, lb as char
+                    )
+                    .to_lowercase(),
+                ));
+            }
+            let o = self.offset();
+            let c = |l: u8, axis: usize| {
+                let v = b.get(l).unwrap_or(0.0) * u;
+                if self.arc_absolute {
+                    v + o[axis]
+                } else {
+                    self.pos[axis] + v
+                }
+            };
+            let center = [c(la, ia), c(lb, ib)];
+            let tol = match self.units {
+                Units::Mm => arc::CENTER_RADIUS_TOL_MM,
+                Units::Inch => arc::CENTER_RADIUS_TOL_INCH_AS_MM,
+            };
+            arc::check_center(start2, end2, center, tol).map_err(|e| self.err(bs, e.0))?;
+            center
+        };
+        let radius = ((start2[0] - center2[0]).powi(2) + (start2[1] - center2[1]).powi(2)).sqrt();
+        let sweep = arc::sweep(start2, end2, center2, ccw, turns);
+        let mut center = [0.0; 3];
+        center[ia] = center2[0];
+        center[ib] = center2[1];
+        center[n] = self.pos[n];
+        let geom = ArcGeom {
+            center,
+            radius_mm: radius,
+            ccw,
+            plane: self.plane,
+            turns,
+            sweep_rad: sweep,
+        };
+        let planar = radius * sweep.abs();
+        let axial = end[n] - self.pos[n];
+        let len = (planar * planar + axial * axial).sqrt();
+        let f = self.feed_for(b, len)?;
+        self.push(SegmentKind::Arc, end, Some(f), Some(geom));
+        Ok(())
+    }
+
+    /// G33.1 rigid tapping: feed to Z at the pitch K per revolution, and back out.
+    fn rigid_tap(&mut self, b: &Block, span: Span) -> Res<()> {
+        let u = self.units.mm();
+        let Some(k) = b.get(b'K') else {
+            return Err(self.err(span, "G33.1 needs K (pitch)"));
+        };
+        let end = self.target(b, false)?;
+        let feed = k * u * self.spindle_rpm;
+        if feed <= 0.0 {
+            return Err(self.err(span, "G33.1 needs a spindle speed S and a positive pitch K"));
+        }
+        let start = self.pos;
+        self.push(SegmentKind::Line, end, Some(feed), None);
+        self.push(SegmentKind::Line, start, Some(feed), None);
+        Ok(())
+    }
+}
+
+/// A G or M code value ×10, checked to have at most one decimal (G91.1 → 911).
+fn code10(v: f64, span: Span) -> Res<i32> {
+    let c = (v * 10.0).round();
+    if (v * 10.0 - c).abs() > 1e-6 || !(0.0..=1e6).contains(&c) {
+        return Err(Diagnostic::error(
+            span,
+            format!("{v} is not a valid code number"),
+        ));
+    }
+    Ok(c as i32)
+}
+
+fn fmt10(c: i32) -> String {
+    if c % 10 == 0 {
+        format!("{}", c / 10)
+    } else {
+        format!("{}.{}", c / 10, c % 10)
+    }
+}
+
+fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
