@@ -1,0 +1,175 @@
+//! The `feedopt` command as a user runs it: exit codes, diagnostics format, JSON, atomic output.
+
+use crate::common::corpus_dir;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn feedopt(args: &[&str], stdin: Option<&[u8]>) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_feedopt"));
+    cmd.args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdin(if stdin.is_some() {
+            Stdio::piped()
+        } else {
+            Stdio::null()
+        })
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let mut child = cmd.spawn().expect("feedopt runs");
+    if let Some(input) = stdin {
+        child.stdin.take().unwrap().write_all(input).unwrap();
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("feedopt-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn check_accepts_the_samples() {
+    let out = feedopt(&["check", "samples/rounded_rectangle.nc"], None);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("0 errors"));
+}
+
+#[test]
+fn check_names_file_line_and_column() {
+    let bad = corpus_dir().join("linuxcnc/tests/interp/bad/bad-arc.big.imperial.center-format.ngc");
+    let out = feedopt(&["check", bad.to_str().unwrap()], None);
+    assert_eq!(out.status.code(), Some(1));
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains(
+            "bad-arc.big.imperial.center-format.ngc:6:1: error: radius to end of arc differs"
+        ),
+        "{stdout}"
+    );
+    // The offending block is shown under the message.
+    assert!(stdout.contains("g2 x600"), "{stdout}");
+}
+
+#[test]
+fn check_reads_stdin_and_speaks_json() {
+    let out = feedopt(&["check", "--json", "-"], Some(b"G1 X1 F100\nG1 Q\n"));
+    assert_eq!(out.status.code(), Some(1));
+    let line = text(&out.stdout);
+    let v: serde_json::Value = serde_json::from_str(line.lines().next().unwrap()).unwrap();
+    assert_eq!(v["file"], "<stdin>");
+    assert_eq!(v["line"], 2);
+    assert_eq!(v["col"], 4);
+    assert_eq!(v["severity"], "error");
+}
+
+#[test]
+fn check_of_a_missing_file_is_a_command_failure() {
+    let out = feedopt(&["check", "no/such/file.nc"], None);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("cannot open no/such/file.nc"));
+}
+
+#[test]
+fn segments_json_has_the_documented_fields() {
+    let prog = b"G21 G90 G17\nG0 X0 Y0 Z1\nG1 Z-1 F120\nG3 X10 Y0 I5 J0 F300\nG20 G1 X1\n";
+    let out = feedopt(&["segments", "--json", "-"], Some(prog));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let segs: Vec<serde_json::Value> = text(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(segs.len(), 4);
+    assert_eq!(segs[0]["kind"], "rapid");
+    assert!(segs[0]["feed_mm_min"].is_null());
+    assert_eq!(segs[1]["line"], 3);
+    assert_eq!(segs[1]["feed_mm_min"], 120.0);
+    let arc = &segs[2];
+    assert_eq!(arc["kind"], "arc");
+    assert_eq!(arc["center"], serde_json::json!([5.0, 0.0, -1.0]));
+    assert_eq!(arc["ccw"], true);
+    assert_eq!(arc["plane"], "xy");
+    assert_eq!(arc["turns"], 1);
+    // Inch program values come out in mm; the modal feed keeps its physical value.
+    assert_eq!(segs[3]["end"], serde_json::json!([25.4, 0.0, -1.0]));
+    assert_eq!(segs[3]["feed_mm_min"], 300.0);
+}
+
+#[test]
+fn rewrite_with_scale_one_is_the_identity() {
+    let src = corpus_dir().join("universal-gcode-sender/test_files/communicator.nc");
+    let out = feedopt(
+        &["rewrite", src.to_str().unwrap(), "--feed-scale", "1"],
+        None,
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(out.stdout == std::fs::read(&src).unwrap());
+}
+
+#[test]
+fn rewrite_writes_the_output_file_whole() {
+    let dir = tmp_dir("rewrite");
+    let dest = dir.join("out.nc");
+    std::fs::write(&dest, b"old contents").unwrap();
+    let out = feedopt(
+        &[
+            "rewrite",
+            "samples/rounded_rectangle.nc",
+            "--feed-scale",
+            "1.5",
+            "-o",
+            dest.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let written = text(&std::fs::read(&dest).unwrap());
+    assert!(
+        written.contains("F540") && written.contains("F180"),
+        "{written}"
+    );
+    // No temporary file is left behind.
+    let left: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().collect();
+    assert_eq!(left.len(), 1);
+    // A bad factor fails and leaves the old file alone.
+    let out = feedopt(
+        &[
+            "rewrite",
+            "samples/rounded_rectangle.nc",
+            "--feed-scale",
+            "-2",
+            "-o",
+            dest.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("--feed-scale"));
+    assert_eq!(text(&std::fs::read(&dest).unwrap()), written);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn help_explains_every_subcommand() {
+    let out = feedopt(&["--help"], None);
+    let help = text(&out.stdout);
+    for cmd in ["check", "segments", "rewrite"] {
+        assert!(help.contains(cmd), "{help}");
+    }
+    let out = feedopt(&["segments", "--help"], None);
+    assert!(text(&out.stdout).contains("feed_mm_min"));
+}
+
+#[test]
+fn readme_commands_exist() {
+    let readme =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+    assert!(readme.contains("feedopt check samples/*.nc"));
+    assert!(readme.contains("cargo test"));
+}
