@@ -88,6 +88,7 @@ impl Interp<'_> {
             self.push(SegmentKind::Rapid, p, None, None);
         }
         for _ in 0..repeats {
+            self.room()?;
             // Hole position. The traverse there runs at the current height in G99 and at the
             // clear level in G98 — the same thing, except right after a switch from G99 to
             // G98 within a series, where rs274 shows a slanted traverse up to the clear level.
@@ -129,6 +130,7 @@ impl Interp<'_> {
                     // G83 pecks back to R between pecks; G73 only breaks the chip.
                     let mut depth = r - delta;
                     while depth > bottom {
+                        self.room()?;
                         feed_to(self, depth);
                         if code == 830 {
                             self.push(SegmentKind::Rapid, at(r), None, None);

@@ -172,6 +172,10 @@ pub struct Settings {
     /// Upper bound on executed blocks, so an endless O-word loop ends with an error rather than
     /// hanging. Default: 20 million.
     pub max_blocks: u64,
+    /// Upper bound on motion segments, so a runaway loop or repeat count ends with an error
+    /// rather than exhausting memory. Default: 20 million (a 100 MB CAM program makes about
+    /// 4 million).
+    pub max_segments: usize,
 }
 
 impl Default for Settings {
@@ -180,6 +184,7 @@ impl Default for Settings {
             tools: BTreeMap::new(),
             block_delete: false,
             max_blocks: 20_000_000,
+            max_segments: 20_000_000,
         }
     }
 }
@@ -454,7 +459,10 @@ impl<'p> Interp<'p> {
                 return;
             }
             self.line = pc;
-            match self.exec_line(pc) {
+            match self
+                .exec_line(pc)
+                .and_then(|next| self.room().map(|()| next))
+            {
                 Ok(Next::Line) => pc += 1,
                 Ok(Next::Jump(t)) => pc = t,
                 Ok(Next::End) => return,
@@ -645,7 +653,7 @@ impl<'p> Interp<'p> {
             OKeyword::Endif | OKeyword::Do => Next::Line,
             OKeyword::While if f.do_tail.contains(&li) => {
                 if cond(self)? != 0.0 {
-                    Next::Jump(f.loop_head[&li] + 1)
+                    Next::Jump(look(&f.loop_head, li, span)? + 1)
                 } else {
                     Next::Line
                 }
@@ -654,10 +662,10 @@ impl<'p> Interp<'p> {
                 if cond(self)? != 0.0 {
                     Next::Line
                 } else {
-                    Next::Jump(f.loop_end[&li] + 1)
+                    Next::Jump(look(&f.loop_end, li, span)? + 1)
                 }
             }
-            OKeyword::Endwhile => Next::Jump(f.loop_head[&li]),
+            OKeyword::Endwhile => Next::Jump(look(&f.loop_head, li, span)?),
             OKeyword::Repeat => {
                 let n = cond(self)?.round() as i64;
                 let repeats = match self.stack.last_mut() {
@@ -670,23 +678,23 @@ impl<'p> Interp<'p> {
                     Next::Line
                 } else {
                     repeats.remove(&li);
-                    Next::Jump(f.loop_end[&li] + 1)
+                    Next::Jump(look(&f.loop_end, li, span)? + 1)
                 }
             }
-            OKeyword::Endrepeat => Next::Jump(f.loop_head[&li]),
+            OKeyword::Endrepeat => Next::Jump(look(&f.loop_head, li, span)?),
             OKeyword::Break => {
-                let head = f.loop_of[&li];
+                let head = look(&f.loop_of, li, span)?;
                 if let Some(fr) = self.stack.last_mut() {
                     fr.repeats.remove(&head);
                 } else {
                     self.main_repeats.remove(&head);
                 }
-                Next::Jump(f.loop_end[&head] + 1)
+                Next::Jump(look(&f.loop_end, head, span)? + 1)
             }
             OKeyword::Continue => {
-                let head = f.loop_of[&li];
-                if self.flow.do_tail.contains(&f.loop_end[&head]) {
-                    Next::Jump(f.loop_end[&head])
+                let head = look(&f.loop_of, li, span)?;
+                if self.flow.do_tail.contains(&look(&f.loop_end, head, span)?) {
+                    Next::Jump(look(&f.loop_end, head, span)?)
                 } else {
                     Next::Jump(head)
                 }
@@ -1053,10 +1061,10 @@ impl<'p> Interp<'p> {
                 match l {
                     Some(2) | Some(20) => {
                         let l2 = l == Some(2);
-                        let idx = if p == 0.0 { self.cs } else { p as usize - 1 };
                         if !(0.0..=9.0).contains(&p) {
                             return Err(self.err(b.span(b'P'), "G10 L2/L20 P must be 0..9"));
                         }
+                        let idx = if p == 0.0 { self.cs } else { p as usize - 1 };
                         for (i, l) in [b'X', b'Y', b'Z'].into_iter().enumerate() {
                             if let Some(v) = b.get(l) {
                                 let v = v * u;
@@ -1200,6 +1208,20 @@ impl<'p> Interp<'p> {
         Ok(f)
     }
 
+    /// Fails once the program has made more segments than the settings allow.
+    fn room(&self) -> Res<()> {
+        if self.segments.len() > self.settings.max_segments {
+            return Err(self.err(
+                self.block_span,
+                format!(
+                    "more than {} motion segments: a runaway loop or repeat count? (stopped here)",
+                    self.settings.max_segments
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     fn push(&mut self, kind: SegmentKind, end: [f64; 3], feed: Option<f64>, arc: Option<ArcGeom>) {
         let seg = Segment {
             kind,
@@ -1319,6 +1341,17 @@ impl<'p> Interp<'p> {
         self.push(SegmentKind::Line, start, Some(feed), None);
         Ok(())
     }
+}
+
+/// A jump target of the O-word scan. The scan reports every unmatched statement before
+/// execution starts, so a miss here is a bug, reported rather than panicked on.
+fn look(map: &std::collections::HashMap<usize, usize>, li: usize, span: Span) -> Res<usize> {
+    map.get(&li).copied().ok_or_else(|| {
+        Diagnostic::error(
+            span,
+            "internal error: O-word statement without its matching statement",
+        )
+    })
 }
 
 /// A G or M code value ×10, checked to have at most one decimal (G91.1 → 911).

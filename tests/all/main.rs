@@ -4,6 +4,7 @@ mod cli;
 mod common;
 mod corpus;
 mod grammar;
+mod interp_props;
 mod rewrite;
 mod roundtrip;
 mod rs274;
