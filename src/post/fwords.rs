@@ -218,6 +218,15 @@ pub fn scale_feed_words(program: &Program, k: f64) -> Result<Vec<u8>, PostError>
                 Some(Value::Number(v)) => {
                     let style = NumberStyle::of(text).unwrap_or(DEFAULT_STYLE);
                     let scaled = v * k;
+                    // A literal too long for an f64 reads as infinity; scaling cannot make
+                    // it finite, and "inf" is no G-code.
+                    if !scaled.is_finite() {
+                        return Err(PostError::BadFeed {
+                            line: item.span.line,
+                            col: item.span.col,
+                            feed: scaled,
+                        });
+                    }
                     match style.format(scaled, Some(v)) {
                         Some(s) => s.into_bytes(),
                         None => {
@@ -311,8 +320,11 @@ impl NumberStyle {
     /// Writes `value` in this style, with the fewest decimals (at least the style's) that keep
     /// the rounding within [`REL_TOL`] and, when `value` differs significantly from the
     /// `original` it replaces, that do not round back to `original`. `None` when a non-zero
-    /// value would be written as zero.
+    /// value would be written as zero, or the value is not finite (callers reject that first).
     fn format(&self, value: f64, original: Option<f64>) -> Option<String> {
+        if !value.is_finite() {
+            return None;
+        }
         let magnitude = value.abs();
         let cap = self.decimals.max(if magnitude < 100.0 { 4 } else { 3 });
         // The tiny slack keeps a change of exactly REL_TOL (1.0005 × a round number)
@@ -770,6 +782,20 @@ mod tests {
                 ..
             })
         ));
+        // Overflow: a literal too long for an f64 is a syntax error, which scaling leaves
+        // alone; a factor that overflows is refused rather than written as "inf".
+        let huge = format!("G1 F{}", "9".repeat(400));
+        let prog = parse(huge.as_bytes());
+        assert_eq!(prog.diagnostics().len(), 1);
+        assert_eq!(scale_feed_words(&prog, 2.0).unwrap(), huge.as_bytes());
+        assert!(matches!(
+            scale_feed_words(&p, 1e307),
+            Err(PostError::BadFeed { .. })
+        ));
+        assert_eq!(
+            NumberStyle::of(b"1").unwrap().format(f64::INFINITY, None),
+            None
+        );
     }
 
     /// Formatting a value with the factor 1 gives its text back, for every literal F value of

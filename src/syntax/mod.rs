@@ -63,9 +63,10 @@ pub enum ItemKind {
     ParenComment { closed: bool },
     /// `;` to the end of the line.
     LineComment,
-    /// `/` (optionally followed by a digit, `/1`..`/9`) at the start of a block: block delete.
+    /// `/` (optionally followed by one digit, `/0`..`/9`) at the start of a block: block delete.
     BlockDelete,
-    /// A `%` program delimiter line (and whatever follows the `%` on it).
+    /// A `%` program delimiter at the start of a block (just the `%`; the rest of the line is
+    /// parsed as items).
     Percent,
     /// `*NN` checksum as sent by RepRap hosts; the value is the number after `*`.
     Checksum(u32),

@@ -208,7 +208,20 @@ struct Parser<'s> {
     col: u32,
     /// Offset in the line of the next item to push.
     pushed_to: usize,
+    /// Nesting depth of the atom and parameter being parsed, bounded by [`MAX_DEPTH`].
+    depth: u32,
+    /// Length of the expression arena when the current item began, to bound its node count.
+    item_exprs_start: usize,
 }
+
+/// Most expression nodes in one item. Evaluation recurses along the tree, so a left-deep
+/// chain `1+1+1+…` a hundred thousand terms long would overflow the interpreter's stack.
+const MAX_NODES: usize = 4096;
+
+/// Deepest nesting of brackets, signs and `#` accepted in one value. The parser recurses once
+/// per level, so without a bound a long line of `[` overflows the stack (an abort, not even a
+/// panic); LinuxCNC's own lines are at most 256 characters.
+const MAX_DEPTH: u32 = 256;
 
 /// Parses a whole program. Never fails and never panics: whatever cannot be understood is kept
 /// as [`ItemKind::Error`] items and explained in [`Program::diagnostics`].
@@ -229,6 +242,8 @@ pub fn parse(src: &[u8]) -> Program {
         line: &[],
         col: 1,
         pushed_to: 0,
+        depth: 0,
+        item_exprs_start: 0,
     };
     let mut pos = 0;
     while pos < src.len() {
@@ -298,6 +313,7 @@ impl<'s> Parser<'s> {
         while !rest.is_empty() {
             let from = self.off(rest);
             let b = rest[0];
+            self.item_exprs_start = self.prog.exprs.len();
             let next = if is_space(b) {
                 let r = ws(rest);
                 self.push(ItemKind::Whitespace, from, self.off(r));
@@ -350,13 +366,17 @@ impl<'s> Parser<'s> {
                 if digits.is_empty() {
                     self.error_run(rest, "expected a checksum number after '*'")
                 } else {
-                    let value = std::str::from_utf8(digits)
+                    match std::str::from_utf8(digits)
                         .ok()
                         .and_then(|s| s.parse::<u32>().ok())
-                        .unwrap_or(u32::MAX);
-                    let to = from + 1 + digits.len();
-                    self.push(ItemKind::Checksum(value), from, to);
-                    &line[to..]
+                    {
+                        Some(value) => {
+                            let to = from + 1 + digits.len();
+                            self.push(ItemKind::Checksum(value), from, to);
+                            &line[to..]
+                        }
+                        None => self.error_run(rest, "checksum too large"),
+                    }
                 }
             } else if b == b'#' {
                 at_block_start = false;
@@ -445,7 +465,9 @@ impl<'s> Parser<'s> {
         let found = String::from_utf8_lossy(&line[from..to]).into_owned();
         let at = f.at.min(line.len());
         let near = if at < line.len() {
-            let c = String::from_utf8_lossy(&line[at..(at + 1).min(line.len())]).into_owned();
+            // The whole character (up to 4 bytes of UTF-8), not its first byte.
+            let tail = String::from_utf8_lossy(&line[at..(at + 4).min(line.len())]).into_owned();
+            let c = tail.chars().next().unwrap_or('?');
             format!(" at '{c}'")
         } else {
             " at the end of the line".to_string()
@@ -492,6 +514,14 @@ impl<'s> Parser<'s> {
                 f
             }
         })?;
+        if let Value::Number(n) = value
+            && !n.is_finite()
+        {
+            return Err(Failure {
+                at: value_start,
+                expected: "number too large for a 64-bit float",
+            });
+        }
         let value_at = u16::try_from(value_at).map_err(|_| Failure {
             at: self.off(i) + 1,
             expected: "word letter too far from its value",
@@ -535,6 +565,25 @@ impl<'s> Parser<'s> {
     /// An expression atom: number, bracketed expression, parameter, or function call, with an
     /// optional sign.
     fn atom(&mut self, i: &'s [u8]) -> PResult<'s, ExprId> {
+        self.nested(i, Self::atom_inner)
+    }
+
+    /// Runs `f` one nesting level deeper, or fails when that is too deep.
+    fn nested<T>(
+        &mut self,
+        i: &'s [u8],
+        f: fn(&mut Self, &'s [u8]) -> PResult<'s, T>,
+    ) -> PResult<'s, T> {
+        if self.depth >= MAX_DEPTH {
+            return self.fail(i, "expression nested too deeply");
+        }
+        self.depth += 1;
+        let r = f(self, i);
+        self.depth -= 1;
+        r
+    }
+
+    fn atom_inner(&mut self, i: &'s [u8]) -> PResult<'s, ExprId> {
         let i = ws(i);
         if let Ok((r, n)) = number(i) {
             return Ok((r, self.add(Expr::Number(n))));
@@ -624,6 +673,9 @@ impl<'s> Parser<'s> {
             if prec < min_prec {
                 return Ok((r, lhs));
             }
+            if self.prog.exprs.len() - self.item_exprs_start > MAX_NODES {
+                return self.fail(r1, "expression too long (more than 4096 terms)");
+            }
             let (r2, rhs) = self.expression(&r1[len..], prec + 1)?;
             lhs = self.add(Expr::Binary(op, lhs, rhs));
             r = r2;
@@ -632,6 +684,10 @@ impl<'s> Parser<'s> {
 
     /// `#5`, `#<name>`, `#[expr]`, `##5`.
     fn param_ref(&mut self, i: &'s [u8]) -> PResult<'s, ParamRef> {
+        self.nested(i, Self::param_ref_inner)
+    }
+
+    fn param_ref_inner(&mut self, i: &'s [u8]) -> PResult<'s, ParamRef> {
         let r = ws(&i[1..]);
         match r.first() {
             Some(b'<') => match angle_name(r) {
@@ -895,6 +951,32 @@ mod tests {
             (2, 4)
         );
         assert!(p.diagnostics[1].message.contains("expected a number"));
+    }
+
+    #[test]
+    fn deep_nesting_is_a_diagnostic_not_a_stack_overflow() {
+        for deep in [
+            "[".repeat(100_000),
+            "-".repeat(100_000),
+            "#".repeat(100_000),
+        ] {
+            let src = format!("G1 X{deep}1");
+            let p = parse(src.as_bytes());
+            assert_eq!(p.diagnostics.len(), 1);
+            assert!(p.diagnostics[0].message.contains("nested too deeply"));
+            assert!(p.print() == src.as_bytes());
+        }
+        // A long flat chain is bounded too (evaluation recurses along it).
+        let src = format!("X[{}1]", "1+".repeat(100_000));
+        let p = parse(src.as_bytes());
+        assert!(
+            p.diagnostics[0].message.contains("too long"),
+            "{:?}",
+            p.diagnostics
+        );
+        // 200 levels are fine.
+        let src = format!("X{}1{}", "[".repeat(200), "]".repeat(200));
+        assert!(parse(src.as_bytes()).diagnostics.is_empty());
     }
 
     #[test]
