@@ -8,6 +8,10 @@
 //! `gcode` takes `&str`, so the corpus (which holds non-UTF-8 bytes) is converted once, lossily,
 //! outside the timed loop; both crates are timed on the same text.
 //!
+//! The `interpret/*` groups time parse + interpret (bytes to motion segments) on the same
+//! inputs; the generated program is valid throughout (arcs are half circles about the chord's
+//! midpoint) so the interpreter runs it to the end.
+//!
 //! Run with `cargo bench --bench parse -- --warm-up-time 1 --measurement-time 3`.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -44,37 +48,32 @@ fn generated_program(bytes: usize) -> String {
     out.push_str("G21 G90 G17\nG0 X0 Y0 Z5.\nG1 Z-1. F300\n");
     let (mut x, mut y) = (0i64, 0i64);
     while out.len() < bytes {
+        let (x0, y0) = (x, y);
         x = (x + next(20_001) - 10_000).clamp(-150_000, 150_000);
         y = (y + next(20_001) - 10_000).clamp(-150_000, 150_000);
+        // Arcs are half circles about the chord's midpoint (to the thousandth), so that the
+        // program is valid and the interpreter benchmark runs it to the end.
+        let (i, j) = ((x - x0) / 2, (y - y0) / 2);
+        // A chord too short for an arc (the walk clamped at the border) is a line.
+        let short = (x - x0).abs() + (y - y0).abs() < 10;
         match next(10) {
+            _ if short => out.push_str(&format!("G1 X{} Y{}\n", mm(x), mm(y))),
             0..=5 => out.push_str(&format!(
                 "G1 X{} Y{} F{}\n",
                 mm(x),
                 mm(y),
                 600 + 100 * next(20)
             )),
-            6 | 7 => out.push_str(&format!(
-                "G2 X{} Y{} I{} J{}\n",
-                mm(x),
-                mm(y),
-                mm(next(10_001) - 5_000),
-                mm(next(10_001) - 5_000)
-            )),
-            _ => out.push_str(&format!(
-                "G3 X{} Y{} I{} J{}\n",
-                mm(x),
-                mm(y),
-                mm(next(10_001) - 5_000),
-                mm(next(10_001) - 5_000)
-            )),
+            6 | 7 => out.push_str(&format!("G2 X{} Y{} I{} J{}\n", mm(x), mm(y), mm(i), mm(j))),
+            _ => out.push_str(&format!("G3 X{} Y{} I{} J{}\n", mm(x), mm(y), mm(i), mm(j))),
         }
     }
     out.push_str("G0 Z5.\nM2\n");
     out
 }
 
-/// Every corpus file (all but SOURCES.md), in sorted order, joined by newlines.
-fn corpus() -> Vec<u8> {
+/// Every corpus file (all but SOURCES.md), in sorted order.
+fn corpus_files() -> Vec<Vec<u8>> {
     fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
         for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
             let p = e.path();
@@ -92,9 +91,14 @@ fn corpus() -> Vec<u8> {
     );
     files.sort();
     assert!(!files.is_empty(), "no corpus files");
+    files.iter().map(|f| std::fs::read(f).unwrap()).collect()
+}
+
+/// The corpus files joined by newlines.
+fn corpus(files: &[Vec<u8>]) -> Vec<u8> {
     let mut all = Vec::new();
     for f in files {
-        all.extend_from_slice(&std::fs::read(&f).unwrap());
+        all.extend_from_slice(f);
         all.push(b'\n');
     }
     all
@@ -183,6 +187,12 @@ fn feedopt_parse(src: &[u8]) -> usize {
     p.items().len() + p.diagnostics().len()
 }
 
+fn feedopt_interpret(src: &[u8]) -> usize {
+    let p = feedopt::syntax::parse(black_box(src));
+    let out = feedopt::interp::interpret(&p, &feedopt::interp::Settings::default());
+    out.segments.len() + out.diagnostics.len()
+}
+
 fn gcode_ast(src: &str) -> usize {
     match gcode::parse(black_box(src)) {
         Ok(p) => p
@@ -203,7 +213,16 @@ fn gcode_core(src: &str) -> usize {
 
 fn bench(c: &mut Criterion) {
     let generated = generated_program(GENERATED_BYTES);
-    let corpus_bytes = corpus();
+    let files = corpus_files();
+    let corpus_bytes = corpus(&files);
+    // The generated program must interpret to the end, or the interpreter benchmark measures
+    // nothing.
+    let check = feedopt::interp::interpret(
+        &feedopt::syntax::parse(generated.as_bytes()),
+        &feedopt::interp::Settings::default(),
+    );
+    assert!(!check.has_errors(), "{:?}", check.diagnostics.first());
+    assert!(check.segments.len() > 100_000);
     let corpus_text = String::from_utf8_lossy(&corpus_bytes).into_owned();
     // Both crates parse the same text: the lossy conversion only touches the few bytes that
     // were not UTF-8.
@@ -223,6 +242,21 @@ fn bench(c: &mut Criterion) {
             text,
             |b, t| b.iter(|| black_box(gcode_core(t))),
         );
+        group.finish();
+        // Parse and interpret: the whole front end, bytes to motion segments. Corpus files are
+        // interpreted one by one (the interpreter stops at a file's first error, as LinuxCNC).
+        let mut group = c.benchmark_group(format!("interpret/{name}"));
+        group.throughput(Throughput::Bytes(text.len() as u64));
+        group.sample_size(10);
+        if *name == "corpus" {
+            group.bench_function(BenchmarkId::from_parameter("feedopt"), |b| {
+                b.iter(|| files.iter().map(|f| feedopt_interpret(f)).sum::<usize>())
+            });
+        } else {
+            group.bench_with_input(BenchmarkId::from_parameter("feedopt"), text, |b, t| {
+                b.iter(|| black_box(feedopt_interpret(t.as_bytes())))
+            });
+        }
         group.finish();
     }
 }

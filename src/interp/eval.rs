@@ -253,7 +253,7 @@ fn param_index(v: f64) -> Result<usize, EvalError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::syntax::{ItemKind, Value, parse};
+    use crate::syntax::{Value, parse};
 
     struct NoMachine;
     impl Machine for NoMachine {
@@ -268,7 +268,7 @@ mod tests {
     fn eval(src: &str) -> Result<f64, EvalError> {
         let prog = parse(format!("X{src}").as_bytes());
         assert!(prog.diagnostics().is_empty(), "{:?}", prog.diagnostics());
-        let ItemKind::Word(w) = prog.items()[0].kind else {
+        let Some(w) = prog.items()[0].word() else {
             panic!()
         };
         match w.value {

@@ -513,29 +513,28 @@ impl<'p> Interp<'p> {
         }
         let mut b = Block::default();
         for item in items {
-            match item.kind {
-                ItemKind::Word(w) => {
-                    let v = self.eval_value(w.value, item.span)?;
-                    if !v.is_finite() {
-                        return Err(self.err(item.span, "value is not a finite number"));
-                    }
-                    match w.letter {
-                        b'G' => b.g.push((code10(v, item.span)?, item.span)),
-                        b'M' => b.m.push((code10(v, item.span)? / 10, item.span)),
-                        l if l.is_ascii_uppercase() => {
-                            let i = (l - b'A') as usize;
-                            if b.words[i].is_some() && l != b'N' {
-                                return Err(self.err(
-                                    item.span,
-                                    format!("two {} words in one block", l as char),
-                                ));
-                            }
-                            b.words[i] = Some(v);
-                            b.spans[i] = item.span;
-                        }
-                        _ => {}
-                    }
+            if let Some(w) = item.word() {
+                let v = self.eval_value(w.value, item.span)?;
+                if !v.is_finite() {
+                    return Err(self.err(item.span, "value is not a finite number"));
                 }
+                match w.letter {
+                    b'G' => b.g.push((code10(v, item.span)?, item.span)),
+                    b'M' => b.m.push((code10(v, item.span)? / 10, item.span)),
+                    l if l.is_ascii_uppercase() => {
+                        let i = (l - b'A') as usize;
+                        if b.words[i].is_some() && l != b'N' {
+                            return Err(self
+                                .err(item.span, format!("two {} words in one block", l as char)));
+                        }
+                        b.words[i] = Some(v);
+                        b.spans[i] = item.span;
+                    }
+                    _ => {}
+                }
+                continue;
+            }
+            match item.kind {
                 ItemKind::ParamSet { target, value } => {
                     let t = self
                         .params

@@ -123,7 +123,7 @@ pub fn set_feed_words(program: &Program, edits: &[FeedWordEdit]) -> Result<Vec<u
         }
         let words: Vec<&Item> = items
             .iter()
-            .filter(|i| matches!(i.kind, ItemKind::Word(_)))
+            .filter(|i| matches!(i.kind, ItemKind::Word { .. }))
             .collect();
         let Some(&last_word) = words.last() else {
             return Err(PostError::NoWords {
@@ -410,17 +410,11 @@ fn apply(source: &[u8], splices: &mut [Splice]) -> Vec<u8> {
 }
 
 fn letter(item: &Item) -> Option<u8> {
-    match item.kind {
-        ItemKind::Word(w) => Some(w.letter),
-        _ => None,
-    }
+    item.letter()
 }
 
 fn word_value(item: &Item) -> Option<Value> {
-    match item.kind {
-        ItemKind::Word(w) => Some(w.value),
-        _ => None,
-    }
+    item.word().map(|w| w.value)
 }
 
 /// The byte range and text of a word's value.
@@ -432,7 +426,7 @@ fn value_of<'p>(program: &'p Program, item: &Item) -> (Range<usize>, &'p [u8]) {
 
 /// Whether the block writes its words without blanks between them (`N40G90G0X1`).
 fn glued(items: &[Item]) -> bool {
-    let is_word = |i: &Item| matches!(i.kind, ItemKind::Word(_));
+    let is_word = |i: &Item| matches!(i.kind, ItemKind::Word { .. });
     let (Some(first), Some(last)) = (
         items.iter().position(is_word),
         items.iter().rposition(is_word),

@@ -73,8 +73,20 @@ pub enum ItemKind {
     /// A grbl `$` system command line (`$H`, `$X`, `$100=250`), or a lone real-time command
     /// `?`, `~`, `!`; the whole command up to a comment.
     Grbl,
-    /// A word: letter plus value, such as `G1`, `X-0.5`, `F[#1*2]`, `Z  15.000`.
-    Word(Word),
+    /// A word: letter plus value, such as `G1`, `X-0.5`, `F[#1*2]`, `Z  15.000`. The value is
+    /// stored flat, so that an item stays 32 bytes (most items of a CAM program are words);
+    /// [`Item::word`] gives the typed view.
+    Word {
+        /// The letter, upper-cased (`b'G'`, `b'X'`, …).
+        letter: u8,
+        /// Byte offset of the value text from the start of the item (after the letter and any
+        /// whitespace), so an editor can replace the value and keep the letter as written.
+        value_at: u16,
+        /// The expression of a computed value, or [`LITERAL`] when the value is `number`.
+        expr: u32,
+        /// The value of a literal number (unused for computed values).
+        number: f64,
+    },
     /// A parameter assignment `#1 = 2`, `#<depth> = [#1 / 2]`.
     ParamSet { target: ParamRef, value: ExprId },
     /// An O-word control-flow statement; index into [`Program::owords`].
@@ -83,7 +95,57 @@ pub enum ItemKind {
     Error,
 }
 
-/// A word: an upper-cased letter and its value.
+/// `expr` of an [`ItemKind::Word`] whose value is a literal number.
+pub const LITERAL: u32 = u32::MAX;
+
+impl Item {
+    /// The word of a word item.
+    pub fn word(&self) -> Option<Word> {
+        match self.kind {
+            ItemKind::Word {
+                letter,
+                value_at,
+                expr,
+                number,
+            } => Some(Word {
+                letter,
+                value_at,
+                value: if expr == LITERAL {
+                    Value::Number(number)
+                } else {
+                    Value::Expr(ExprId(expr))
+                },
+            }),
+            _ => None,
+        }
+    }
+
+    /// The letter of a word item.
+    pub fn letter(&self) -> Option<u8> {
+        match self.kind {
+            ItemKind::Word { letter, .. } => Some(letter),
+            _ => None,
+        }
+    }
+}
+
+impl Word {
+    /// The item kind that stores this word.
+    pub fn kind(self) -> ItemKind {
+        let (expr, number) = match self.value {
+            Value::Number(n) => (LITERAL, n),
+            Value::Expr(ExprId(e)) => (e, 0.0),
+        };
+        ItemKind::Word {
+            letter: self.letter,
+            value_at: self.value_at,
+            expr,
+            number,
+        }
+    }
+}
+
+/// A word: an upper-cased letter and its value (a view of an [`ItemKind::Word`] item).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Word {
     /// The letter, upper-cased (`b'G'`, `b'X'`, …).
@@ -280,8 +342,8 @@ impl Program {
     /// The value text of a word item (the number or expression after the letter).
     pub fn word_value_text(&self, item: &Item) -> &[u8] {
         match item.kind {
-            ItemKind::Word(w) => {
-                &self.source[item.span.start as usize + w.value_at as usize..item.span.end()]
+            ItemKind::Word { value_at, .. } => {
+                &self.source[item.span.start as usize + value_at as usize..item.span.end()]
             }
             _ => &[],
         }

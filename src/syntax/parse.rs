@@ -19,10 +19,10 @@ fn is_space(b: u8) -> bool {
 
 /// Spaces and tabs (possibly none).
 fn ws(i: &[u8]) -> &[u8] {
-    match take_while::<_, _, NomErr>(is_space)(i) {
-        Ok((rest, _)) => rest,
-        Err(_) => i,
-    }
+    // The hottest helper of the parser: a plain loop (nom's take_while costs a few percent of
+    // the whole parse here).
+    let n = i.iter().take_while(|&&b| is_space(b)).count();
+    &i[n..]
 }
 
 /// `( … )`: up to and including the first `)`. Returns whether it was closed.
@@ -44,6 +44,39 @@ fn keyword<'a>(kw: &'static str) -> impl Fn(&'a [u8]) -> IResult<&'a [u8], &'a [
 /// digit groups is ignored, as LinuxCNC ignores all whitespace in a block (`M1 05` is `M105`),
 /// but whitespace after the number is not consumed.
 pub(crate) fn number(i: &[u8]) -> IResult<&[u8], f64, NomErr<'_>> {
+    // Fast path for what CAM output is made of: `-12.345`, at most 18 digits, no blanks
+    // inside. Anything else goes the general way below.
+    let n = i.len();
+    let mut p = usize::from(matches!(i.first(), Some(b'+' | b'-')));
+    let start = p;
+    let mut m: u64 = 0;
+    while p < n && i[p].is_ascii_digit() {
+        m = m.wrapping_mul(10).wrapping_add(u64::from(i[p] - b'0'));
+        p += 1;
+    }
+    let int_digits = p - start;
+    let mut frac = 0;
+    if p < n && i[p] == b'.' {
+        p += 1;
+        while p < n && i[p].is_ascii_digit() {
+            m = m.wrapping_mul(10).wrapping_add(u64::from(i[p] - b'0'));
+            p += 1;
+            frac += 1;
+        }
+    }
+    let continues = p < n && is_space(i[p]) && {
+        let q = ws(&i[p..]);
+        q.first().is_some_and(|c| c.is_ascii_digit() || *c == b'.')
+    };
+    if int_digits + frac > 0 && int_digits + frac <= 18 && !continues {
+        let v = m as f64 / POW10[frac];
+        return Ok((&i[p..], if i[0] == b'-' { -v } else { v }));
+    }
+    number_general(i)
+}
+
+/// The general number parser: blanks between digit groups, very long digit strings.
+fn number_general(i: &[u8]) -> IResult<&[u8], f64, NomErr<'_>> {
     let fail = || nom::Err::Error(nom::error::Error::new(i, nom::error::ErrorKind::Float));
     let mut p = 0;
     let mut negative = false;
@@ -208,6 +241,8 @@ struct Parser<'s> {
     col: u32,
     /// Offset in the line of the next item to push.
     pushed_to: usize,
+    /// The current line is ASCII, so columns are byte offsets (no character counting).
+    ascii: bool,
     /// Nesting depth of the atom and parameter being parsed, bounded by [`MAX_DEPTH`].
     depth: u32,
     /// Length of the expression arena when the current item began, to bound its node count.
@@ -242,6 +277,7 @@ pub fn parse(src: &[u8]) -> Program {
         line: &[],
         col: 1,
         pushed_to: 0,
+        ascii: true,
         depth: 0,
         item_exprs_start: 0,
     };
@@ -278,7 +314,16 @@ impl<'s> Parser<'s> {
             start: (self.line_start + from) as u32,
             len: (to - from) as u32,
             line: self.line_no,
-            col: self.col + char_count(&self.line[self.pushed_to..from]),
+            col: self.col + self.chars(self.pushed_to, from),
+        }
+    }
+
+    /// Characters in `from..to` of the current line.
+    fn chars(&self, from: usize, to: usize) -> u32 {
+        if self.ascii {
+            (to - from) as u32
+        } else {
+            char_count(&self.line[from..to])
         }
     }
 
@@ -291,7 +336,7 @@ impl<'s> Parser<'s> {
     fn push(&mut self, kind: ItemKind, from: usize, to: usize) {
         debug_assert_eq!(from, self.pushed_to);
         let span = self.span_at(from, to);
-        self.col = span.col + char_count(&self.line[from..to]);
+        self.col = span.col + self.chars(from, to);
         self.pushed_to = to;
         self.prog.items.push(Item { kind, span });
     }
@@ -304,6 +349,7 @@ impl<'s> Parser<'s> {
     fn parse_line(&mut self, start: usize, text_len: usize, eol_len: usize) {
         self.line_start = start;
         self.line = &self.src[start..start + text_len];
+        self.ascii = self.line.is_ascii();
         self.col = 1;
         self.pushed_to = 0;
         let first_item = self.prog.items.len() as u32;
@@ -528,11 +574,12 @@ impl<'s> Parser<'s> {
         })?;
         Ok((
             r,
-            ItemKind::Word(Word {
+            Word {
                 letter,
                 value_at,
                 value,
-            }),
+            }
+            .kind(),
         ))
     }
 
@@ -854,14 +901,7 @@ mod tests {
     #[test]
     fn glued_words() {
         let p = parse(b"N40G90G0X1");
-        let letters: Vec<u8> = p
-            .items
-            .iter()
-            .map(|i| match i.kind {
-                ItemKind::Word(w) => w.letter,
-                _ => b'?',
-            })
-            .collect();
+        let letters: Vec<u8> = p.items.iter().map(|i| i.letter().unwrap_or(b'?')).collect();
         assert_eq!(letters, b"NGGX");
         assert!(p.diagnostics.is_empty());
     }
@@ -873,13 +913,15 @@ mod tests {
         let z = p.items[2];
         assert_eq!(p.word_value_text(&z), b"15.000");
         assert_eq!(
-            z.kind,
-            ItemKind::Word(Word {
+            z.word(),
+            Some(Word {
                 letter: b'Z',
                 value_at: 3,
                 value: Value::Number(15.0)
             })
         );
+        // Items stay small: most of a CAM program is words.
+        assert!(std::mem::size_of::<Item>() <= 32);
     }
 
     #[test]

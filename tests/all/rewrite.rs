@@ -17,7 +17,7 @@ fn corpus() -> Vec<(String, Vec<u8>)> {
 }
 
 fn is_f(item: &Item) -> bool {
-    matches!(item.kind, ItemKind::Word(w) if w.letter == b'F')
+    item.letter() == Some(b'F')
 }
 
 fn decimals(text: &[u8]) -> usize {
@@ -143,8 +143,8 @@ fn scaling_changes_only_feed_values() {
                     lb.span.line
                 );
                 let (vb, va) = (before.word_value_text(b), after.word_value_text(a));
-                match (b.kind, a.kind) {
-                    (ItemKind::Word(wb), ItemKind::Word(wa)) if wb.letter == b'F' => {
+                match (b.word(), a.word()) {
+                    (Some(wb), Some(wa)) if wb.letter == b'F' => {
                         assert_eq!(wa.letter, b'F');
                         match (wb.value, wa.value) {
                             (Value::Number(old), Value::Number(_)) => {
@@ -159,14 +159,18 @@ fn scaling_changes_only_feed_values() {
                             _ => panic!("{file}:{}: F value changed kind", lb.span.line),
                         }
                     }
-                    (ItemKind::Word(wb), ItemKind::Word(wa)) => {
+                    (Some(wb), Some(wa)) => {
                         assert_eq!(wb.letter, wa.letter);
                         assert_eq!(before.text(b.span), after.text(a.span));
                         if let (Value::Number(x), Value::Number(y)) = (wb.value, wa.value) {
                             assert_eq!(x.to_bits(), y.to_bits());
                         }
                     }
-                    (ItemKind::Checksum(_), ItemKind::Checksum(_)) => {
+                    _ if matches!(
+                        (b.kind, a.kind),
+                        (ItemKind::Checksum(_), ItemKind::Checksum(_))
+                    ) =>
+                    {
                         let (sb, cb) = checksum(&before, lb).unwrap();
                         let (sa, ca) = checksum(&after, la).unwrap();
                         assert_eq!(
@@ -196,9 +200,7 @@ fn scaling_changes_only_feed_values() {
 fn editable(p: &Program, line: &syntax::Line) -> bool {
     let items = p.line_items(line);
     !items.iter().any(|i| i.kind == ItemKind::Error)
-        && items
-            .iter()
-            .any(|i| matches!(i.kind, ItemKind::Word(w) if w.letter != b'O'))
+        && items.iter().any(|i| i.letter().is_some_and(|l| l != b'O'))
 }
 
 #[test]
@@ -244,8 +246,8 @@ fn setting_feeds_on_every_editable_line() {
                     // Same items; only the last F's value differs.
                     assert_eq!(ib.len(), ia.len(), "{file}:{at}");
                     assert_eq!(last_f(ia), Some(f), "{file}:{at}");
-                    let old = match ib[f].kind {
-                        ItemKind::Word(w) if matches!(w.value, Value::Number(_)) => {
+                    let old = match ib[f].word() {
+                        Some(w) if matches!(w.value, Value::Number(_)) => {
                             Some(before.word_value_text(&ib[f]))
                         }
                         _ => None,
@@ -263,13 +265,13 @@ fn setting_feeds_on_every_editable_line() {
                     }
                     let start = f - usize::from(spaced);
                     assert!(
-                        matches!(ib[start - 1].kind, ItemKind::Word(_)),
+                        matches!(ib[start - 1].kind, ItemKind::Word { .. }),
                         "{file}:{at}"
                     );
                     assert!(
                         !ib[start..]
                             .iter()
-                            .any(|i| matches!(i.kind, ItemKind::Word(_))),
+                            .any(|i| matches!(i.kind, ItemKind::Word { .. })),
                         "{file}:{at}"
                     );
                     let rest: Vec<&[u8]> = ia[..start]
