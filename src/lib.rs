@@ -4,6 +4,8 @@
 //! blocks into motion segments, [`post`] writes programs back. See ARCHITECTURE.md.
 
 pub mod diag;
+pub mod geom;
 pub mod interp;
 pub mod post;
+pub mod samples;
 pub mod syntax;

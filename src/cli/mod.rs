@@ -4,6 +4,7 @@
 //! itself failed (unreadable file, bad option value).
 
 mod io;
+mod passes;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
@@ -56,6 +57,46 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Find the cutting passes: Z levels, iso-contour families, classes, matching table.
+    ///
+    /// Prints a table of levels and passes (z, index, class, length, offset to the innermost
+    /// pass of its family, closed or open, source line range, family). With --json, one
+    /// object per pass per line: `id`, `level`, `z_mm`, `index`, `class`
+    /// (roughing|semi_finishing|finishing|other), `length_mm`, `offset_mm`, `closed`,
+    /// `first_line`, `last_line`, `family`, `family_rank`, `same_contour` and a `matching`
+    /// summary. --svg writes one level's passes coloured by class, with matched sample points
+    /// joined across passes.
+    Passes {
+        /// G-code file (`-` for standard input).
+        file: PathBuf,
+        #[arg(long)]
+        json: bool,
+        /// Write an SVG drawing of one level to this file.
+        #[arg(long, value_name = "OUT.svg")]
+        svg: Option<PathBuf>,
+        /// The level the SVG shows (0-based, machining order).
+        #[arg(long, default_value_t = 0)]
+        svg_level: usize,
+        /// Settings as JSON (see README: thresholds, class overrides, tool and stock).
+        #[arg(long, value_name = "JOB.json")]
+        job: Option<PathBuf>,
+        /// Override the class of a pass: `ID=roughing|semi_finishing|finishing|other`.
+        #[arg(long = "class", value_name = "ID=CLASS", value_parser = parse_class)]
+        classes: Vec<(usize, feedopt::geom::passes::PassClass)>,
+    },
+    /// Write one of the three sample parts (like the paper's Fig. 9) as G-code.
+    ///
+    /// `airfoil` (NACA profile), `tensile` (dog-bone test specimen) or `gear` (spur gear):
+    /// 1/8" two-flute flat endmill, three levels at Z −1.5, −3.0, −4.5, six iso-contour passes
+    /// per level (2 roughing, 2 semi-finishing, 2 finishing). The output is the same on every
+    /// run and machine; `samples/NAME.nc` is this command's output.
+    Sample {
+        /// airfoil, tensile or gear.
+        part: feedopt::samples::Part,
+        /// Output file (default: standard output), written atomically.
+        #[arg(short, long, value_name = "FILE")]
+        output: Option<PathBuf>,
+    },
     /// Rewrite F words, leaving every other byte of the program as it is.
     ///
     /// `--feed-scale K` multiplies every feed by K, written in the program's own number style
@@ -86,6 +127,33 @@ pub fn run() -> Result<ExitCode> {
     match cli.command {
         Command::Check { files, json, quiet } => check(&files, json, quiet),
         Command::Segments { file, json } => segments(&file, json),
+        Command::Sample { part, output } => {
+            let text = feedopt::samples::generate(part);
+            match output {
+                Some(o) => io::write_atomically(&o, text.as_bytes())?,
+                None => {
+                    let mut so = std::io::stdout().lock();
+                    so.write_all(text.as_bytes())?;
+                    so.flush()?;
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Passes {
+            file,
+            json,
+            svg,
+            svg_level,
+            job,
+            classes,
+        } => passes::run(&passes::Args {
+            file: &file,
+            json,
+            svg: svg.as_deref(),
+            svg_level,
+            job: job.as_deref(),
+            classes: &classes,
+        }),
         Command::Rewrite {
             file,
             feed_scale,
@@ -96,14 +164,14 @@ pub fn run() -> Result<ExitCode> {
 }
 
 /// A program read, parsed and interpreted.
-struct Loaded {
-    name: String,
-    program: Program,
-    interp: Interpretation,
+pub(crate) struct Loaded {
+    pub(crate) name: String,
+    pub(crate) program: Program,
+    pub(crate) interp: Interpretation,
 }
 
 impl Loaded {
-    fn read(path: &std::path::Path) -> Result<Loaded> {
+    pub(crate) fn read(path: &std::path::Path) -> Result<Loaded> {
         let (name, bytes) = io::read_input(path)?;
         let program = syntax::parse(&bytes);
         let interp = interp::interpret(&program, &interp::Settings::default());
@@ -121,7 +189,7 @@ impl Loaded {
             .chain(self.interp.diagnostics.iter())
     }
 
-    fn has_errors(&self) -> bool {
+    pub(crate) fn has_errors(&self) -> bool {
         self.diagnostics().any(Diagnostic::is_error)
     }
 }
@@ -181,7 +249,7 @@ fn check(files: &[PathBuf], json: bool, quiet: bool) -> Result<ExitCode> {
     })
 }
 
-fn print_diagnostics(l: &Loaded) {
+pub(crate) fn print_diagnostics(l: &Loaded) {
     for d in l.diagnostics() {
         eprintln!("{}", d.render(&l.name, l.program.source()));
     }
@@ -250,6 +318,18 @@ fn segments(path: &std::path::Path, json: bool) -> Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// `ID=CLASS`.
+fn parse_class(s: &str) -> Result<(usize, feedopt::geom::passes::PassClass), String> {
+    let (id, class) = s
+        .split_once('=')
+        .ok_or_else(|| format!("expected ID=CLASS, got '{s}'"))?;
+    let id = id
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{id}' is not a pass id"))?;
+    Ok((id, class.trim().parse()?))
 }
 
 /// `LINE=MM_PER_MIN` with a 1-based line and a positive finite feed.

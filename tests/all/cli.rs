@@ -173,3 +173,85 @@ fn readme_commands_exist() {
     assert!(readme.contains("feedopt check samples/*.nc"));
     assert!(readme.contains("cargo test"));
 }
+
+#[test]
+fn passes_json_and_svg() {
+    let dir = tmp_dir("passes");
+    let svg = dir.join("level.svg");
+    let out = feedopt(
+        &[
+            "passes",
+            "samples/tensile.nc",
+            "--json",
+            "--svg",
+            svg.to_str().unwrap(),
+            "--class",
+            "0=finishing",
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let passes: Vec<serde_json::Value> = text(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(passes.len(), 18);
+    for key in [
+        "level",
+        "z_mm",
+        "index",
+        "class",
+        "length_mm",
+        "offset_mm",
+        "closed",
+        "first_line",
+        "last_line",
+    ] {
+        assert!(passes[3].get(key).is_some(), "{key} missing: {}", passes[3]);
+    }
+    assert_eq!(passes[0]["class"], "finishing"); // the override
+    assert_eq!(passes[1]["class"], "roughing");
+    assert_eq!(passes[2]["class"], "semi_finishing");
+    assert_eq!(passes[3]["matching"]["monotone"], true);
+    let drawing = std::fs::read_to_string(&svg).unwrap();
+    assert!(drawing.starts_with("<svg") && drawing.trim_end().ends_with("</svg>"));
+    assert_eq!(drawing.matches("<polyline stroke=\"#d62728\"").count(), 1); // one roughing pass left at level 0
+    let out = feedopt(
+        &[
+            "passes",
+            "samples/tensile.nc",
+            "--svg",
+            svg.to_str().unwrap(),
+            "--svg-level",
+            "7",
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("3 levels"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn passes_of_a_program_without_any() {
+    let out = feedopt(&["passes", "-"], Some(b"G0 X1 Y1\nG0 X2\n"));
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("no cutting pass found"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn sample_regenerates_the_shipped_files() {
+    for part in ["airfoil", "tensile", "gear"] {
+        let out = feedopt(&["sample", part], None);
+        assert!(out.status.success());
+        let shipped =
+            std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("samples/{part}.nc")))
+                .unwrap();
+        assert!(out.stdout == shipped, "{part}");
+    }
+    assert_eq!(feedopt(&["sample", "teapot"], None).status.code(), Some(2));
+}

@@ -5,6 +5,8 @@ mod common;
 mod corpus;
 mod grammar;
 mod interp_props;
+mod passes;
 mod rewrite;
 mod roundtrip;
 mod rs274;
+mod samples;

@@ -1,0 +1,180 @@
+//! `feedopt passes`: the pass analysis as a table, JSON or SVG.
+
+use super::{Loaded, io, print_diagnostics};
+use anyhow::{Context, Result, bail};
+use feedopt::geom::Job;
+use feedopt::geom::matching::{self, MatchTable};
+use feedopt::geom::passes::{self, Analysis, PassClass};
+use std::io::Write;
+use std::path::Path;
+use std::process::ExitCode;
+
+pub struct Args<'a> {
+    pub file: &'a Path,
+    pub json: bool,
+    pub svg: Option<&'a Path>,
+    pub svg_level: usize,
+    pub job: Option<&'a Path>,
+    pub classes: &'a [(usize, PassClass)],
+}
+
+pub fn run(args: &Args) -> Result<ExitCode> {
+    let l = Loaded::read(args.file)?;
+    print_diagnostics(&l);
+    if l.has_errors() {
+        return Ok(ExitCode::from(1));
+    }
+    let job = match args.job {
+        Some(path) => {
+            let (name, bytes) = io::read_input(path)?;
+            serde_json::from_slice::<Job>(&bytes)
+                .with_context(|| format!("cannot read job file {name}"))?
+        }
+        None => Job::default(),
+    };
+    let mut settings = job.passes.clone();
+    for &(id, class) in args.classes {
+        settings.class_overrides.insert(id, class);
+    }
+    let analysis = match passes::analyze(&l.interp.segments, &settings) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("{}: error: {e}", l.name);
+            return Ok(ExitCode::from(1));
+        }
+    };
+    for n in &analysis.notes {
+        eprintln!("{}: note: {n}", l.name);
+    }
+    let tables = match matching::tables(&analysis, matching::N_SAMPLES) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("{}: error: matching table: {e}", l.name);
+            return Ok(ExitCode::from(1));
+        }
+    };
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    if args.json {
+        for p in &analysis.passes {
+            let v = serde_json::json!({
+                "id": p.id,
+                "level": p.level,
+                "z_mm": p.z_mm,
+                "index": p.index,
+                "class": p.class,
+                "class_overridden": p.class_overridden,
+                "length_mm": p.path.length(),
+                "offset_mm": p.offset_mm,
+                "closed": p.closed,
+                "first_line": p.first_line,
+                "last_line": p.last_line,
+                "family": p.family,
+                "family_rank": p.family_rank,
+                "feed_mm_min": p.feed_mm_min,
+                "same_contour": p.same_contour.iter().map(|&(_, id)| id).collect::<Vec<_>>(),
+                "matching": matching_json(&tables, p.id),
+            });
+            writeln!(out, "{v}")?;
+        }
+    } else {
+        table(&mut out, &analysis)?;
+        matching_summary(&mut out, &analysis, &tables)?;
+    }
+    out.flush()?;
+    if let Some(svg) = args.svg {
+        if args.svg_level >= analysis.levels.len() {
+            bail!(
+                "--svg-level {} does not exist: the program has {} levels (0..{})",
+                args.svg_level,
+                analysis.levels.len(),
+                analysis.levels.len() - 1
+            );
+        }
+        let text = feedopt::geom::svg::level_svg(&analysis, args.svg_level, &tables);
+        io::write_atomically(svg, text.as_bytes())?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn table(out: &mut impl Write, a: &Analysis) -> Result<()> {
+    for (li, level) in a.levels.iter().enumerate() {
+        writeln!(
+            out,
+            "level {li}: z = {:.3} mm, {} passes",
+            level.z_mm,
+            level.passes.len()
+        )?;
+        writeln!(
+            out,
+            "  {:>4} {:>5} {:<15} {:>10} {:>10} {:<6} {:>13} {:>6}",
+            "id", "index", "class", "length_mm", "offset_mm", "shape", "lines", "family"
+        )?;
+        for &id in &level.passes {
+            let p = &a.passes[id];
+            writeln!(
+                out,
+                "  {:>4} {:>5} {:<15} {:>10.3} {:>10.3} {:<6} {:>13} {:>6}",
+                p.id,
+                p.index,
+                p.class.to_string(),
+                p.path.length(),
+                p.offset_mm,
+                if p.closed { "closed" } else { "open" },
+                format!("{}-{}", p.first_line, p.last_line),
+                p.family.map_or("-".to_string(), |f| f.to_string()),
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// Where a pass sits in the matching tables: contour, direction, start, mean distance.
+fn matching_json(tables: &[MatchTable], pass: usize) -> serde_json::Value {
+    for t in tables {
+        if let Some(r) = t.row(pass) {
+            return serde_json::json!({
+                "contour": t.contour,
+                "samples": t.s_star_mm.len(),
+                "direction": r.direction,
+                "s_mm_at_first_sample": r.s_mm[0],
+                "mean_distance_mm": r.mean_distance_mm,
+                "monotone": r.is_monotone(),
+            });
+        }
+    }
+    serde_json::Value::Null
+}
+
+fn matching_summary(out: &mut impl Write, a: &Analysis, tables: &[MatchTable]) -> Result<()> {
+    for t in tables {
+        writeln!(
+            out,
+            "matching: contour = pass {} ({:.3} mm, {} sample points), {} passes matched",
+            t.contour,
+            a.passes[t.contour].path.length(),
+            t.s_star_mm.len(),
+            t.rows.len()
+        )?;
+        for r in &t.rows {
+            writeln!(
+                out,
+                "  pass {:>3}: {} s = {:>8.3} mm at s* = 0, mean distance {:.3} mm{}",
+                r.pass,
+                if r.direction > 0 {
+                    "same direction, "
+                } else {
+                    "reversed,       "
+                },
+                r.s_mm[0],
+                r.mean_distance_mm,
+                if r.is_monotone() {
+                    ""
+                } else {
+                    ", NOT MONOTONE"
+                }
+            )?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,162 @@
+//! Spur gear: module m = 3 mm, z = 12 teeth, pressure angle α = 20°, standard proportions
+//! (addendum m, dedendum 1.25 m, root fillet radius 0.38 m), no profile shift.
+//!
+//! ```text
+//! pitch radius   r_p = m z / 2 = 18          base radius r_b = r_p cos α = 16.914
+//! tip radius     r_a = r_p + m = 21          root radius r_f = r_p − 1.25 m = 14.25
+//! involute from the base circle, roll angle t:
+//!     P(t) = r_b (cos(β₀ + t) + t sin(β₀ + t),  sin(β₀ + t) − t cos(β₀ + t))
+//!     |P| = r_b √(1 + t²),  polar angle β₀ + t − atan t,  radius of curvature r_b t
+//! half tooth angle at the base circle  ψ_b = π/(2z) + inv α,   inv α = tan α − α
+//! tip at t_a = √((r_a/r_b)² − 1)
+//! ```
+//!
+//! Tooth 0 is centred on +X; its lower flank starts at β₀ = −ψ_b and the upper flank is its
+//! mirror image. With z = 12 < 17 the base circle lies above the root circle, so below the
+//! base circle each flank continues radially down to a fillet of radius 0.38 m tangent to the
+//! flank and to the root circle (the common CAD form of a gear whose generated undercut is not
+//! modelled). The tooth space is 4.71 mm wide at the pitch circle and 3.93 mm at the base
+//! circle, so the 3.175 mm tool's last pass reaches the root circle; since the fillets are
+//! tighter than the tool (R1.14 < 1.5875 mm), each space leaves the finishing passes two sharp
+//! concave corners (about 84°), and the roughing and semi-finishing passes, which cannot reach
+//! that deep, one cusp each (107° to 159°, the tool-centre path nearly reversing).
+//!
+//! Every curve is divided into chords no farther than 1 µm from it: uniform steps in t for the
+//! involute (its radius of curvature is largest at the tip), uniform angles for the arcs.
+
+use super::detmath::{atan, atan2, sin_cos};
+use std::f64::consts::PI;
+
+/// Module, mm.
+const MODULE_MM: f64 = 3.0;
+/// Number of teeth.
+const TEETH: usize = 12;
+/// Pressure angle, rad (20°).
+const PRESSURE_ANGLE: f64 = PI / 9.0;
+/// Root fillet radius as a multiple of the module.
+const FILLET_PER_MODULE: f64 = 0.38;
+
+/// One-line description for the program header.
+pub const DESCRIPTION: &str = "spur gear, module 3, 12 teeth, pressure angle 20 deg, \
+tip dia 42.000 mm, root dia 28.500 mm, root fillets R1.140; centred on X0 Y0";
+
+/// Where the passes start: the middle of the tip of tooth 0, on +X.
+pub const ENTRY_RAY: ([f64; 2], [f64; 2]) = ([0.0, 0.0], [1.0, 0.0]);
+
+/// The gear outline, counter-clockwise from the middle of the space below tooth 0, not closed;
+/// chords within `tol_mm` of the curves.
+pub fn outline(tol_mm: f64) -> Vec<[f64; 2]> {
+    let half = half_tooth(tol_mm);
+    // One tooth from the middle of the space below it to the middle of the space above it:
+    // the lower half, then its mirror image backwards (without repeating the tip middle, and
+    // without the last point, which is where the next tooth starts).
+    let mut tooth = half.clone();
+    tooth.extend(half.iter().rev().skip(1).map(|p| [p[0], -p[1]]));
+    tooth.pop();
+    let mut pts = Vec::with_capacity(TEETH * tooth.len());
+    for j in 0..TEETH {
+        let (s, c) = sin_cos(2.0 * PI * j as f64 / TEETH as f64);
+        pts.extend(
+            tooth
+                .iter()
+                .map(|p| [c * p[0] - s * p[1], s * p[0] + c * p[1]]),
+        );
+    }
+    pts
+}
+
+/// The lower half of tooth 0, counter-clockwise from the middle of the space below it
+/// (polar angle −π/z on the root circle) to the middle of its tip (r_a, 0).
+fn half_tooth(tol_mm: f64) -> Vec<[f64; 2]> {
+    let m = MODULE_MM;
+    let rp = m * TEETH as f64 / 2.0;
+    let (sa, ca) = sin_cos(PRESSURE_ANGLE);
+    let rb = rp * ca;
+    let ra = rp + m;
+    let rf = rp - 1.25 * m;
+    let rho = FILLET_PER_MODULE * m;
+    let inv_alpha = sa / ca - PRESSURE_ANGLE;
+    let psi_b = PI / (2.0 * TEETH as f64) + inv_alpha;
+
+    // The radial flank below the base circle, direction u, and its normal n into the space.
+    let (s, c) = sin_cos(-psi_b);
+    let u = [c, s];
+    let n = [s, -c];
+    // Fillet centre: ρ from the flank line on the space side, r_f + ρ from the gear centre.
+    let a = ((rf + rho) * (rf + rho) - rho * rho).sqrt();
+    let fc = [a * u[0] + rho * n[0], a * u[1] + rho * n[1]];
+    let on_root = [fc[0] * rf / (rf + rho), fc[1] * rf / (rf + rho)];
+    let on_flank = [a * u[0], a * u[1]];
+    debug_assert!(a < rb, "the fillet must end below the base circle");
+
+    let mut pts = Vec::new();
+    // Root circle from the middle of the space to the fillet.
+    let space_mid = -PI / TEETH as f64;
+    let (s0, c0) = sin_cos(space_mid);
+    pts.push([rf * c0, rf * s0]);
+    let root_end = atan2(on_root[1], on_root[0]);
+    super::arc_fill(
+        &mut pts,
+        [0.0, 0.0],
+        rf,
+        space_mid,
+        root_end - space_mid,
+        tol_mm,
+    );
+    *pts.last_mut().expect("the arc has an end") = on_root;
+    // The fillet turns clockwise about its centre (the outline is concave there).
+    let f0 = atan2(on_root[1] - fc[1], on_root[0] - fc[0]);
+    let mut f_sweep = atan2(on_flank[1] - fc[1], on_flank[0] - fc[0]) - f0;
+    if f_sweep > 0.0 {
+        f_sweep -= 2.0 * PI;
+    }
+    super::arc_fill(&mut pts, fc, rho, f0, f_sweep, tol_mm);
+    *pts.last_mut().expect("the arc has an end") = on_flank;
+    // The radial flank up to the base circle, then the involute to the tip. Uniform steps in
+    // t: the chord error of a step dt is at most r_b t_a dt² / 8.
+    let ta = ((ra / rb) * (ra / rb) - 1.0).sqrt();
+    let steps = (ta / (8.0 * tol_mm / (rb * ta)).sqrt()).ceil().max(1.0) as usize;
+    for k in 0..=steps {
+        let t = ta * k as f64 / steps as f64;
+        let (s, c) = sin_cos(-psi_b + t);
+        pts.push([rb * (c + t * s), rb * (s - t * c)]);
+    }
+    // Tip circle to the middle of the tooth.
+    let tip_start = -psi_b + ta - atan(ta);
+    super::arc_fill(&mut pts, [0.0, 0.0], ra, tip_start, -tip_start, tol_mm);
+    *pts.last_mut().expect("the arc has an end") = [ra, 0.0];
+    pts
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tooth_has_standard_proportions() {
+        let pts = outline(0.001);
+        let r = |p: &[f64; 2]| (p[0] * p[0] + p[1] * p[1]).sqrt();
+        let max = pts.iter().map(r).fold(f64::MIN, f64::max);
+        let min = pts.iter().map(r).fold(f64::MAX, f64::min);
+        assert!((max - 21.0).abs() < 1e-9, "tip radius {max}");
+        assert!((min - 14.25).abs() < 1e-9, "root radius {min}");
+        // Tooth thickness at the pitch circle is half the circular pitch, π m / 2: the
+        // involute's polar angle at r_p is ψ_b − inv α = π / (2z) from the tooth axis.
+        let half = half_tooth(0.001);
+        let i = half
+            .iter()
+            .position(|p| r(p) > 18.0)
+            .expect("reaches the pitch circle");
+        let (a, b) = (half[i - 1], half[i]);
+        let f = (18.0 - r(&a)) / (r(&b) - r(&a));
+        let y = a[1] + f * (b[1] - a[1]);
+        let x = a[0] + f * (b[0] - a[0]);
+        let angle = atan2(y, x);
+        assert!(
+            (angle + PI / 24.0).abs() < 1e-4,
+            "half tooth angle at the pitch circle {angle}"
+        );
+        // No two consecutive points coincide.
+        assert!(pts.windows(2).all(|w| w[0] != w[1]));
+    }
+}

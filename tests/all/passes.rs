@@ -1,0 +1,317 @@
+//! Passes, levels, families, classes, the matching table and the learning features, on the
+//! three sample parts, on real programs of the corpus and on bad input.
+
+use crate::common::corpus_dir;
+use feedopt::geom::features::{FeatureModel, FeatureSettings, tool_diameter_from_comments};
+use feedopt::geom::matching::{self, N_SAMPLES};
+use feedopt::geom::passes::{Analysis, PassClass, PassError, PassSettings, analyze};
+use feedopt::interp::{self, Settings};
+use feedopt::syntax;
+use std::path::Path;
+
+fn analyze_text(src: &[u8]) -> Result<Analysis, PassError> {
+    let prog = syntax::parse(src);
+    let out = interp::interpret(&prog, &Settings::default());
+    assert!(
+        !out.has_errors(),
+        "{:?}",
+        out.diagnostics.iter().find(|d| d.is_error())
+    );
+    analyze(&out.segments, &PassSettings::default())
+}
+
+fn sample(name: &str) -> (Vec<u8>, Analysis) {
+    let src = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("samples")
+            .join(name),
+    )
+    .unwrap();
+    let a = analyze_text(&src).unwrap();
+    (src, a)
+}
+
+#[test]
+fn samples_have_three_levels_of_six_passes_classed_two_two_two() {
+    use PassClass::*;
+    for name in ["airfoil.nc", "tensile.nc", "gear.nc"] {
+        let (_, a) = sample(name);
+        assert_eq!(a.levels.len(), 3, "{name}");
+        let zs: Vec<f64> = a.levels.iter().map(|l| l.z_mm).collect();
+        assert_eq!(zs, vec![-1.5, -3.0, -4.5], "{name}");
+        assert_eq!(a.families.len(), 3, "{name}");
+        for (li, level) in a.levels.iter().enumerate() {
+            let classes: Vec<PassClass> = level.passes.iter().map(|&p| a.passes[p].class).collect();
+            assert_eq!(
+                classes,
+                vec![
+                    Roughing,
+                    Roughing,
+                    SemiFinishing,
+                    SemiFinishing,
+                    Finishing,
+                    Finishing
+                ],
+                "{name} level {li}"
+            );
+            // The innermost pass of the level's family is the last one cut.
+            let fam = &a.families[a.passes[level.passes[0]].family.unwrap()];
+            assert_eq!(fam.passes, level.passes, "{name} level {li}");
+            assert_eq!(fam.innermost(), *level.passes.last().unwrap());
+            for &p in &level.passes {
+                let pass = &a.passes[p];
+                assert!(pass.closed);
+                // Each pass repeats at the two other levels.
+                assert_eq!(pass.same_contour.len(), 2, "{name} pass {p}");
+            }
+        }
+        // The designed offsets (stock left 2.0, 1.4, 0.8, 0.4, 0.15, 0 mm) are measured.
+        let offsets: Vec<f64> = a.levels[0]
+            .passes
+            .iter()
+            .map(|&p| a.passes[p].offset_mm)
+            .collect();
+        for (got, want) in offsets.iter().zip([2.0, 1.4, 0.8, 0.4, 0.15, 0.0]) {
+            assert!((got - want).abs() < 0.01, "{name}: offsets {offsets:?}");
+        }
+    }
+}
+
+#[test]
+fn matching_is_monotone_and_follows_the_contour() {
+    for name in ["airfoil.nc", "tensile.nc", "gear.nc"] {
+        let (_, a) = sample(name);
+        let tables = matching::tables(&a, N_SAMPLES).unwrap();
+        // One contour, repeated at three levels: one table with all 18 passes.
+        assert_eq!(tables.len(), 1, "{name}");
+        let t = &tables[0];
+        assert_eq!(t.rows.len(), 18);
+        assert_eq!(t.s_star_mm.len(), 101);
+        let contour = &a.passes[t.contour].path;
+        for r in &t.rows {
+            assert!(r.is_monotone(), "{name} pass {}", r.pass);
+            let pass = &a.passes[r.pass];
+            if name == "gear.nc" {
+                // In the tooth roots the outer passes round over the spaces, so matched points
+                // are farther apart than the offset there.
+                assert!(r.mean_distance_mm >= pass.offset_mm - 0.05);
+                continue;
+            }
+            // The matched points are the pass's offset apart, on average.
+            assert!(
+                (r.mean_distance_mm - pass.offset_mm).abs() < 0.1,
+                "{name} pass {}: {} vs {}",
+                r.pass,
+                r.mean_distance_mm,
+                pass.offset_mm
+            );
+            // Airfoil and specimen: matched points have nearly the same tangent.
+            let mut worst: f64 = 0.0;
+            for (j, &sj) in r.s_mm.iter().enumerate() {
+                let tc = contour.at(t.s_star_mm[j]).t;
+                let tp = pass.path.at(sj).t;
+                let cos = (tc[0] * tp[0] + tc[1] * tp[1]) * f64::from(r.direction);
+                worst = worst.max(cos.clamp(-1.0, 1.0).acos().to_degrees());
+            }
+            assert!(
+                worst < 5.0,
+                "{name} pass {}: tangents differ by up to {worst:.1}°",
+                r.pass
+            );
+            // Lookups both ways agree.
+            for &sj in r.s_mm.iter().step_by(10) {
+                let st = r.to_contour(sj, &t.s_star_mm);
+                let back = r.from_contour(st, &t.s_star_mm);
+                let d = (back - sj)
+                    .abs()
+                    .min(pass.path.length() - (back - sj).abs());
+                assert!(d < 0.5, "{name} pass {}: {sj} → {st} → {back}", r.pass);
+            }
+        }
+    }
+}
+
+#[test]
+fn the_gear_match_does_not_jump_between_teeth() {
+    let (_, a) = sample("gear.nc");
+    let t = &matching::tables(&a, N_SAMPLES).unwrap()[0];
+    let contour = &a.passes[t.contour].path;
+    // Twelve teeth: consecutive sample points are 3.6° of the contour's length apart; the matched
+    // points on every pass must stay within a tooth pitch (30°) in polar angle of their
+    // contour points.
+    for r in &t.rows {
+        for (j, &sj) in r.s_mm.iter().enumerate() {
+            let c = contour.position(t.s_star_mm[j]);
+            let p = a.passes[r.pass].path.position(sj);
+            let d = feedopt::geom::path::turn(c[1].atan2(c[0]), p[1].atan2(p[0]))
+                .abs()
+                .to_degrees();
+            assert!(
+                d < 15.0,
+                "pass {} point {j}: {d:.1}° from its contour point",
+                r.pass
+            );
+        }
+    }
+}
+
+#[test]
+fn features_radial_depth_and_engagement() {
+    let (src, a) = sample("airfoil.nc");
+    let prog = syntax::parse(&src);
+    let comments: Vec<String> = prog
+        .items()
+        .iter()
+        .filter(|i| matches!(i.kind, syntax::ItemKind::ParenComment { .. }))
+        .map(|i| String::from_utf8_lossy(prog.text(i.span)).into_owned())
+        .collect();
+    let d = tool_diameter_from_comments(&comments, 1.0).expect("the sample names its tool");
+    assert!((d - 3.175).abs() < 1e-9);
+    let model = FeatureModel::new(&a, &FeatureSettings::default(), d).unwrap();
+    let level = &a.levels[0].passes;
+    let mean = |p: usize, f: &dyn Fn(&feedopt::geom::features::PointFeatures) -> f64| {
+        let l = a.passes[p].path.length();
+        (0..200)
+            .map(|k| f(&model.at(&a, p, l * (k as f64 + 0.5) / 200.0)))
+            .sum::<f64>()
+            / 200.0
+    };
+    // α is the step-over: 0.6 (stock allowance), 0.6, 0.6, 0.4, 0.25, 0.15 mm.
+    for (&p, want) in level.iter().zip([0.6, 0.6, 0.6, 0.4, 0.25, 0.15]) {
+        let alpha = mean(p, &|f| f.radial_depth_mm);
+        assert!((alpha - want).abs() < 0.02, "pass {p}: α = {alpha}");
+    }
+    // Engagement follows: the first roughing pass meets more material than the last finishing.
+    let e0 = mean(level[0], &|f| f.engagement_rad);
+    let e5 = mean(level[5], &|f| f.engagement_rad);
+    let straight = |a_mm: f64| (1.0 - a_mm / (d / 2.0)).acos();
+    assert!(
+        (e0 - straight(0.6)).abs() < 0.15,
+        "e0 = {e0}, straight-line value {}",
+        straight(0.6)
+    );
+    assert!(e5 < e0 && e5 > 0.0, "e5 = {e5}");
+}
+
+#[test]
+fn radial_depth_on_concentric_circles_is_the_step_over() {
+    // Three full circles around the origin, radii 12, 11.5, 11 (G2, I/J centre), each
+    // entered by a plunge and left by a retract.
+    let mut src = String::from("G21 G90 G17 G94 (T1 D=3.175)\n");
+    for r in [12.0, 11.5, 11.0] {
+        src.push_str(&format!(
+            "G0 X{r} Y0 Z1\nG1 Z-1 F100\nG2 X{r} Y0 I{} J0 F300\nG0 Z5\n",
+            -r
+        ));
+    }
+    src.push_str("M2\n");
+    let a = analyze_text(src.as_bytes()).unwrap();
+    assert_eq!(a.passes.len(), 3);
+    let fam = &a.families[0];
+    assert_eq!(fam.passes.len(), 3);
+    let model = FeatureModel::new(&a, &FeatureSettings::default(), 3.175).unwrap();
+    for (&p, want) in fam.passes.iter().zip([0.6, 0.5, 0.5]) {
+        for s in [0.0, 10.0, 40.0] {
+            let f = model.at(&a, p, s);
+            assert!(
+                (f.radial_depth_mm - want).abs() < 0.01,
+                "pass {p} at {s}: {}",
+                f.radial_depth_mm
+            );
+            assert!(
+                (f.curvature_per_mm.abs()
+                    - 1.0 / [12.0, 11.5, 11.0][a.passes[p].family_rank.unwrap()])
+                .abs()
+                    < 1e-9
+            );
+        }
+    }
+}
+
+#[test]
+fn corpus_programs_read_as_a_machinist_reads_them() {
+    // led_floor (Fusion 360): a 21.4 mm square profile cut at Z−1, −2, −3, one closed pass
+    // each, the same contour at every level.
+    let src = std::fs::read(corpus_dir().join("led_floor/cad/nc/6mm/1024_block_14bit.nc")).unwrap();
+    let a = analyze_text(&src).unwrap();
+    assert_eq!(a.levels.len(), 3);
+    assert_eq!(
+        a.levels.iter().map(|l| l.z_mm).collect::<Vec<_>>(),
+        vec![-1.0, -2.0, -3.0]
+    );
+    for p in &a.passes {
+        assert!(p.closed);
+        assert!((p.path.length() - 4.0 * 21.4).abs() < 1e-9);
+        assert_eq!(p.same_contour.len(), 2);
+        assert_eq!(p.class, PassClass::Finishing);
+    }
+    // The lead from the plunge point is kept apart: the pass starts where the loop does.
+    assert_eq!((a.passes[0].first_line, a.passes[0].last_line), (20, 25));
+
+    // cds.ngc (LinuxCNC, inch): a zig-zag pocket and then profiles stepping through the
+    // levels; the zig-zags are open passes ('other'), the profiles closed ones.
+    let src = std::fs::read(corpus_dir().join("linuxcnc/nc_files/cds.ngc")).unwrap();
+    let a = analyze_text(&src).unwrap();
+    assert_eq!(a.levels.len(), 6);
+    assert!(a.passes.iter().filter(|p| p.closed).count() >= 2);
+    assert!(
+        a.passes
+            .iter()
+            .filter(|p| !p.closed)
+            .all(|p| p.class == PassClass::Other)
+    );
+
+    // CamBam's communicator: 85 levels of 0.1 mm to 1 mm, every pass a closed loop.
+    let src = std::fs::read(corpus_dir().join("universal-gcode-sender/test_files/communicator.nc"))
+        .unwrap();
+    let a = analyze_text(&src).unwrap();
+    assert_eq!(a.levels.len(), 85);
+    assert!(a.passes.iter().all(|p| p.closed));
+}
+
+#[test]
+fn bad_input_gives_a_clear_message() {
+    // Only rapids.
+    let e = analyze_text(b"G0 X1 Y1 Z1\nG0 X5\n").unwrap_err();
+    assert_eq!(e, PassError::NoPasses);
+    assert!(e.to_string().contains("no cutting pass found"));
+    // A spiral (helical ramp) that never stays at one Z.
+    let e = analyze_text(
+        b"G0 X5 Y0 Z0\nG1 F100\nG2 X5 Y0 Z-1 I-5 J0\nG2 X5 Y0 Z-2 I-5 J0\nG2 X5 Y0 Z-3 I-5 J0\n",
+    )
+    .unwrap_err();
+    assert_eq!(e, PassError::NoPasses);
+    // An open contour at a single level: a pass, class 'other', and notes saying so.
+    let a = analyze_text(b"G0 X0 Y0 Z1\nG1 Z-1 F100\nG1 X10\nG1 X10 Y10\nG1 X20 Y10\n").unwrap();
+    assert_eq!(a.passes.len(), 1);
+    assert!(!a.passes[0].closed);
+    assert_eq!(a.passes[0].class, PassClass::Other);
+    assert!(a.notes.iter().any(|n| n.contains("open pass")));
+    assert!(a.notes.iter().any(|n| n.contains("single Z level")));
+    assert!(matching::tables(&a, N_SAMPLES).unwrap().is_empty());
+    // Settings are validated.
+    let s = PassSettings {
+        finishing_max_mm: 2.0,
+        ..PassSettings::default()
+    };
+    let prog = syntax::parse(b"G1 X1 F1\n");
+    let out = interp::interpret(&prog, &Settings::default());
+    assert!(matches!(
+        analyze(&out.segments, &s),
+        Err(PassError::Settings(_))
+    ));
+}
+
+#[test]
+fn class_overrides() {
+    let src =
+        std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/tensile.nc")).unwrap();
+    let prog = syntax::parse(&src);
+    let out = interp::interpret(&prog, &Settings::default());
+    let mut s = PassSettings::default();
+    s.class_overrides.insert(0, PassClass::Finishing);
+    let a = analyze(&out.segments, &s).unwrap();
+    assert_eq!(a.passes[0].class, PassClass::Finishing);
+    assert!(a.passes[0].class_overridden);
+    assert_eq!(a.passes[1].class, PassClass::Roughing);
+}
