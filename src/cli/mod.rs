@@ -83,6 +83,10 @@ enum Command {
         /// Override the class of a pass: `ID=roughing|semi_finishing|finishing|other`.
         #[arg(long = "class", value_name = "ID=CLASS", value_parser = parse_class)]
         classes: Vec<(usize, feedopt::geom::passes::PassClass)>,
+        /// Read feed moves without a feed rate, and arcs whose end radius is off, with a
+        /// warning instead of an error (LinuxCNC refuses them), to analyse such programs.
+        #[arg(long)]
+        lenient: bool,
     },
     /// Write one of the three sample parts (like the paper's Fig. 9) as G-code.
     ///
@@ -146,7 +150,9 @@ pub fn run() -> Result<ExitCode> {
             svg_level,
             job,
             classes,
+            lenient,
         } => passes::run(&passes::Args {
+            lenient,
             file: &file,
             json,
             svg: svg.as_deref(),
@@ -172,9 +178,13 @@ pub(crate) struct Loaded {
 
 impl Loaded {
     pub(crate) fn read(path: &std::path::Path) -> Result<Loaded> {
+        Self::read_with(path, &interp::Settings::default())
+    }
+
+    pub(crate) fn read_with(path: &std::path::Path, settings: &interp::Settings) -> Result<Loaded> {
         let (name, bytes) = io::read_input(path)?;
         let program = syntax::parse(&bytes);
-        let interp = interp::interpret(&program, &interp::Settings::default());
+        let interp = interp::interpret(&program, settings);
         Ok(Loaded {
             name,
             program,

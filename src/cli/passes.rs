@@ -16,10 +16,15 @@ pub struct Args<'a> {
     pub svg_level: usize,
     pub job: Option<&'a Path>,
     pub classes: &'a [(usize, PassClass)],
+    pub lenient: bool,
 }
 
 pub fn run(args: &Args) -> Result<ExitCode> {
-    let l = Loaded::read(args.file)?;
+    let settings = feedopt::interp::Settings {
+        lenient: args.lenient,
+        ..Default::default()
+    };
+    let l = Loaded::read_with(args.file, &settings)?;
     print_diagnostics(&l);
     if l.has_errors() {
         return Ok(ExitCode::from(1));

@@ -270,33 +270,35 @@ pub fn analyze(segments: &[Segment], settings: &PassSettings) -> Result<Analysis
     let mut analysis = Analysis::default();
     let mut ignored = 0usize;
     for run in runs(segments, settings.z_tol_mm) {
-        let Some(pass) = split_run(segments, run, settings, path_settings) else {
+        let found = split_run(segments, run, settings, path_settings);
+        if found.is_empty() {
             ignored += 1;
-            continue;
-        };
-        let id = analysis.passes.len();
-        let level = match analysis
-            .levels
-            .iter()
-            .position(|l| (l.z_mm - pass.z_mm).abs() <= 10.0 * settings.z_tol_mm)
-        {
-            Some(l) => l,
-            None => {
-                analysis.levels.push(Level {
-                    z_mm: pass.z_mm,
-                    passes: Vec::new(),
-                });
-                analysis.levels.len() - 1
-            }
-        };
-        let index = analysis.levels[level].passes.len();
-        analysis.levels[level].passes.push(id);
-        analysis.passes.push(Pass {
-            id,
-            level,
-            index,
-            ..pass
-        });
+        }
+        for pass in found {
+            let id = analysis.passes.len();
+            let level = match analysis
+                .levels
+                .iter()
+                .position(|l| (l.z_mm - pass.z_mm).abs() <= 10.0 * settings.z_tol_mm)
+            {
+                Some(l) => l,
+                None => {
+                    analysis.levels.push(Level {
+                        z_mm: pass.z_mm,
+                        passes: Vec::new(),
+                    });
+                    analysis.levels.len() - 1
+                }
+            };
+            let index = analysis.levels[level].passes.len();
+            analysis.levels[level].passes.push(id);
+            analysis.passes.push(Pass {
+                id,
+                level,
+                index,
+                ..pass
+            });
+        }
     }
     if ignored > 0 {
         analysis.notes.push(format!(
@@ -382,12 +384,12 @@ fn split_run(
     run: Range<usize>,
     settings: &PassSettings,
     path_settings: PathSettings,
-) -> Option<Pass> {
+) -> Vec<Pass> {
     let segs = &segments[run.clone()];
     let lengths: Vec<f64> = segs.iter().map(Segment::length_mm).collect();
     let total: f64 = lengths.iter().sum();
     if total < settings.min_pass_mm {
-        return None;
+        return Vec::new();
     }
     // Boundary points and their arc lengths.
     let mut pts = Vec::with_capacity(segs.len() + 1);
@@ -398,13 +400,85 @@ fn split_run(
         pts.push([s.end[0], s.end[1]]);
         cum.push(cum.last().copied().unwrap_or(0.0) + l);
     }
-    // The longest loop: for each boundary, the earliest boundary at the same point (grid hash
-    // on cells of the closing tolerance).
+    // The loops of the run: the longest one, then recursively the longest ones before and
+    // after it (CAM output often steps from one offset loop to the next without a retract).
+    let mut loops = Vec::new();
+    find_loops(&pts, &cum, 0, segs.len(), settings, &mut loops);
+    loops.sort_unstable();
+    // A lead-in and lead-out that retrace one line (in along it, out back along it) close a
+    // loop of their own around the pass: peel such mirrored pairs off the loop's ends.
+    for l in &mut loops {
+        while l.1 > l.0 + 2 && mirrored(&segs[l.0], &segs[l.1 - 1], settings.close_tol_mm) {
+            l.0 += 1;
+            l.1 -= 1;
+        }
+    }
+    let mut spans: Vec<(usize, usize, bool)> = loops.iter().map(|&(i, j)| (i, j, true)).collect();
+    if spans.is_empty() {
+        // Open: a short, sharply turning first or last piece is a lead.
+        let n = segs.len();
+        let lead = |k: usize, next: usize| {
+            n >= 3 && lengths[k] < 0.2 * total && {
+                let pk = piece_of(&segs[k]);
+                let pn = piece_of(&segs[next]);
+                let pa = Path::new(vec![pk, pn], path_settings);
+                !pa.corners().is_empty() || matches!(pk, Piece::Arc(_))
+            }
+        };
+        let a = usize::from(n >= 3 && lead(0, 1));
+        let b = if n >= 3 && lead(n - 1, n - 2) {
+            n - 1
+        } else {
+            n
+        };
+        spans.push((a, b, false));
+    }
+    let count = spans.len();
+    let mut out = Vec::with_capacity(count);
+    let mut prev_end = 0;
+    for (k, (a, b, closed)) in spans.into_iter().enumerate() {
+        let lead_in = run.start + prev_end..run.start + a;
+        let lead_out = if k + 1 == count {
+            run.start + b..run.end
+        } else {
+            run.start + b..run.start + b
+        };
+        prev_end = b;
+        out.push(make_pass(
+            segs,
+            a,
+            b,
+            closed,
+            run.start,
+            lead_in,
+            lead_out,
+            path_settings,
+        ));
+    }
+    out
+}
+
+/// Finds non-overlapping closed loops in boundaries `lo..=hi`: the longest, then recursively
+/// before and after it.
+fn find_loops(
+    pts: &[[f64; 2]],
+    cum: &[f64],
+    lo: usize,
+    hi: usize,
+    settings: &PassSettings,
+    out: &mut Vec<(usize, usize)>,
+) {
+    if hi <= lo || cum[hi] - cum[lo] < settings.min_pass_mm {
+        return;
+    }
+    // For each boundary, the earliest boundary at the same point (grid hash on cells of the
+    // closing tolerance); the longest such pair is the loop.
     let cell = settings.close_tol_mm;
     let key = |p: [f64; 2]| ((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64);
     let mut first_at: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
     let mut best: Option<(usize, usize)> = None;
-    for (j, &p) in pts.iter().enumerate() {
+    for j in lo..=hi {
+        let p = pts[j];
         let (kx, ky) = key(p);
         let mut earliest: Option<usize> = None;
         for dx in -1..=1 {
@@ -427,51 +501,41 @@ fn split_run(
         }
         first_at.entry((kx, ky)).or_default().push(j);
     }
-    // A lead-in and lead-out that retrace one line (in along it, out back along it) close a
-    // loop of their own around the pass: peel such mirrored pairs off the loop's ends.
-    if let Some((mut i, mut j)) = best {
-        while j > i + 2 && mirrored(&segs[i], &segs[j - 1], settings.close_tol_mm) {
-            i += 1;
-            j -= 1;
-        }
-        best = Some((i, j));
+    if let Some((i, j)) = best
+        && cum[j] - cum[i] >= settings.min_pass_mm
+        && j > i
+    {
+        find_loops(pts, cum, lo, i, settings, out);
+        out.push((i, j));
+        find_loops(pts, cum, j, hi, settings, out);
     }
-    let (a, b, closed) = match best {
-        Some((i, j)) if cum[j] - cum[i] >= settings.min_pass_mm && j > i => (i, j, true),
-        _ => {
-            // Open: a short, sharply turning first or last piece is a lead.
-            let n = segs.len();
-            let lead = |k: usize, next: usize| {
-                n >= 3 && lengths[k] < 0.2 * total && {
-                    let pk = piece_of(&segs[k]);
-                    let pn = piece_of(&segs[next]);
-                    let pa = Path::new(vec![pk, pn], path_settings);
-                    !pa.corners().is_empty() || matches!(pk, Piece::Arc(_))
-                }
-            };
-            let a = usize::from(n >= 3 && lead(0, 1));
-            let b = if n >= 3 && lead(n - 1, n - 2) {
-                n - 1
-            } else {
-                n
-            };
-            (a, b, false)
-        }
-    };
+}
+
+#[allow(clippy::too_many_arguments)]
+fn make_pass(
+    segs: &[Segment],
+    a: usize,
+    b: usize,
+    closed: bool,
+    offset: usize,
+    lead_in: Range<usize>,
+    lead_out: Range<usize>,
+    path_settings: PathSettings,
+) -> Pass {
     let pieces: Vec<Piece> = segs[a..b].iter().map(piece_of).collect();
     let path = Path::new(pieces, path_settings);
     let first = &segs[a];
     let last = &segs[b - 1];
-    Some(Pass {
+    Pass {
         id: 0,
         level: 0,
         index: 0,
         z_mm: first.start[2],
         path,
         closed,
-        segments: run.start + a..run.start + b,
-        lead_in: run.start..run.start + a,
-        lead_out: run.start + b..run.end,
+        segments: offset + a..offset + b,
+        lead_in,
+        lead_out,
         first_line: first.line(),
         last_line: last.line(),
         feed_mm_min: first.feed_mm_min.unwrap_or(0.0),
@@ -481,7 +545,7 @@ fn split_run(
         class: PassClass::Other,
         class_overridden: false,
         same_contour: Vec::new(),
-    })
+    }
 }
 
 /// Whether segment `b` runs back along segment `a` (a straight lead in and out).

@@ -176,6 +176,12 @@ pub struct Settings {
     /// rather than exhausting memory. Default: 20 million (a 100 MB CAM program makes about
     /// 4 million).
     pub max_segments: usize,
+    /// Read programs LinuxCNC would refuse for two common CAM slips, with a warning instead
+    /// of an error: a feed move with no feed rate in force (it gets feed 0), and a centre-format
+    /// arc whose end radius differs from its start radius beyond tolerance (it is kept as
+    /// programmed: centre, start radius, end point). For analysing such programs, never for
+    /// re-posting them. Default: false.
+    pub lenient: bool,
 }
 
 impl Default for Settings {
@@ -185,6 +191,7 @@ impl Default for Settings {
             block_delete: false,
             max_blocks: 20_000_000,
             max_segments: 20_000_000,
+            lenient: false,
         }
     }
 }
@@ -316,6 +323,7 @@ struct Interp<'p> {
     stack: Vec<Frame>,
     main_repeats: BTreeMap<usize, i64>,
     ended: bool,
+    warned_zero_feed: bool,
 }
 
 impl Machine for Interp<'_> {
@@ -410,6 +418,7 @@ impl<'p> Interp<'p> {
             stack: Vec::new(),
             main_repeats: BTreeMap::new(),
             ended: false,
+            warned_zero_feed: false,
         }
     }
 
@@ -1186,7 +1195,7 @@ impl<'p> Interp<'p> {
     }
 
     /// The feed of a move of `length_mm`, mm/min.
-    fn feed_for(&self, b: &Block, length_mm: f64) -> Res<f64> {
+    fn feed_for(&mut self, b: &Block, length_mm: f64) -> Res<f64> {
         let bs = self.block_span;
         let f = match self.feed_mode {
             FeedMode::PerMinute => self.feed,
@@ -1202,7 +1211,16 @@ impl<'p> Interp<'p> {
             FeedMode::PerRevolution => self.feed * self.spindle_rpm,
         };
         if f <= 0.0 && length_mm > 0.0 {
-            return Err(self.err(bs, "feed move with a zero feed rate (no F word in force)"));
+            if !self.settings.lenient {
+                return Err(self.err(bs, "feed move with a zero feed rate (no F word in force)"));
+            }
+            if !self.warned_zero_feed {
+                self.warned_zero_feed = true;
+                self.diags.push(Diagnostic::warning(
+                    bs,
+                    "feed move with a zero feed rate (no F word in force): read with feed 0 (lenient)",
+                ));
+            }
         }
         Ok(f)
     }
@@ -1299,7 +1317,15 @@ impl<'p> Interp<'p> {
                 Units::Mm => arc::CENTER_RADIUS_TOL_MM,
                 Units::Inch => arc::CENTER_RADIUS_TOL_INCH_AS_MM,
             };
-            arc::check_center(start2, end2, center, tol).map_err(|e| self.err(bs, e.0))?;
+            if let Err(e) = arc::check_center(start2, end2, center, tol) {
+                if !self.settings.lenient || e.0.starts_with("zero-radius") {
+                    return Err(self.err(bs, e.0));
+                }
+                self.diags.push(Diagnostic::warning(
+                    bs,
+                    format!("{} (kept as programmed: lenient)", e.0),
+                ));
+            }
             center
         };
         let radius = ((start2[0] - center2[0]).powi(2) + (start2[1] - center2[1]).powi(2)).sqrt();

@@ -261,6 +261,66 @@ fn corpus_programs_read_as_a_machinist_reads_them() {
             .all(|p| p.class == PassClass::Other)
     );
 
+    // FreeCAD's test_linuxcnc_00 feeds with no F word in force, and cncjs's calibration
+    // pattern has a bad arc radius: LinuxCNC (and our interpreter) refuse them, the lenient
+    // reading analyses them.
+    let lenient = Settings {
+        lenient: true,
+        ..Settings::default()
+    };
+    let read = |rel: &str| {
+        let src = std::fs::read(corpus_dir().join(rel)).unwrap();
+        let prog = syntax::parse(&src);
+        assert!(
+            interp::interpret(&prog, &Settings::default()).has_errors(),
+            "{rel}"
+        );
+        let out = interp::interpret(&prog, &lenient);
+        assert!(!out.has_errors(), "{rel}");
+        analyze(&out.segments, &PassSettings::default()).unwrap()
+    };
+    // A 10 mm square profile stepped down 1 mm at a time from Z9 to Z0.
+    let a = read("freecad/src/Mod/Path/PathTests/test_linuxcnc_00.ngc");
+    assert_eq!(a.levels.len(), 10);
+    assert_eq!(
+        a.levels.iter().map(|l| l.z_mm).collect::<Vec<_>>(),
+        (0..10).rev().map(f64::from).collect::<Vec<_>>()
+    );
+    assert!(
+        a.passes
+            .iter()
+            .all(|p| p.closed && (p.path.length() - 40.0).abs() < 1e-9)
+    );
+    // Four triangular pockets cut from the inside out in nested loops (six loops per pocket
+    // down to Z−5, four below), 0.5 mm per level from Z−3 to Z−7.5; then a single profile
+    // pass per level down to Z−10.
+    let a = read("cncjs/examples/gcode/Circle_Diamond_Square_Calibration.gcode");
+    assert_eq!(a.levels.len(), 15);
+    for (li, level) in a.levels.iter().enumerate() {
+        let fams: std::collections::BTreeSet<_> =
+            level.passes.iter().map(|&p| a.passes[p].family).collect();
+        let (passes, families) = match li {
+            0..=4 => (24, 4),
+            5..=9 => (16, 4),
+            _ => (1, 1),
+        };
+        assert_eq!(
+            (level.passes.len(), fams.len()),
+            (passes, families),
+            "level {li} at Z{}",
+            level.z_mm
+        );
+    }
+    // In a pocket the loops grow outward: the last, largest loop is the final contour.
+    let fam = &a.families[0];
+    let lengths: Vec<f64> = fam
+        .passes
+        .iter()
+        .map(|&p| a.passes[p].path.length())
+        .collect();
+    assert!(lengths.windows(2).all(|w| w[0] < w[1]), "{lengths:?}");
+    assert_eq!(a.passes[fam.innermost()].class, PassClass::Finishing);
+
     // CamBam's communicator: 85 levels of 0.1 mm to 1 mm, every pass a closed loop.
     let src = std::fs::read(corpus_dir().join("universal-gcode-sender/test_files/communicator.nc"))
         .unwrap();
