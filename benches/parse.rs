@@ -20,7 +20,6 @@ use gcode::core::{
     ProgramVisitor, Span, Value,
 };
 use std::hint::black_box;
-use std::path::{Path, PathBuf};
 
 /// Size of the generated program, in bytes (at least 5 MB).
 const GENERATED_BYTES: usize = 6 << 20;
@@ -72,26 +71,16 @@ fn generated_program(bytes: usize) -> String {
     out
 }
 
+/// The test suite's corpus helpers (one definition of "a corpus file").
+#[path = "../tests/all/common.rs"]
+mod common;
+
 /// Every corpus file (all but SOURCES.md), in sorted order.
 fn corpus_files() -> Vec<Vec<u8>> {
-    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
-        for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                walk(&p, out);
-            } else if p.file_name().is_some_and(|n| n != "SOURCES.md") {
-                out.push(p);
-            }
-        }
-    }
-    let mut files = Vec::new();
-    walk(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus"),
-        &mut files,
-    );
-    files.sort();
-    assert!(!files.is_empty(), "no corpus files");
-    files.iter().map(|f| std::fs::read(f).unwrap()).collect()
+    common::corpus_files()
+        .iter()
+        .map(|rel| std::fs::read(common::corpus_dir().join(rel)).unwrap())
+        .collect()
 }
 
 /// The corpus files joined by newlines.
