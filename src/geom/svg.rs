@@ -43,6 +43,9 @@ pub fn level_svg(a: &Analysis, level: usize, tables: &[MatchTable]) -> String {
         (x0, y0, x1, y1) = (0.0, 0.0, 1.0, 1.0);
     }
     let margin = 0.05 * (x1 - x0).max(y1 - y0).max(1.0);
+    // A band above the drawing for the legend, so it never covers a pass.
+    let band = 0.3 * (y1 - y0).max(0.2 * (x1 - x0)).max(1.0);
+    y1 += band;
     let (w, h) = (x1 - x0 + 2.0 * margin, y1 - y0 + 2.0 * margin);
     let stroke = (w.max(h) / 800.0).max(0.01);
     let mut s = String::new();
@@ -128,7 +131,7 @@ pub fn level_svg(a: &Analysis, level: usize, tables: &[MatchTable]) -> String {
         }
     }
     let _ = writeln!(s, "</g>");
-    let fs = h / 30.0;
+    let fs = band / 8.0;
     for (k, (label, c)) in [
         ("roughing", PassClass::Roughing),
         ("semi-finishing", PassClass::SemiFinishing),
