@@ -36,9 +36,6 @@ impl Interp<'_> {
         if let Some(q) = b.get(b'Q') {
             self.cycle.q = Some(q * u);
         }
-        if let Some(p) = b.get(b'P') {
-            self.cycle.p = Some(p);
-        }
         let r_word = self
             .cycle
             .r

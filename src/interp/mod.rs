@@ -233,7 +233,6 @@ struct Block {
     g: Vec<(i32, Span)>,
     m: Vec<(i32, Span)>,
     sets: Vec<(Target, f64)>,
-    comments: Vec<Span>,
 }
 
 impl Block {
@@ -272,7 +271,6 @@ struct CycleState {
     initial: Option<f64>,
     z: Option<f64>,
     q: Option<f64>,
-    p: Option<f64>,
 }
 
 struct Frame {
@@ -543,20 +541,16 @@ impl<'p> Interp<'p> {
                 }
                 continue;
             }
-            match item.kind {
-                ItemKind::ParamSet { target, value } => {
-                    let t = self
-                        .params
-                        .target(prog, target, self)
-                        .map_err(|EvalError(m)| self.err(item.span, m))?;
-                    let v = self
-                        .params
-                        .eval(prog, value, self)
-                        .map_err(|EvalError(m)| self.err(item.span, m))?;
-                    b.sets.push((t, v));
-                }
-                ItemKind::ParenComment { .. } => b.comments.push(item.span),
-                _ => {}
+            if let ItemKind::ParamSet { target, value } = item.kind {
+                let t = self
+                    .params
+                    .target(prog, target, self)
+                    .map_err(|EvalError(m)| self.err(item.span, m))?;
+                let v = self
+                    .params
+                    .eval(prog, value, self)
+                    .map_err(|EvalError(m)| self.err(item.span, m))?;
+                b.sets.push((t, v));
             }
         }
         for (t, v) in std::mem::take(&mut b.sets) {
@@ -798,7 +792,6 @@ impl<'p> Interp<'p> {
             }
         }
 
-        // Comments: messages are reported as notes (LinuxCNC shows them to the operator).
         // 1. feed mode
         if b.has_g(930) {
             self.feed_mode = FeedMode::InverseTime;
@@ -992,8 +985,8 @@ impl<'p> Interp<'p> {
                 }
             };
         }
-        // Leaving or changing a cycle forgets R, the bottom and the initial level (P and Q
-        // stay, as in LinuxCNC).
+        // Leaving or changing a cycle forgets R, the bottom and the initial level (Q stays, as
+        // in LinuxCNC; dwell P is not modelled, since dwells make no motion).
         if !matches!((old_motion, self.motion), (Motion::Cycle(a), Motion::Cycle(b)) if a == b) {
             self.cycle.r = None;
             self.cycle.z = None;
