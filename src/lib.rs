@@ -6,6 +6,9 @@
 pub mod diag;
 pub mod geom;
 pub mod interp;
+pub mod learn;
+pub mod limits;
 pub mod post;
 pub mod samples;
 pub mod syntax;
+pub mod traj;
