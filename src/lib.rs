@@ -3,6 +3,7 @@
 //! The library follows the data flow: [`syntax`] parses G-code losslessly, [`interp`] turns
 //! blocks into motion segments, [`post`] writes programs back. See ARCHITECTURE.md.
 
+pub mod campaign;
 pub mod diag;
 pub mod geom;
 pub mod interp;
