@@ -5,6 +5,7 @@
 
 pub mod campaign;
 pub mod diag;
+pub mod fsio;
 pub mod geom;
 pub mod interp;
 pub mod learn;

@@ -1,7 +1,7 @@
 //! Reading inputs and writing outputs safely.
 
 use anyhow::{Context, Result, bail};
-use std::io::{Read, Write};
+use std::io::Read;
 use std::path::Path;
 
 /// Spans are 32-bit: no G-code program comes near this, and refusing is better than wrapping.
@@ -31,33 +31,7 @@ pub fn read_input(path: &Path) -> Result<(String, Vec<u8>)> {
     Ok((name, bytes))
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same directory and a rename, so
-/// the destination is either the old file or the complete new one, never half-written.
+/// Writes `bytes` to `path` atomically (see [`feedopt::fsio::write_atomically`]).
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    let file_name = path
-        .file_name()
-        .with_context(|| format!("{} is not a file path", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.feedopt-{}.tmp",
-        file_name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| -> Result<()> {
-        let mut f = std::fs::File::create(&tmp)
-            .with_context(|| format!("cannot create {}", tmp.display()))?;
-        f.write_all(bytes)
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        f.sync_all().ok();
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot move the output into place at {}", path.display()))?;
-        Ok(())
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    Ok(feedopt::fsio::write_atomically(path, bytes)?)
 }
