@@ -2,3 +2,4 @@
 
 pub mod plots;
 pub mod protocol;
+pub mod report;
