@@ -52,3 +52,39 @@ pub trait Predictor {
     /// when the tool passes it at `feed_mm_s`.
     fn predict(&self, point: usize, feed_mm_s: f64) -> PointPrediction;
 }
+
+mod blr;
+pub mod log;
+pub mod observe;
+pub mod store;
+
+pub use blr::{Posterior, Stats};
+pub use log::{ColumnMapping, Log, LogError, LogSample};
+pub use observe::{Aggregate, Geometry, LocateSettings, LogReport, Observation, TrainingRow};
+pub use store::{
+    Feature, FitReport, LearnSettings, PassPredictor, PointMeasurement, PredictionRms, Store,
+    StoreError, Strategy, assign_eq12, prediction_rms,
+};
+
+/// Why learning cannot go on with the given part, pass or log.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LearnError {
+    #[error("pass {pass} does not exist: the program has {passes} passes (0..{})", passes.saturating_sub(1))]
+    NoSuchPass { pass: usize, passes: usize },
+    #[error(
+        "pass {pass} is in no matching table (an open pass, or a closed pass of no iso-contour family): it has no sample points to learn at"
+    )]
+    NotMatched { pass: usize },
+    #[error("matching table: {0}")]
+    Matching(crate::geom::matching::MatchError),
+    #[error("features: {0}")]
+    Features(crate::geom::features::FeatureError),
+    #[error("log of the wrong pass or part for pass {pass}: {message}")]
+    WrongPass { pass: usize, message: String },
+    #[error("the log has no usable sample on pass {pass}: {why}")]
+    NoData { pass: usize, why: String },
+    #[error("invalid learning settings: {0}")]
+    Settings(String),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}

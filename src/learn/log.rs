@@ -1,0 +1,532 @@
+//! Measurement logs: one pass per file, one sample per row (the twin and real data loggers
+//! both write 1 kHz rows).
+//!
+//! The native form is the twin's CSV,
+//! `t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,spindle_rpm`. Any other
+//! logger's CSV is read through a [`ColumnMapping`]: which column holds time, the reference
+//! and measured positions and the torque (or the spindle current and a torque constant), each
+//! with its unit. Values are converted to s, mm and N·m here, once.
+//!
+//! Reading is lenient per row and strict per file: a row with a missing, unparsable or
+//! non-finite value in a column it needs, or whose time does not increase, is dropped and
+//! counted in [`Log::dropped`]; a file without a header, without a needed column or without a
+//! single usable row is an error.
+
+use serde::{Deserialize, Serialize};
+
+/// One logged sample, converted to s, mm and N·m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogSample {
+    /// 1-based line of the file.
+    pub line: usize,
+    pub t_s: f64,
+    /// Reference (commanded) position, mm, when the log has it.
+    pub ref_xy_mm: Option<[f64; 2]>,
+    pub ref_z_mm: Option<f64>,
+    /// Measured (encoder) position, mm.
+    pub xy_mm: [f64; 2],
+    pub z_mm: Option<f64>,
+    /// Spindle torque, N·m (None when the log has no torque or this row's value is bad).
+    pub torque_nm: Option<f64>,
+}
+
+/// Rows of one kind that were dropped while reading or locating a log.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Dropped {
+    pub reason: String,
+    pub count: usize,
+    /// 1-based file line of the first such row (0 when not from a single row).
+    pub first_line: usize,
+}
+
+/// Adds one dropped row of `reason` to a tally.
+pub(crate) fn tally(dropped: &mut Vec<Dropped>, reason: &str, line: usize) {
+    match dropped.iter_mut().find(|d| d.reason == reason) {
+        Some(d) => d.count += 1,
+        None => dropped.push(Dropped {
+            reason: reason.to_string(),
+            count: 1,
+            first_line: line,
+        }),
+    }
+}
+
+/// A measurement log as read: the usable samples in file order and what was dropped.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Log {
+    pub samples: Vec<LogSample>,
+    /// Data rows in the file (after the header, blank and `#` lines skipped).
+    pub rows_read: usize,
+    pub dropped: Vec<Dropped>,
+    /// Whether the log has reference positions (else samples are located by measured ones).
+    pub has_reference: bool,
+    /// Whether the log has a torque (or current) column.
+    pub has_torque: bool,
+}
+
+/// Time unit of a column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeUnit {
+    #[default]
+    S,
+    Ms,
+    Us,
+}
+
+/// Length unit of a column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LengthUnit {
+    #[default]
+    Mm,
+    In,
+    Um,
+}
+
+/// Torque unit of a column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TorqueUnit {
+    /// N·m.
+    #[default]
+    Nm,
+    /// N·mm.
+    Nmm,
+    /// mN·m.
+    MNm,
+}
+
+/// Current unit of a column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CurrentUnit {
+    #[default]
+    A,
+    Ma,
+}
+
+/// A time column.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeColumn {
+    pub column: String,
+    #[serde(default)]
+    pub unit: TimeUnit,
+}
+
+/// A position column.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LengthColumn {
+    pub column: String,
+    #[serde(default)]
+    pub unit: LengthUnit,
+}
+
+/// A torque column.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TorqueColumn {
+    pub column: String,
+    #[serde(default)]
+    pub unit: TorqueUnit,
+}
+
+/// A spindle-current column and the motor's torque constant: torque = K_t · I.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CurrentColumn {
+    pub column: String,
+    #[serde(default)]
+    pub unit: CurrentUnit,
+    /// K_t, N·m/A.
+    pub torque_constant_nm_per_a: f64,
+}
+
+/// Which columns of a logger's CSV mean what, with units. The default is the twin's format.
+///
+/// As JSON (`x_ref`, `y_ref`, `z_ref`, `z`, `torque`, `current` may be omitted or null):
+///
+/// ```json
+/// { "time": {"column": "time", "unit": "ms"},
+///   "x_ref": {"column": "Xcmd", "unit": "in"}, "y_ref": {"column": "Ycmd", "unit": "in"},
+///   "x": {"column": "Xenc", "unit": "um"}, "y": {"column": "Yenc", "unit": "um"},
+///   "current": {"column": "Iq", "unit": "a", "torque_constant_nm_per_a": 0.021} }
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ColumnMapping {
+    pub time: TimeColumn,
+    #[serde(default)]
+    pub x_ref: Option<LengthColumn>,
+    #[serde(default)]
+    pub y_ref: Option<LengthColumn>,
+    #[serde(default)]
+    pub z_ref: Option<LengthColumn>,
+    pub x: LengthColumn,
+    pub y: LengthColumn,
+    #[serde(default)]
+    pub z: Option<LengthColumn>,
+    #[serde(default)]
+    pub torque: Option<TorqueColumn>,
+    #[serde(default)]
+    pub current: Option<CurrentColumn>,
+    /// Field separator; default: the first of `,` `;` tab found in the header.
+    #[serde(default)]
+    pub delimiter: Option<char>,
+}
+
+impl Default for ColumnMapping {
+    fn default() -> Self {
+        let mm = |c: &str| LengthColumn {
+            column: c.into(),
+            unit: LengthUnit::Mm,
+        };
+        ColumnMapping {
+            time: TimeColumn {
+                column: "t_s".into(),
+                unit: TimeUnit::S,
+            },
+            x_ref: Some(mm("x_ref_mm")),
+            y_ref: Some(mm("y_ref_mm")),
+            z_ref: Some(mm("z_ref_mm")),
+            x: mm("x_mm"),
+            y: mm("y_mm"),
+            z: Some(mm("z_mm")),
+            torque: Some(TorqueColumn {
+                column: "spindle_torque_nm".into(),
+                unit: TorqueUnit::Nm,
+            }),
+            current: None,
+            delimiter: None,
+        }
+    }
+}
+
+/// Why a log cannot be read at all.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LogError {
+    #[error("the log is empty: no header line")]
+    Empty,
+    #[error("line {line}: the header has no column `{column}` (needed for {role}); it has: {have}")]
+    MissingColumn {
+        line: usize,
+        column: String,
+        role: &'static str,
+        have: String,
+    },
+    #[error("invalid column mapping: {0}")]
+    Mapping(String),
+    #[error("the log has no usable row ({rows} data rows: {why})")]
+    NoUsableRows { rows: usize, why: String },
+}
+
+impl ColumnMapping {
+    /// Checks what JSON cannot: one of x_ref/y_ref without the other, torque and current
+    /// both given, a torque constant that is not positive and finite.
+    pub fn validate(&self) -> Result<(), LogError> {
+        if self.x_ref.is_some() != self.y_ref.is_some() {
+            return Err(LogError::Mapping(
+                "give both x_ref and y_ref, or neither".into(),
+            ));
+        }
+        if self.torque.is_some() && self.current.is_some() {
+            return Err(LogError::Mapping("give torque or current, not both".into()));
+        }
+        if let Some(c) = &self.current
+            && !(c.torque_constant_nm_per_a.is_finite() && c.torque_constant_nm_per_a > 0.0)
+        {
+            return Err(LogError::Mapping(format!(
+                "torque_constant_nm_per_a must be a positive number, got {}",
+                c.torque_constant_nm_per_a
+            )));
+        }
+        Ok(())
+    }
+}
+
+fn length_scale(u: LengthUnit) -> f64 {
+    match u {
+        LengthUnit::Mm => 1.0,
+        LengthUnit::In => 25.4,
+        LengthUnit::Um => 1e-3,
+    }
+}
+
+fn time_scale(u: TimeUnit) -> f64 {
+    match u {
+        TimeUnit::S => 1.0,
+        TimeUnit::Ms => 1e-3,
+        TimeUnit::Us => 1e-6,
+    }
+}
+
+/// A column index and the factor to the internal unit.
+#[derive(Clone, Copy)]
+struct Col {
+    index: usize,
+    scale: f64,
+}
+
+impl Log {
+    /// Reads a log in the twin's format.
+    pub fn from_csv(text: &str) -> Result<Log, LogError> {
+        Self::from_csv_mapped(text, &ColumnMapping::default())
+    }
+
+    /// Reads a logger's CSV through a column mapping.
+    pub fn from_csv_mapped(text: &str, mapping: &ColumnMapping) -> Result<Log, LogError> {
+        mapping.validate()?;
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
+            .filter(|(_, l)| {
+                let t = l.trim();
+                !t.is_empty() && !t.starts_with('#')
+            });
+        let Some((header_line, header)) = lines.next() else {
+            return Err(LogError::Empty);
+        };
+        let delimiter = mapping.delimiter.unwrap_or_else(|| {
+            [',', ';', '\t']
+                .into_iter()
+                .find(|d| header.contains(*d))
+                .unwrap_or(',')
+        });
+        let names: Vec<&str> = header
+            .split(delimiter)
+            .map(|n| n.trim().trim_matches('"'))
+            .collect();
+        let find = |column: &str, role: &'static str| -> Result<usize, LogError> {
+            names
+                .iter()
+                .position(|n| *n == column)
+                .ok_or_else(|| LogError::MissingColumn {
+                    line: header_line,
+                    column: column.to_string(),
+                    role,
+                    have: names.join(", "),
+                })
+        };
+        let len_col = |c: &LengthColumn, role| -> Result<Col, LogError> {
+            Ok(Col {
+                index: find(&c.column, role)?,
+                scale: length_scale(c.unit),
+            })
+        };
+        let opt_len = |c: &Option<LengthColumn>, role| -> Result<Option<Col>, LogError> {
+            c.as_ref().map(|c| len_col(c, role)).transpose()
+        };
+        let time = Col {
+            index: find(&mapping.time.column, "time")?,
+            scale: time_scale(mapping.time.unit),
+        };
+        let x = len_col(&mapping.x, "measured x")?;
+        let y = len_col(&mapping.y, "measured y")?;
+        let z = opt_len(&mapping.z, "measured z")?;
+        let x_ref = opt_len(&mapping.x_ref, "reference x")?;
+        let y_ref = opt_len(&mapping.y_ref, "reference y")?;
+        let z_ref = opt_len(&mapping.z_ref, "reference z")?;
+        let torque = match (&mapping.torque, &mapping.current) {
+            (Some(t), _) => Some(Col {
+                index: find(&t.column, "spindle torque")?,
+                scale: match t.unit {
+                    TorqueUnit::Nm => 1.0,
+                    TorqueUnit::Nmm => 1e-3,
+                    TorqueUnit::MNm => 1e-3,
+                },
+            }),
+            (None, Some(c)) => Some(Col {
+                index: find(&c.column, "spindle current")?,
+                scale: c.torque_constant_nm_per_a
+                    * match c.unit {
+                        CurrentUnit::A => 1.0,
+                        CurrentUnit::Ma => 1e-3,
+                    },
+            }),
+            (None, None) => None,
+        };
+        let mut log = Log {
+            has_reference: x_ref.is_some(),
+            has_torque: torque.is_some(),
+            ..Log::default()
+        };
+        let mut fields: Vec<&str> = Vec::with_capacity(names.len());
+        let mut last_t = f64::NEG_INFINITY;
+        for (line, text) in lines {
+            log.rows_read += 1;
+            fields.clear();
+            fields.extend(text.split(delimiter).map(str::trim));
+            let get = |c: Col| -> Option<f64> {
+                let v: f64 = fields.get(c.index)?.trim_matches('"').parse().ok()?;
+                let v = v * c.scale;
+                v.is_finite().then_some(v)
+            };
+            let (Some(t), Some(mx), Some(my)) = (get(time), get(x), get(y)) else {
+                let reason = if fields.len() < names.len() {
+                    "too few fields"
+                } else {
+                    "missing or non-finite time or measured position"
+                };
+                tally(&mut log.dropped, reason, line);
+                continue;
+            };
+            let ref_xy = match (x_ref, y_ref) {
+                (Some(a), Some(b)) => match (get(a), get(b)) {
+                    (Some(a), Some(b)) => Some([a, b]),
+                    _ => {
+                        tally(
+                            &mut log.dropped,
+                            "missing or non-finite reference position",
+                            line,
+                        );
+                        continue;
+                    }
+                },
+                _ => None,
+            };
+            if t <= last_t {
+                tally(&mut log.dropped, "time does not increase", line);
+                continue;
+            }
+            last_t = t;
+            let torque_nm = torque.and_then(|c| {
+                let v = get(c);
+                if v.is_none() {
+                    tally(
+                        &mut log.dropped,
+                        "missing or non-finite torque (position kept)",
+                        line,
+                    );
+                }
+                v
+            });
+            log.samples.push(LogSample {
+                line,
+                t_s: t,
+                ref_xy_mm: ref_xy,
+                ref_z_mm: z_ref.and_then(get),
+                xy_mm: [mx, my],
+                z_mm: z.and_then(get),
+                torque_nm,
+            });
+        }
+        if log.samples.is_empty() {
+            let why = if log.dropped.is_empty() {
+                "no data rows".to_string()
+            } else {
+                dropped_summary(&log.dropped)
+            };
+            return Err(LogError::NoUsableRows {
+                rows: log.rows_read,
+                why,
+            });
+        }
+        Ok(log)
+    }
+}
+
+/// `3 rows: reason (first at line 7); …`.
+pub fn dropped_summary(dropped: &[Dropped]) -> String {
+    dropped
+        .iter()
+        .map(|d| {
+            if d.first_line > 0 {
+                format!(
+                    "{} row{}: {} (first at line {})",
+                    d.count,
+                    if d.count == 1 { "" } else { "s" },
+                    d.reason,
+                    d.first_line
+                )
+            } else {
+                format!(
+                    "{} sample{}: {}",
+                    d.count,
+                    if d.count == 1 { "" } else { "s" },
+                    d.reason
+                )
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEAD: &str =
+        "t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,spindle_rpm\n";
+
+    #[test]
+    fn twin_format_with_bad_rows_kept_apart() {
+        let text = format!(
+            "{HEAD}0,0,0,-1.5,0.001,0,-1.5,0.02,10000\n\
+             0.001,0.01,0,-1.5,NaN,0,-1.5,0.02,10000\n\
+             0.002,0.02,0,-1.5,0.021,0,-1.5,,10000\n\
+             0.002,0.03,0,-1.5,0.031,0,-1.5,0.02,10000\n\
+             0.003,0.03\n"
+        );
+        let log = Log::from_csv(&text).unwrap();
+        assert_eq!(log.rows_read, 5);
+        assert_eq!(log.samples.len(), 2);
+        assert_eq!(log.samples[1].torque_nm, None);
+        assert_eq!(log.samples[1].line, 4);
+        let s = dropped_summary(&log.dropped);
+        assert!(
+            s.contains("non-finite time or measured position (first at line 3)"),
+            "{s}"
+        );
+        assert!(
+            s.contains("time does not increase (first at line 5)"),
+            "{s}"
+        );
+        assert!(s.contains("too few fields (first at line 6)"), "{s}");
+    }
+
+    #[test]
+    fn mapping_converts_units_and_current() {
+        let mapping: ColumnMapping = serde_json::from_str(
+            r#"{ "time": {"column": "ms", "unit": "ms"},
+                 "x_ref": {"column": "xc", "unit": "in"}, "y_ref": {"column": "yc", "unit": "in"},
+                 "x": {"column": "xe", "unit": "um"}, "y": {"column": "ye", "unit": "um"},
+                 "current": {"column": "iq", "unit": "ma", "torque_constant_nm_per_a": 0.05} }"#,
+        )
+        .unwrap();
+        let log =
+            Log::from_csv_mapped("ms;xc;yc;xe;ye;iq\n2;1;0.5;25400;12700;400\n", &mapping).unwrap();
+        let s = log.samples[0];
+        assert!((s.t_s - 0.002).abs() < 1e-15);
+        assert_eq!(s.ref_xy_mm, Some([25.4, 12.7]));
+        assert!((s.xy_mm[0] - 25.4).abs() < 1e-12 && (s.xy_mm[1] - 12.7).abs() < 1e-12);
+        assert!((s.torque_nm.unwrap() - 0.02).abs() < 1e-15);
+        assert_eq!(s.z_mm, None);
+    }
+
+    #[test]
+    fn file_level_errors() {
+        assert_eq!(Log::from_csv(""), Err(LogError::Empty));
+        let e = Log::from_csv("t_s,x_mm\n0,0\n").unwrap_err().to_string();
+        assert!(
+            e.contains("no column `y_mm` (needed for measured y)"),
+            "{e}"
+        );
+        let e = Log::from_csv(&format!("{HEAD}a,b,c,d,e,f,g,h,i\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no usable row") && e.contains("line 2"), "{e}");
+        let mut m = ColumnMapping::default();
+        m.current = Some(CurrentColumn {
+            column: "i".into(),
+            unit: CurrentUnit::A,
+            torque_constant_nm_per_a: 1.0,
+        });
+        assert!(matches!(
+            Log::from_csv_mapped(HEAD, &m),
+            Err(LogError::Mapping(_))
+        ));
+    }
+}

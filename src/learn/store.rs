@@ -1,0 +1,836 @@
+//! The model store and the two learning strategies (paper Sec. 2.1–2.2, Sec. 4.2).
+//!
+//! A [`Store`] holds the training data — one [`Observation`] per logged pass, in the order
+//! they were added — with the settings and a fingerprint of the part. The posteriors are not
+//! stored: they are a deterministic function of the data and settings, refitted on use (a
+//! few milliseconds), so a store can never hold models that disagree with its data.
+//!
+//! # Strategies
+//!
+//! - **Pass-to-pass**: one model per sample point s*_j of the innermost contour (j = 0..100)
+//!   and quantity, trained on every logged pass of the same matching table (all passes of all
+//!   levels that cut this contour's family).
+//! - **Level-to-level** (the baseline, the paper's part-to-part learning per pass): the models
+//!   of pass p are trained only on the logs of p itself and of the passes that repeat its
+//!   contour at earlier levels (`Pass::same_contour`).
+//!
+//! Both use the same sample points and augmentation (as the paper does for a fair comparison):
+//! the A = 501 augmented points, uniform along the innermost contour, are assigned to the
+//! model whose Eq. 12 interval holds them, and each training row carries the features of its
+//! own point on its own pass.
+//!
+//! # Noise variance (Eq. 9–10)
+//!
+//! σ_η starts at [`LearnSettings::initial_noise_um`] / [`LearnSettings::initial_noise_nm`].
+//! The logs are replayed in the order they were added: each log is predicted by the
+//! strategy's model trained on the logs before it (when there are any), and the residuals are
+//! recorded per sample point. σ_η is the largest, over the sample points, of the RMS of these
+//! out-of-sample prediction errors — the paper's "prediction errors of past machining
+//! tasks". With a fixed prior-to-noise ratio the posterior mean does not depend on σ_η, so the
+//! replay is exact and needs no iteration. The residuals are pooled over the matching table
+//! for both strategies.
+
+use super::blr::{Posterior, Stats, scales};
+use super::log::Log;
+use super::observe::{GeomFeatures, Geometry, LocateSettings, LogReport, Observation, TrainingRow};
+use super::{Band, LearnError, PointPrediction, Predictor};
+use serde::{Deserialize, Serialize};
+
+/// The format name and version written into every store.
+pub const FORMAT: &str = "feedopt-model";
+pub const VERSION: u32 = 1;
+
+/// A feature of a model (Eq. 17–18, plus options).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Feature {
+    /// Feed v, mm/s (the paper's ṡ in physical units, METHOD.md).
+    Feed,
+    DxDs,
+    DyDs,
+    /// Signed curvature ρ, 1/mm.
+    Curvature,
+    /// Radial depth of cut α, mm.
+    RadialDepth,
+    /// Engagement angle, rad.
+    Engagement,
+    /// A constant 1.
+    Intercept,
+}
+
+impl Feature {
+    fn value(self, feed_mm_s: f64, g: &GeomFeatures) -> f64 {
+        match self {
+            Feature::Feed => feed_mm_s,
+            Feature::DxDs => g.dx_ds,
+            Feature::DyDs => g.dy_ds,
+            Feature::Curvature => g.curvature_per_mm,
+            Feature::RadialDepth => g.radial_depth_mm,
+            Feature::Engagement => g.engagement_rad,
+            Feature::Intercept => 1.0,
+        }
+    }
+}
+
+fn phi(features: &[Feature], feed_mm_s: f64, g: &GeomFeatures) -> Vec<f64> {
+    features.iter().map(|f| f.value(feed_mm_s, g)).collect()
+}
+
+/// Which passes train the models of a pass.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Strategy {
+    #[default]
+    PassToPass,
+    LevelToLevel,
+}
+
+impl std::fmt::Display for Strategy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Strategy::PassToPass => "pass-to-pass",
+            Strategy::LevelToLevel => "level-to-level",
+        })
+    }
+}
+
+impl std::str::FromStr for Strategy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "pass-to-pass" => Ok(Strategy::PassToPass),
+            "level-to-level" => Ok(Strategy::LevelToLevel),
+            _ => Err(format!(
+                "unknown strategy '{s}' (expected pass-to-pass or level-to-level)"
+            )),
+        }
+    }
+}
+
+/// Settings of learning, with their defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LearnSettings {
+    /// Contour-error features. Default [feed, dx_ds, dy_ds, curvature, radial_depth] (Eq. 17).
+    pub contour_features: Vec<Feature>,
+    /// Torque features. Default [feed, curvature, radial_depth] (Eq. 18).
+    pub torque_features: Vec<Feature>,
+    /// σ_β² / σ_η², the prior-to-noise variance ratio (the inverse of the ridge factor, for
+    /// features scaled to unit RMS). Default 100.
+    pub prior_to_noise_ratio: f64,
+    /// σ_η of contour error before any prediction error is known, µm. Default 1.
+    pub initial_noise_um: f64,
+    /// σ_η of torque before any prediction error is known, N·m. Default 0.002.
+    pub initial_noise_nm: f64,
+    /// Augmented training points along the innermost contour (paper: 501). Default 501.
+    pub augmented_points: usize,
+    pub locate: LocateSettings,
+}
+
+impl Default for LearnSettings {
+    fn default() -> Self {
+        use Feature::*;
+        LearnSettings {
+            contour_features: vec![Feed, DxDs, DyDs, Curvature, RadialDepth],
+            torque_features: vec![Feed, Curvature, RadialDepth],
+            prior_to_noise_ratio: 100.0,
+            initial_noise_um: 1.0,
+            initial_noise_nm: 0.002,
+            augmented_points: 501,
+            locate: LocateSettings::default(),
+        }
+    }
+}
+
+impl LearnSettings {
+    pub fn validate(&self) -> Result<(), LearnError> {
+        let bad = |m: String| Err(LearnError::Settings(m));
+        for (name, v) in [
+            ("prior_to_noise_ratio", self.prior_to_noise_ratio),
+            ("initial_noise_um", self.initial_noise_um),
+            ("initial_noise_nm", self.initial_noise_nm),
+            ("locate.on_pass_tol_mm", self.locate.on_pass_tol_mm),
+            ("locate.z_tol_mm", self.locate.z_tol_mm),
+            ("locate.gap_factor", self.locate.gap_factor),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{name} must be a positive number, got {v}"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.locate.min_on_pass) {
+            return bad(format!(
+                "locate.min_on_pass must be in 0..=1, got {}",
+                self.locate.min_on_pass
+            ));
+        }
+        for (name, f) in [
+            ("contour_features", &self.contour_features),
+            ("torque_features", &self.torque_features),
+        ] {
+            if f.is_empty() {
+                return bad(format!("{name} is empty"));
+            }
+            for (i, a) in f.iter().enumerate() {
+                if f[..i].contains(a) {
+                    return bad(format!("{name} lists {a:?} twice"));
+                }
+            }
+        }
+        if self.augmented_points < crate::geom::matching::N_SAMPLES
+            || self.augmented_points > 100_000
+        {
+            return bad(format!(
+                "augmented_points must be in {}..=100000, got {}",
+                crate::geom::matching::N_SAMPLES,
+                self.augmented_points
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The model for each augmented point (Eq. 12): point k goes to the sample point j whose
+/// interval ((s_{j−1}+s_j)/2, (s_j+s_{j+1})/2) holds it; the first and last intervals extend
+/// to the ends, and a point exactly on a boundary goes to the lower j.
+pub fn assign_eq12(s_points: &[f64], s_aug: &[f64]) -> Vec<usize> {
+    let bounds: Vec<f64> = s_points.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
+    s_aug
+        .iter()
+        .map(|&s| bounds.partition_point(|&b| b < s))
+        .collect()
+}
+
+/// A store file that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StoreError {
+    #[error("not a feedopt model store: {0}")]
+    Corrupt(String),
+    #[error("model store version {found} is not supported (this feedopt reads version {VERSION})")]
+    Version { found: u64 },
+    #[error(
+        "the model store belongs to another part (fingerprint {stored}, this program's is {found}): use a new --model file for this part"
+    )]
+    OtherPart { stored: String, found: String },
+    #[error("the model store was built with a {stored} mm tool, this job uses {found} mm")]
+    OtherTool { stored: f64, found: f64 },
+}
+
+/// One logged pass in the store.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogRecord {
+    /// Where the log came from (a file name), for reports.
+    pub source: String,
+    pub observation: Observation,
+}
+
+/// The training data of one part, its settings and fingerprint. See the module docs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Store {
+    pub format: String,
+    pub version: u32,
+    pub fingerprint: String,
+    /// Number of passes of the part.
+    pub passes: usize,
+    pub tool_diameter_mm: f64,
+    /// The default strategy of `predictor`.
+    pub strategy: Strategy,
+    pub settings: LearnSettings,
+    pub logs: Vec<LogRecord>,
+}
+
+/// The two quantities.
+const CONTOUR: usize = 0;
+const TORQUE: usize = 1;
+
+fn target(row: &TrainingRow, q: usize) -> Option<f64> {
+    if q == CONTOUR {
+        Some(row.contour_error_um)
+    } else {
+        row.torque_nm
+    }
+}
+
+/// Fit statistics of one sample point's models.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModelStats {
+    pub j: usize,
+    pub s_star_mm: f64,
+    /// Training rows of the contour-error and torque models.
+    pub rows_contour: usize,
+    pub rows_torque: usize,
+    /// In-sample RMS residual of the posterior mean (None without rows).
+    pub rms_contour_um: Option<f64>,
+    pub rms_torque_nm: Option<f64>,
+    /// Posterior mean weights per raw feature (in the order of the settings' feature lists).
+    pub contour_weights: Vec<f64>,
+    pub torque_weights: Vec<f64>,
+}
+
+/// One step of the Eq. 9–10 replay: a log predicted by the models of the logs before it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReplayStep {
+    /// Index into [`Store::logs`].
+    pub log: usize,
+    pub pass: usize,
+    /// Logs the prediction was trained on.
+    pub trained_on: usize,
+    pub rms_contour_um: Option<f64>,
+    pub rms_torque_nm: Option<f64>,
+}
+
+/// What a fit did, for reports.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FitReport {
+    pub strategy: Strategy,
+    pub pass: usize,
+    /// Indices into [`Store::logs`] of the logs the models were trained on.
+    pub logs_used: Vec<usize>,
+    pub sigma_eta_um: f64,
+    pub sigma_eta_nm: f64,
+    pub replay: Vec<ReplayStep>,
+    pub models: Vec<ModelStats>,
+}
+
+/// Posteriors of one pass: per quantity, per sample point j.
+struct ModelSet {
+    posts: [Vec<Posterior>; 2],
+    sigma: [f64; 2],
+    used: Vec<usize>,
+    replay: Vec<ReplayStep>,
+}
+
+/// Per log and quantity, the raw statistics per sample point.
+type LogStats = [Vec<Stats>; 2];
+
+impl Store {
+    /// An empty store for the part of `geom`.
+    pub fn new(
+        geom: &Geometry,
+        settings: LearnSettings,
+        strategy: Strategy,
+    ) -> Result<Store, LearnError> {
+        settings.validate()?;
+        Ok(Store {
+            format: FORMAT.into(),
+            version: VERSION,
+            fingerprint: geom.fingerprint().to_string(),
+            passes: geom.analysis.passes.len(),
+            tool_diameter_mm: geom.tool_diameter_mm,
+            strategy,
+            settings,
+            logs: Vec::new(),
+        })
+    }
+
+    /// Reads a store and checks it belongs to the part of `geom`.
+    pub fn from_json(text: &str, geom: &Geometry) -> Result<Store, StoreError> {
+        let v: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+        if v.get("format").and_then(|f| f.as_str()) != Some(FORMAT) {
+            return Err(StoreError::Corrupt(format!(
+                "no \"format\": \"{FORMAT}\" field"
+            )));
+        }
+        match v.get("version").and_then(|f| f.as_u64()) {
+            Some(n) if n == u64::from(VERSION) => {}
+            Some(n) => return Err(StoreError::Version { found: n }),
+            None => return Err(StoreError::Corrupt("no \"version\" field".into())),
+        }
+        let store: Store =
+            serde_json::from_value(v).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+        if store.fingerprint != geom.fingerprint() || store.passes != geom.analysis.passes.len() {
+            return Err(StoreError::OtherPart {
+                stored: store.fingerprint,
+                found: geom.fingerprint().to_string(),
+            });
+        }
+        if (store.tool_diameter_mm - geom.tool_diameter_mm).abs() > 1e-9 {
+            return Err(StoreError::OtherTool {
+                stored: store.tool_diameter_mm,
+                found: geom.tool_diameter_mm,
+            });
+        }
+        store
+            .settings
+            .validate()
+            .map_err(|e| StoreError::Corrupt(e.to_string()))?;
+        for (i, r) in store.logs.iter().enumerate() {
+            let o = &r.observation;
+            let ok = o.pass < store.passes
+                && geom.table_of(o.pass).is_some()
+                && o.rows.len() == store.settings.augmented_points
+                && o.rows.iter().flatten().all(|r| {
+                    [
+                        r.s_mm,
+                        r.feed_mm_s,
+                        r.contour_error_um,
+                        r.torque_nm.unwrap_or(0.0),
+                    ]
+                    .iter()
+                    .all(|v| v.is_finite())
+                });
+            if !ok {
+                return Err(StoreError::Corrupt(format!(
+                    "log {i} ({}) does not fit the part or the settings",
+                    r.source
+                )));
+            }
+        }
+        Ok(store)
+    }
+
+    /// The store as JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("a store of finite numbers serializes")
+    }
+
+    /// Locates `log` on `pass`, adds it and returns what was kept and dropped.
+    pub fn add_log(
+        &mut self,
+        geom: &Geometry,
+        pass: usize,
+        log: &Log,
+        source: &str,
+    ) -> Result<&LogReport, LearnError> {
+        let obs = Observation::new(geom, pass, log, &self.settings)?;
+        self.add(obs, source);
+        Ok(&self.logs.last().expect("just pushed").observation.report)
+    }
+
+    /// Adds an observation made with this store's settings.
+    pub fn add(&mut self, observation: Observation, source: &str) {
+        self.logs.push(LogRecord {
+            source: source.to_string(),
+            observation,
+        });
+    }
+
+    fn features(&self, q: usize) -> &[Feature] {
+        if q == CONTOUR {
+            &self.settings.contour_features
+        } else {
+            &self.settings.torque_features
+        }
+    }
+
+    fn assignment(&self, n_points: usize) -> Vec<usize> {
+        let na = self.settings.augmented_points;
+        let pts: Vec<f64> = (0..n_points).map(|j| j as f64).collect();
+        let aug: Vec<f64> = (0..na)
+            .map(|k| k as f64 * (n_points - 1) as f64 / (na - 1) as f64)
+            .collect();
+        assign_eq12(&pts, &aug)
+    }
+
+    fn log_stats(&self, assign: &[usize], n_points: usize) -> Vec<LogStats> {
+        self.logs
+            .iter()
+            .map(|r| {
+                let mut out: LogStats = [CONTOUR, TORQUE].map(|q| {
+                    (0..n_points)
+                        .map(|_| Stats::new(self.features(q).len()))
+                        .collect()
+                });
+                for (k, row) in r.observation.rows.iter().enumerate() {
+                    let (Some(row), Some(&j)) = (row, assign.get(k)) else {
+                        continue;
+                    };
+                    for q in [CONTOUR, TORQUE] {
+                        if let Some(y) = target(row, q) {
+                            out[q][j].add(&phi(self.features(q), row.feed_mm_s, &row.geom), y);
+                        }
+                    }
+                }
+                out
+            })
+            .collect()
+    }
+
+    /// Whether log pass `from` may train the models of pass `to` under `strategy`.
+    fn trains(&self, geom: &Geometry, strategy: Strategy, from: usize, to: usize) -> bool {
+        let table = |p| geom.table_of(p).map(|t| t.0);
+        match strategy {
+            Strategy::PassToPass => table(from).is_some() && table(from) == table(to),
+            Strategy::LevelToLevel => {
+                let ps = &geom.analysis.passes;
+                from == to
+                    || (ps[to].same_contour.iter().any(|&(_, id)| id == from)
+                        && ps[from].level <= ps[to].level)
+            }
+        }
+    }
+
+    fn fit_posts(
+        &self,
+        stats: &[LogStats],
+        used: &[usize],
+        n_points: usize,
+        sigma: [f64; 2],
+    ) -> [Vec<Posterior>; 2] {
+        let r = self.settings.prior_to_noise_ratio;
+        [CONTOUR, TORQUE].map(|q| {
+            let p = self.features(q).len();
+            let merged: Vec<Stats> = (0..n_points)
+                .map(|j| {
+                    let mut m = Stats::new(p);
+                    for s in used.iter().filter_map(|&i| stats.get(i)) {
+                        if let Some(x) = s[q].get(j) {
+                            m.merge(x);
+                        }
+                    }
+                    m
+                })
+                .collect();
+            let sc = scales(&merged, p);
+            merged
+                .iter()
+                .map(|m| Posterior::fit(m, &sc, r, sigma[q]))
+                .collect()
+        })
+    }
+
+    fn model_set(
+        &self,
+        geom: &Geometry,
+        pass: usize,
+        strategy: Strategy,
+    ) -> Result<(ModelSet, Vec<usize>), LearnError> {
+        geom.pass_checked(pass)?;
+        let (ti, table, _) = geom.table_of(pass).ok_or(LearnError::NotMatched { pass })?;
+        let n_points = table.s_star_mm.len();
+        let assign = self.assignment(n_points);
+        let stats = self.log_stats(&assign, n_points);
+        let pass_of = |i: usize| self.logs[i].observation.pass;
+        // Eq. 9–10: replay the logs of this table in order.
+        let mut ss = [vec![0.0; n_points], vec![0.0; n_points]];
+        let mut cnt = [vec![0usize; n_points], vec![0usize; n_points]];
+        let mut replay = Vec::new();
+        for k in 0..self.logs.len() {
+            let pk = pass_of(k);
+            if geom.table_of(pk).map(|t| t.0) != Some(ti) {
+                continue;
+            }
+            let before: Vec<usize> = (0..k)
+                .filter(|&i| self.trains(geom, strategy, pass_of(i), pk))
+                .collect();
+            if before.is_empty() {
+                continue;
+            }
+            let posts = self.fit_posts(&stats, &before, n_points, [1.0, 1.0]);
+            let mut step_ss = [0.0; 2];
+            let mut step_n = [0usize; 2];
+            for (a, row) in self.logs[k].observation.rows.iter().enumerate() {
+                let (Some(row), Some(&j)) = (row, assign.get(a)) else {
+                    continue;
+                };
+                for q in [CONTOUR, TORQUE] {
+                    if let Some(y) = target(row, q) {
+                        let e = y - posts[q][j].mean_at(&phi(
+                            self.features(q),
+                            row.feed_mm_s,
+                            &row.geom,
+                        ));
+                        ss[q][j] += e * e;
+                        cnt[q][j] += 1;
+                        step_ss[q] += e * e;
+                        step_n[q] += 1;
+                    }
+                }
+            }
+            let rms = |q: usize| (step_n[q] > 0).then(|| (step_ss[q] / step_n[q] as f64).sqrt());
+            replay.push(ReplayStep {
+                log: k,
+                pass: pk,
+                trained_on: before.len(),
+                rms_contour_um: rms(CONTOUR),
+                rms_torque_nm: rms(TORQUE),
+            });
+        }
+        let initial = [
+            self.settings.initial_noise_um,
+            self.settings.initial_noise_nm,
+        ];
+        let sigma = [CONTOUR, TORQUE].map(|q| {
+            let worst = (0..n_points)
+                .filter(|&j| cnt[q][j] > 0)
+                .map(|j| (ss[q][j] / cnt[q][j] as f64).sqrt())
+                .fold(f64::NEG_INFINITY, f64::max);
+            if worst.is_finite() && worst > 0.0 {
+                worst
+            } else {
+                initial[q]
+            }
+        });
+        let used: Vec<usize> = (0..self.logs.len())
+            .filter(|&i| self.trains(geom, strategy, pass_of(i), pass))
+            .collect();
+        let posts = self.fit_posts(&stats, &used, n_points, sigma);
+        Ok((
+            ModelSet {
+                posts,
+                sigma,
+                used,
+                replay,
+            },
+            assign,
+        ))
+    }
+
+    /// The predictor of `pass` under the store's strategy.
+    pub fn predictor(&self, geom: &Geometry, pass: usize) -> Result<PassPredictor, LearnError> {
+        self.predictor_with(geom, pass, self.strategy)
+    }
+
+    /// The predictor of `pass` under `strategy`: its points are the pass's arc lengths of the
+    /// sample points s*_j, ascending.
+    pub fn predictor_with(
+        &self,
+        geom: &Geometry,
+        pass: usize,
+        strategy: Strategy,
+    ) -> Result<PassPredictor, LearnError> {
+        let (set, _) = self.model_set(geom, pass, strategy)?;
+        let (_, _, row) = geom.table_of(pass).ok_or(LearnError::NotMatched { pass })?;
+        let mut order: Vec<usize> = (0..row.s_mm.len()).collect();
+        order.sort_by(|&a, &b| row.s_mm[a].total_cmp(&row.s_mm[b]).then(a.cmp(&b)));
+        let [contour, torque] = set.posts;
+        let points = order
+            .iter()
+            .map(|&j| PointModel {
+                j,
+                geom: GeomFeatures::at(geom, pass, row.s_mm[j]),
+                contour: contour[j].clone(),
+                torque: torque[j].clone(),
+            })
+            .collect();
+        Ok(PassPredictor {
+            pass,
+            points_s_mm: order.iter().map(|&j| row.s_mm[j]).collect(),
+            points,
+            contour_features: self.settings.contour_features.clone(),
+            torque_features: self.settings.torque_features.clone(),
+            augmented_points: self.settings.augmented_points,
+            n_points: row.s_mm.len(),
+        })
+    }
+
+    /// Fit statistics of the models of `pass` under `strategy`.
+    pub fn fit_report(
+        &self,
+        geom: &Geometry,
+        pass: usize,
+        strategy: Strategy,
+    ) -> Result<FitReport, LearnError> {
+        let (set, assign) = self.model_set(geom, pass, strategy)?;
+        let (_, table, _) = geom.table_of(pass).ok_or(LearnError::NotMatched { pass })?;
+        let n_points = table.s_star_mm.len();
+        let mut ss = [vec![0.0; n_points], vec![0.0; n_points]];
+        let mut cnt = [vec![0usize; n_points], vec![0usize; n_points]];
+        for &i in &set.used {
+            for (a, row) in self.logs[i].observation.rows.iter().enumerate() {
+                let (Some(row), Some(&j)) = (row, assign.get(a)) else {
+                    continue;
+                };
+                for q in [CONTOUR, TORQUE] {
+                    if let Some(y) = target(row, q) {
+                        let e = y - set.posts[q][j].mean_at(&phi(
+                            self.features(q),
+                            row.feed_mm_s,
+                            &row.geom,
+                        ));
+                        ss[q][j] += e * e;
+                        cnt[q][j] += 1;
+                    }
+                }
+            }
+        }
+        let rms =
+            |q: usize, j: usize| (cnt[q][j] > 0).then(|| (ss[q][j] / cnt[q][j] as f64).sqrt());
+        let models = (0..n_points)
+            .map(|j| ModelStats {
+                j,
+                s_star_mm: table.s_star_mm[j],
+                rows_contour: cnt[CONTOUR][j],
+                rows_torque: cnt[TORQUE][j],
+                rms_contour_um: rms(CONTOUR, j),
+                rms_torque_nm: rms(TORQUE, j),
+                contour_weights: set.posts[CONTOUR][j].raw_weights(),
+                torque_weights: set.posts[TORQUE][j].raw_weights(),
+            })
+            .collect();
+        Ok(FitReport {
+            strategy,
+            pass,
+            logs_used: set.used,
+            sigma_eta_um: set.sigma[CONTOUR],
+            sigma_eta_nm: set.sigma[TORQUE],
+            replay: set.replay,
+            models,
+        })
+    }
+}
+
+/// The models at one constraint point.
+#[derive(Debug, Clone)]
+struct PointModel {
+    /// Sample point index on the contour.
+    j: usize,
+    geom: GeomFeatures,
+    contour: Posterior,
+    torque: Posterior,
+}
+
+/// The learned [`Predictor`] of one pass.
+#[derive(Debug, Clone)]
+pub struct PassPredictor {
+    pub pass: usize,
+    points_s_mm: Vec<f64>,
+    points: Vec<PointModel>,
+    contour_features: Vec<Feature>,
+    torque_features: Vec<Feature>,
+    augmented_points: usize,
+    n_points: usize,
+}
+
+impl PassPredictor {
+    /// The contour sample point j of each constraint point.
+    pub fn sample_points(&self) -> Vec<usize> {
+        self.points.iter().map(|p| p.j).collect()
+    }
+
+    /// The measured values of an observation of this pass at each constraint point (the
+    /// augmented row that sits on s*_j).
+    pub fn measured_points(&self, obs: &Observation) -> Vec<Option<PointMeasurement>> {
+        let na = obs.rows.len();
+        let n = self.n_points.max(2);
+        self.points
+            .iter()
+            .map(|p| {
+                if na != self.augmented_points || na < 2 {
+                    return None;
+                }
+                let k = (p.j * (na - 1) + (n - 1) / 2) / (n - 1);
+                obs.rows
+                    .get(k)
+                    .copied()
+                    .flatten()
+                    .map(|r| PointMeasurement {
+                        feed_mm_s: r.feed_mm_s,
+                        contour_error_um: r.contour_error_um,
+                        torque_nm: r.torque_nm,
+                    })
+            })
+            .collect()
+    }
+}
+
+/// The prediction of an unknown point: no information, so an unbounded band.
+const UNKNOWN: Band = Band {
+    mean: 0.0,
+    sigma: f64::INFINITY,
+    d_mean_d_feed: 0.0,
+    d_sigma_d_feed: 0.0,
+};
+
+impl Predictor for PassPredictor {
+    fn points_s_mm(&self) -> &[f64] {
+        &self.points_s_mm
+    }
+
+    /// An index out of range gets an infinite σ (a constraint nothing satisfies).
+    fn predict(&self, point: usize, feed_mm_s: f64) -> PointPrediction {
+        let Some(p) = self.points.get(point) else {
+            return PointPrediction {
+                contour_error_um: UNKNOWN,
+                torque_nm: UNKNOWN,
+            };
+        };
+        let band = |post: &Posterior, features: &[Feature]| {
+            post.predict(
+                &phi(features, feed_mm_s, &p.geom),
+                features.iter().position(|f| *f == Feature::Feed),
+            )
+        };
+        PointPrediction {
+            contour_error_um: band(&p.contour, &self.contour_features),
+            torque_nm: band(&p.torque, &self.torque_features),
+        }
+    }
+}
+
+/// A measured value at one constraint point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointMeasurement {
+    pub feed_mm_s: f64,
+    pub contour_error_um: f64,
+    pub torque_nm: Option<f64>,
+}
+
+/// RMS of (measured − predicted mean) over the points that have a measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PredictionRms {
+    pub contour_um: f64,
+    pub torque_nm: f64,
+    pub points: usize,
+}
+
+/// The prediction error of `predictor` against measurements at its points (one entry per
+/// point, in the predictor's order), each predicted at its measured feed.
+pub fn prediction_rms(
+    predictor: &impl Predictor,
+    measured: &[Option<PointMeasurement>],
+) -> PredictionRms {
+    let (mut se, mut st, mut ne, mut nt) = (0.0, 0.0, 0usize, 0usize);
+    for (i, m) in measured.iter().enumerate() {
+        let Some(m) = m else { continue };
+        let p = predictor.predict(i, m.feed_mm_s);
+        se += (m.contour_error_um - p.contour_error_um.mean).powi(2);
+        ne += 1;
+        if let Some(t) = m.torque_nm {
+            st += (t - p.torque_nm.mean).powi(2);
+            nt += 1;
+        }
+    }
+    let rms = |s: f64, n: usize| {
+        if n > 0 {
+            (s / n as f64).sqrt()
+        } else {
+            f64::NAN
+        }
+    };
+    PredictionRms {
+        contour_um: rms(se, ne),
+        torque_nm: rms(st, nt),
+        points: ne,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn eq12_assignment_at_ends_and_middles() {
+        let pts: Vec<f64> = (0..101).map(|j| 160.0 * j as f64 / 100.0).collect();
+        let aug: Vec<f64> = (0..501).map(|k| 160.0 * k as f64 / 500.0).collect();
+        let a = assign_eq12(&pts, &aug);
+        let of = |j: usize| (0..501).filter(|&k| a[k] == j).collect::<Vec<_>>();
+        assert_eq!(of(0), vec![0, 1, 2]);
+        assert_eq!(of(1), vec![3, 4, 5, 6, 7]);
+        assert_eq!(of(50), vec![248, 249, 250, 251, 252]);
+        assert_eq!(of(100), vec![498, 499, 500]);
+        // Every model gets its own point, each augmented point exactly one model.
+        for j in 0..101 {
+            assert!(of(j).contains(&(5 * j)));
+        }
+        assert_eq!((0..101).map(|j| of(j).len()).sum::<usize>(), 501);
+        // Non-uniform points: each augmented point goes to the nearest sample point.
+        let pts = [0.0, 1.0, 4.0, 5.0];
+        assert_eq!(
+            assign_eq12(&pts, &[0.4, 0.6, 2.4, 2.6, 4.6, 9.0]),
+            vec![0, 1, 1, 2, 3, 3]
+        );
+        assert_eq!(assign_eq12(&pts, &[2.5]), vec![1]);
+    }
+}
