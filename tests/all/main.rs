@@ -5,6 +5,7 @@ mod common;
 mod corpus;
 mod grammar;
 mod interp_props;
+mod learn;
 mod passes;
 mod rewrite;
 mod roundtrip;
