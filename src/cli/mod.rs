@@ -4,6 +4,7 @@
 //! itself failed (unreadable file, bad option value).
 
 mod io;
+mod learn;
 mod passes;
 
 use anyhow::{Context, Result, bail};
@@ -124,6 +125,92 @@ enum Command {
         #[arg(short, long, value_name = "FILE")]
         output: Option<PathBuf>,
     },
+    /// Add the measurement log of one pass to a model store and refit (paper Sec. 2).
+    ///
+    /// Reads the log (the twin's CSV, `t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,
+    /// spindle_torque_nm,spindle_rpm`, or any logger's CSV through --mapping), locates every
+    /// sample on the pass, computes contour error (distance from the measured position to the
+    /// pass, µm) and feed, reduces them to the 501 augmented training points, adds them to the
+    /// store (created when MODEL.json does not exist, written atomically) and prints the fit of
+    /// the pass's models: noise σ_η (Eq. 9–10), the replay of past logs, and per sample point
+    /// the training rows, RMS residuals and weights. Rows dropped from the log (NaN, gaps,
+    /// off the pass) are reported; a log of the wrong pass or part is refused.
+    Learn {
+        #[command(flatten)]
+        part: PartArgs,
+        /// The pass the log is of (id as `feedopt passes` prints it).
+        #[arg(long)]
+        pass: usize,
+        /// Measurement log, CSV, one pass.
+        #[arg(long, value_name = "LOG.csv")]
+        log: PathBuf,
+        /// Column mapping of a logger's CSV, JSON (see README: columns and units).
+        #[arg(long, value_name = "MAPPING.json")]
+        mapping: Option<PathBuf>,
+        /// The model store (created if absent).
+        #[arg(long, value_name = "MODEL.json")]
+        model: PathBuf,
+        /// pass-to-pass (default for a new store) or level-to-level; also becomes the store's
+        /// default for `predict`.
+        #[arg(long, value_parser = parse_strategy)]
+        strategy: Option<feedopt::learn::Strategy>,
+        /// Learning settings for a new store, JSON (features, prior ratio, initial noise, …).
+        #[arg(long, value_name = "LEARN.json")]
+        settings: Option<PathBuf>,
+        /// Print the log report and the fit as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Predict contour error and spindle torque with 3σ bounds along one pass.
+    ///
+    /// One row per sample point of the pass (the 101 points s*_j of the innermost contour
+    /// matched onto it, by arc length along the pass): the predicted mean, σ and bound
+    /// mean + 3σ (Eq. 14) of contour error (µm) and torque (N·m) at the given feed. With
+    /// --json, one object per point, with the derivatives with respect to feed (per mm/s).
+    Predict {
+        #[command(flatten)]
+        part: PartArgs,
+        #[arg(long)]
+        pass: usize,
+        #[arg(long, value_name = "MODEL.json")]
+        model: PathBuf,
+        /// Feed, mm/min (as in G-code F words).
+        #[arg(long, value_name = "F_MM_MIN")]
+        feed: f64,
+        /// Override the store's strategy.
+        #[arg(long, value_parser = parse_strategy)]
+        strategy: Option<feedopt::learn::Strategy>,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// The part a learning command works on.
+#[derive(clap::Args, Debug)]
+struct PartArgs {
+    /// The part program, G-code.
+    #[arg(long, value_name = "PART.nc")]
+    program: PathBuf,
+    /// Job file: pass thresholds, tool and stock (see `feedopt passes --help`).
+    #[arg(long, value_name = "JOB.json")]
+    job: Option<PathBuf>,
+    /// Tool diameter, mm (default: the job file's, else the program's tool comment).
+    #[arg(long, value_name = "MM")]
+    tool_diameter: Option<f64>,
+}
+
+impl PartArgs {
+    fn as_part(&self) -> learn::Part<'_> {
+        learn::Part {
+            program: &self.program,
+            job: self.job.as_deref(),
+            tool_diameter_mm: self.tool_diameter,
+        }
+    }
+}
+
+fn parse_strategy(s: &str) -> Result<feedopt::learn::Strategy, String> {
+    s.parse()
 }
 
 pub fn run() -> Result<ExitCode> {
@@ -166,6 +253,40 @@ pub fn run() -> Result<ExitCode> {
             set_feed,
             output,
         } => rewrite(&file, feed_scale, &set_feed, output.as_deref()),
+        Command::Learn {
+            part,
+            pass,
+            log,
+            mapping,
+            model,
+            strategy,
+            settings,
+            json,
+        } => learn::learn(&learn::LearnArgs {
+            part: part.as_part(),
+            pass,
+            log: &log,
+            mapping: mapping.as_deref(),
+            model: &model,
+            strategy,
+            settings: settings.as_deref(),
+            json,
+        }),
+        Command::Predict {
+            part,
+            pass,
+            model,
+            feed,
+            strategy,
+            json,
+        } => learn::predict(&learn::PredictArgs {
+            part: part.as_part(),
+            pass,
+            model: &model,
+            feed_mm_min: feed,
+            strategy,
+            json,
+        }),
     }
 }
 

@@ -424,3 +424,158 @@ fn learn_store_round_trip_and_refusals() {
         assert!(e.contains(want), "{e}");
     }
 }
+
+fn feedopt(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_feedopt"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn learn_cli_creates_updates_predicts_and_never_half_writes() {
+    let an = analysis("tensile.nc");
+    let dir = std::env::temp_dir().join(format!("feedopt-learn-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let err = |s: f64| 8.0 + 0.02 * s;
+    let tq = |_: f64| 0.03;
+    for (pass, v) in [(0usize, 6.0), (1, 9.0)] {
+        std::fs::write(
+            dir.join(format!("p{pass}.csv")),
+            synth_log(&an, pass, v, 0.0, 1.0, &err, &tq),
+        )
+        .unwrap();
+    }
+    let model = dir.join("model.json");
+    let m = model.to_str().unwrap();
+    let log0 = dir.join("p0.csv");
+    let log1 = dir.join("p1.csv");
+    let out = feedopt(&[
+        "learn",
+        "--program",
+        "samples/tensile.nc",
+        "--pass",
+        "0",
+        "--log",
+        log0.to_str().unwrap(),
+        "--model",
+        m,
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("created"), "{stderr}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("pass-to-pass models of pass 0: trained on 1 log"),
+        "{stdout}"
+    );
+    assert_eq!(stdout.lines().count(), 2 + 101, "{stdout}");
+    let out = feedopt(&[
+        "learn",
+        "--program",
+        "samples/tensile.nc",
+        "--pass",
+        "1",
+        "--log",
+        log1.to_str().unwrap(),
+        "--model",
+        m,
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["fit"]["logs_used"].as_array().unwrap().len(), 2);
+    assert_eq!(v["fit"]["replay"].as_array().unwrap().len(), 1);
+    let saved = std::fs::read(&model).unwrap();
+    // Predict: one JSON object per point, bounds above means.
+    let out = feedopt(&[
+        "predict",
+        "--program",
+        "samples/tensile.nc",
+        "--pass",
+        "3",
+        "--model",
+        m,
+        "--feed",
+        "480",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 101);
+    for r in &rows {
+        let e = &r["contour_error_um"];
+        assert!(e["bound"].as_f64().unwrap() > e["mean"].as_f64().unwrap());
+        assert!((r["feed_mm_s"].as_f64().unwrap() - 8.0).abs() < 1e-12);
+    }
+    // A log of the wrong pass, another part's program, a corrupt store: refused, store intact.
+    let out = feedopt(&[
+        "learn",
+        "--program",
+        "samples/tensile.nc",
+        "--pass",
+        "2",
+        "--log",
+        log1.to_str().unwrap(),
+        "--model",
+        m,
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("wrong pass") && stderr.contains("follows pass 1"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(&model).unwrap(), saved);
+    let out = feedopt(&[
+        "predict",
+        "--program",
+        "samples/gear.nc",
+        "--pass",
+        "0",
+        "--model",
+        m,
+        "--feed",
+        "360",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("another part"));
+    let bad = dir.join("bad.json");
+    std::fs::write(&bad, &saved[..saved.len() / 3]).unwrap();
+    let out = feedopt(&[
+        "learn",
+        "--program",
+        "samples/tensile.nc",
+        "--pass",
+        "0",
+        "--log",
+        log0.to_str().unwrap(),
+        "--model",
+        bad.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a feedopt model store"));
+    assert_eq!(std::fs::read(&bad).unwrap(), &saved[..saved.len() / 3]);
+    // No temporary file is left beside the store.
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(left.is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}

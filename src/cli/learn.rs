@@ -1,0 +1,300 @@
+//! `feedopt learn` and `feedopt predict`: measurement logs into the model store, predictions
+//! out of it.
+
+use super::{Loaded, io, print_diagnostics};
+use anyhow::{Context, Result, anyhow, bail};
+use feedopt::geom::Job;
+use feedopt::geom::features::tool_diameter_from_comments;
+use feedopt::geom::passes::{self, Analysis};
+use feedopt::learn::store::FitReport;
+use feedopt::learn::{
+    ColumnMapping, Geometry, LearnSettings, Log, PassPredictor, Predictor, Store, Strategy,
+};
+use feedopt::syntax;
+use std::io::Write;
+use std::path::Path;
+use std::process::ExitCode;
+
+/// What both commands share: the program and how to read it.
+pub struct Part<'a> {
+    pub program: &'a Path,
+    pub job: Option<&'a Path>,
+    pub tool_diameter_mm: Option<f64>,
+}
+
+pub struct LearnArgs<'a> {
+    pub part: Part<'a>,
+    pub pass: usize,
+    pub log: &'a Path,
+    pub mapping: Option<&'a Path>,
+    pub model: &'a Path,
+    pub strategy: Option<Strategy>,
+    pub settings: Option<&'a Path>,
+    pub json: bool,
+}
+
+pub struct PredictArgs<'a> {
+    pub part: Part<'a>,
+    pub pass: usize,
+    pub model: &'a Path,
+    pub feed_mm_min: f64,
+    pub strategy: Option<Strategy>,
+    pub json: bool,
+}
+
+/// The program's passes and the tool diameter, or an exit code when the program has errors.
+fn load(part: &Part) -> Result<std::result::Result<(Analysis, Job, f64), ExitCode>> {
+    let l = Loaded::read(part.program)?;
+    print_diagnostics(&l);
+    if l.has_errors() {
+        return Ok(Err(ExitCode::from(1)));
+    }
+    let job = match part.job {
+        Some(path) => {
+            let (name, bytes) = io::read_input(path)?;
+            serde_json::from_slice::<Job>(&bytes)
+                .with_context(|| format!("cannot read job file {name}"))?
+        }
+        None => Job::default(),
+    };
+    let an = passes::analyze(&l.interp.segments, &job.passes)
+        .with_context(|| format!("cannot find the passes of {}", l.name))?;
+    let comments: Vec<String> = l
+        .program
+        .items()
+        .iter()
+        .filter(|i| matches!(i.kind, syntax::ItemKind::ParenComment { .. }))
+        .map(|i| String::from_utf8_lossy(l.program.text(i.span)).into_owned())
+        .collect();
+    // A tool comment is in program units; an inch program says G20 somewhere.
+    let inch = String::from_utf8_lossy(l.program.source())
+        .to_ascii_uppercase()
+        .contains("G20");
+    let d = part
+        .tool_diameter_mm
+        .or(job.features.tool_diameter_mm)
+        .or_else(|| tool_diameter_from_comments(&comments, if inch { 25.4 } else { 1.0 }))
+        .ok_or_else(|| anyhow!("{}", feedopt::geom::features::FeatureError::NoToolDiameter))?;
+    if !(d.is_finite() && d > 0.0) {
+        bail!("--tool-diameter must be a positive number of mm, got {d}");
+    }
+    Ok(Ok((an, job, d)))
+}
+
+pub fn learn(args: &LearnArgs) -> Result<ExitCode> {
+    let (an, job, d) = match load(&args.part)? {
+        Ok(x) => x,
+        Err(code) => return Ok(code),
+    };
+    let geom = Geometry::new(&an, &job.features, d)?;
+    let exists = args.model.exists();
+    let mut store = if exists {
+        let (name, bytes) = io::read_input(args.model)?;
+        if args.settings.is_some() {
+            bail!(
+                "{name} exists: its settings are part of its data; --settings applies to a new store only"
+            );
+        }
+        let text = String::from_utf8(bytes).with_context(|| format!("{name} is not UTF-8"))?;
+        Store::from_json(&text, &geom).with_context(|| format!("cannot use model store {name}"))?
+    } else {
+        let settings = match args.settings {
+            Some(path) => {
+                let (name, bytes) = io::read_input(path)?;
+                serde_json::from_slice::<LearnSettings>(&bytes)
+                    .with_context(|| format!("cannot read learning settings {name}"))?
+            }
+            None => LearnSettings::default(),
+        };
+        Store::new(&geom, settings, args.strategy.unwrap_or_default())?
+    };
+    if let Some(s) = args.strategy {
+        store.strategy = s;
+    }
+    let mapping = match args.mapping {
+        Some(path) => {
+            let (name, bytes) = io::read_input(path)?;
+            serde_json::from_slice::<ColumnMapping>(&bytes)
+                .with_context(|| format!("cannot read column mapping {name}"))?
+        }
+        None => ColumnMapping::default(),
+    };
+    let (log_name, bytes) = io::read_input(args.log)?;
+    let text = String::from_utf8_lossy(&bytes);
+    let log = Log::from_csv_mapped(&text, &mapping)
+        .with_context(|| format!("cannot read log {log_name}"))?;
+    let report = store
+        .add_log(&geom, args.pass, &log, &log_name)
+        .with_context(|| format!("cannot learn from {log_name}"))?
+        .clone();
+    let fit = store.fit_report(&geom, args.pass, store.strategy)?;
+    io::write_atomically(args.model, store.to_json().as_bytes())?;
+    eprintln!("{log_name}: pass {}: {report}", args.pass);
+    eprintln!(
+        "{} {}: {} log{} in the store",
+        if exists { "updated" } else { "created" },
+        args.model.display(),
+        store.logs.len(),
+        if store.logs.len() == 1 { "" } else { "s" }
+    );
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    if args.json {
+        let v = serde_json::json!({ "log": report, "fit": fit });
+        writeln!(out, "{v}")?;
+    } else {
+        print_fit(&mut out, &fit, &store)?;
+    }
+    out.flush()?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn opt(v: Option<f64>, prec: usize) -> String {
+    v.map_or("-".into(), |v| format!("{v:.prec$}"))
+}
+
+fn print_fit(out: &mut impl Write, fit: &FitReport, store: &Store) -> Result<()> {
+    writeln!(
+        out,
+        "{} models of pass {}: trained on {} log{}; noise sigma_eta = {:.3} um, {:.5} N·m (Eq. 9-10)",
+        fit.strategy,
+        fit.pass,
+        fit.logs_used.len(),
+        if fit.logs_used.len() == 1 { "" } else { "s" },
+        fit.sigma_eta_um,
+        fit.sigma_eta_nm
+    )?;
+    for r in &fit.replay {
+        writeln!(
+            out,
+            "  replay: log {} (pass {}) predicted from {} earlier: rms {} um, {} N·m",
+            r.log,
+            r.pass,
+            r.trained_on,
+            opt(r.rms_contour_um, 3),
+            opt(r.rms_torque_nm, 5)
+        )?;
+    }
+    let names = |f: &[feedopt::learn::Feature]| {
+        f.iter()
+            .map(|x| {
+                serde_json::to_value(x)
+                    .ok()
+                    .and_then(|v| v.as_str().map(String::from))
+                    .unwrap_or_default()
+            })
+            .collect::<Vec<_>>()
+            .join(",")
+    };
+    writeln!(
+        out,
+        "  {:>4} {:>10} {:>6} {:>10} {:>6} {:>11}  weights [{}] | [{}]",
+        "j",
+        "s*_mm",
+        "rows_e",
+        "rms_e_um",
+        "rows_t",
+        "rms_t_nm",
+        names(&store.settings.contour_features),
+        names(&store.settings.torque_features)
+    )?;
+    for m in &fit.models {
+        let w = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.4}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        writeln!(
+            out,
+            "  {:>4} {:>10.3} {:>6} {:>10} {:>6} {:>11}  {} | {}",
+            m.j,
+            m.s_star_mm,
+            m.rows_contour,
+            opt(m.rms_contour_um, 3),
+            m.rows_torque,
+            opt(m.rms_torque_nm, 5),
+            w(&m.contour_weights),
+            w(&m.torque_weights)
+        )?;
+    }
+    Ok(())
+}
+
+pub fn predict(args: &PredictArgs) -> Result<ExitCode> {
+    if !(args.feed_mm_min.is_finite() && args.feed_mm_min > 0.0) {
+        bail!(
+            "--feed must be a positive number of mm/min, got {}",
+            args.feed_mm_min
+        );
+    }
+    let (an, job, d) = match load(&args.part)? {
+        Ok(x) => x,
+        Err(code) => return Ok(code),
+    };
+    let geom = Geometry::new(&an, &job.features, d)?;
+    let (name, bytes) = io::read_input(args.model)?;
+    let text = String::from_utf8(bytes).with_context(|| format!("{name} is not UTF-8"))?;
+    let store =
+        Store::from_json(&text, &geom).with_context(|| format!("cannot use model store {name}"))?;
+    let strategy = args.strategy.unwrap_or(store.strategy);
+    let p: PassPredictor = store.predictor_with(&geom, args.pass, strategy)?;
+    let v = args.feed_mm_min / 60.0;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let js = p.sample_points();
+    if !args.json {
+        writeln!(
+            out,
+            "pass {} at {} mm/min ({:.3} mm/s), {strategy}, {} log{} in the store",
+            args.pass,
+            args.feed_mm_min,
+            v,
+            store.logs.len(),
+            if store.logs.len() == 1 { "" } else { "s" }
+        )?;
+        writeln!(
+            out,
+            "  {:>5} {:>4} {:>10} {:>9} {:>9} {:>9} {:>10} {:>10} {:>10}",
+            "point",
+            "j",
+            "s_mm",
+            "err_um",
+            "sigma_um",
+            "bound_um",
+            "torque_nm",
+            "sigma_nm",
+            "bound_nm"
+        )?;
+    }
+    for (i, &s) in p.points_s_mm().iter().enumerate() {
+        let b = p.predict(i, v);
+        let (e, t) = (b.contour_error_um, b.torque_nm);
+        if args.json {
+            let o = serde_json::json!({
+                "point": i, "j": js[i], "s_mm": s, "feed_mm_s": v,
+                "contour_error_um": {"mean": e.mean, "sigma": e.sigma, "bound": e.bound(),
+                    "d_mean_d_feed": e.d_mean_d_feed, "d_bound_d_feed": e.d_bound_d_feed()},
+                "torque_nm": {"mean": t.mean, "sigma": t.sigma, "bound": t.bound(),
+                    "d_mean_d_feed": t.d_mean_d_feed, "d_bound_d_feed": t.d_bound_d_feed()},
+            });
+            writeln!(out, "{o}")?;
+        } else {
+            writeln!(
+                out,
+                "  {:>5} {:>4} {:>10.3} {:>9.3} {:>9.3} {:>9.3} {:>10.5} {:>10.5} {:>10.5}",
+                i,
+                js[i],
+                s,
+                e.mean,
+                e.sigma,
+                e.bound(),
+                t.mean,
+                t.sigma,
+                t.bound()
+            )?;
+        }
+    }
+    out.flush()?;
+    Ok(ExitCode::SUCCESS)
+}
