@@ -518,12 +518,14 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("no usable row") && e.contains("line 2"), "{e}");
-        let mut m = ColumnMapping::default();
-        m.current = Some(CurrentColumn {
-            column: "i".into(),
-            unit: CurrentUnit::A,
-            torque_constant_nm_per_a: 1.0,
-        });
+        let m = ColumnMapping {
+            current: Some(CurrentColumn {
+                column: "i".into(),
+                unit: CurrentUnit::A,
+                torque_constant_nm_per_a: 1.0,
+            }),
+            ..ColumnMapping::default()
+        };
         assert!(matches!(
             Log::from_csv_mapped(HEAD, &m),
             Err(LogError::Mapping(_))

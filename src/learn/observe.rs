@@ -279,13 +279,13 @@ fn feeds(samples: &[LogSample], half: usize, gap_factor: f64) -> (Vec<Option<f64
                 gaps += 1;
             }
             let (a, b) = (start, i - 1);
-            for k in a..=b {
+            for (k, slot) in out.iter_mut().enumerate().take(b + 1).skip(a) {
                 let (lo, hi) = (k.saturating_sub(half).max(a), (k + half).min(b));
                 if hi > lo {
                     let d = dist(locator(&samples[hi]), locator(&samples[lo]));
                     let t = samples[hi].t_s - samples[lo].t_s;
                     if t > 0.0 {
-                        out[k] = Some(d / t);
+                        *slot = Some(d / t);
                     }
                 }
             }
@@ -316,6 +316,7 @@ impl Observation {
         log: &Log,
         settings: &LearnSettings,
     ) -> Result<Observation, LearnError> {
+        settings.validate()?;
         geom.pass_checked(pass)?;
         let ls = &settings.locate;
         let an = geom.analysis;

@@ -242,6 +242,7 @@ fn learn_known_linear_truth_converges_and_bounds_cover_it() {
         }
         rms_after.push((se / n as f64).sqrt());
     }
+    eprintln!("rms of the mean on level 2 after 1..=12 passes, um: {rms_after:.3?}");
     // The mean converges: once the feed varies (pass 7 on), more data, smaller error.
     assert!(rms_after[11] < 0.5 * rms_after[6], "{rms_after:?}");
     assert!(rms_after[11] < 0.6, "{rms_after:?}");
@@ -263,6 +264,7 @@ fn learn_known_linear_truth_converges_and_bounds_cover_it() {
         }
     }
     let share = covered as f64 / total as f64;
+    eprintln!("3-sigma coverage of the noiseless truth: {covered} of {total}");
     assert!(share >= 0.99, "covered {covered} of {total}");
     // And the bands are not vacuous: σ is a few times the noise, not hundreds.
     let report = store.fit_report(&geom, 14, Strategy::PassToPass).unwrap();
@@ -272,6 +274,10 @@ fn learn_known_linear_truth_converges_and_bounds_cover_it() {
         report.sigma_eta_um
     );
     assert_eq!(report.logs_used.len(), 12);
+    eprintln!(
+        "sigma_eta = {:.3} um, {:.5} N·m (noise 0.5 um, 0.001 N·m)",
+        report.sigma_eta_um, report.sigma_eta_nm
+    );
 }
 
 #[test]
