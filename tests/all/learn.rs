@@ -585,3 +585,20 @@ fn learn_cli_creates_updates_predicts_and_never_half_writes() {
     assert!(left.is_empty());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn learn_readme_examples_parse() {
+    let readme =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+    let start = readme.find("### Measurement logs").unwrap();
+    let blocks: Vec<&str> = readme[start..]
+        .split("```json\n")
+        .skip(1)
+        .map(|b| b.split("```").next().unwrap())
+        .take(2)
+        .collect();
+    let mapping: feedopt::learn::ColumnMapping = serde_json::from_str(blocks[0]).unwrap();
+    assert!(mapping.validate().is_ok());
+    let settings: LearnSettings = serde_json::from_str(blocks[1]).unwrap();
+    assert_eq!(settings, LearnSettings::default());
+}
