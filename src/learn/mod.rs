@@ -4,6 +4,30 @@
 //! This file holds the interface the optimizer consumes, [`Predictor`]: for one pass, the
 //! constraint points along it and, at each, the predicted contour error and torque as functions
 //! of the feed there, with their derivatives for the optimizer's linearization.
+//!
+//! The way there, in data-flow order:
+//!
+//! 1. [`log`] reads a measurement log (the twin's CSV, or any logger's through a
+//!    [`ColumnMapping`]) into a [`Log`] of samples in s, mm and N·m.
+//! 2. [`observe`] locates the samples on their pass, computes contour error (distance from the
+//!    measured position to the pass) and feed, and reduces them to the 501 augmented training
+//!    rows of an [`Observation`] (Eq. 12), each with its own features (Eq. 17–18).
+//! 3. [`store`] keeps the observations of a part in a [`Store`] (versioned JSON with the part's
+//!    fingerprint) and fits, per sample point s*_j, the Bayesian linear regressions of `blr`
+//!    (Eq. 5–6, 11, 13–14) under one of two [`Strategy`]s, with the noise of Eq. 9–10; a
+//!    [`PassPredictor`] is the result for one pass.
+//!
+//! ```no_run
+//! # fn demo(an: &feedopt::geom::passes::Analysis, csv: &str) -> Result<(), Box<dyn std::error::Error>> {
+//! use feedopt::learn::{Geometry, LearnSettings, Log, Predictor, Store, Strategy};
+//! let geom = Geometry::new(an, &Default::default(), 3.175)?;
+//! let mut store = Store::new(&geom, LearnSettings::default(), Strategy::PassToPass)?;
+//! store.add_log(&geom, 0, &Log::from_csv(csv)?, "pass0.csv")?;
+//! let p = store.predictor(&geom, 1)?;
+//! let bound_um = p.predict(0, 8.0).contour_error_um.bound();
+//! let json = store.to_json(); // the CLI writes it atomically
+//! # let _ = (bound_um, json); Ok(()) }
+//! ```
 
 /// A prediction of one quantity at one point for one feed: mean and standard deviation, with
 /// their derivatives with respect to the feed (per mm/s). The credible bound is mean + 3σ

@@ -615,6 +615,18 @@ impl Store {
         })
     }
 
+    /// How well the current models predict an observation not (yet) in the store: the RMS
+    /// error of the predicted mean at the pass's sample points, each at its measured feed.
+    pub fn prediction_error(
+        &self,
+        geom: &Geometry,
+        observation: &Observation,
+        strategy: Strategy,
+    ) -> Result<PredictionRms, LearnError> {
+        let p = self.predictor_with(geom, observation.pass, strategy)?;
+        Ok(prediction_rms(&p, &p.measured_points(observation)))
+    }
+
     /// Fit statistics of the models of `pass` under `strategy`.
     pub fn fit_report(
         &self,

@@ -602,3 +602,78 @@ fn learn_readme_examples_parse() {
     let settings: LearnSettings = serde_json::from_str(blocks[1]).unwrap();
     assert_eq!(settings, LearnSettings::default());
 }
+
+#[test]
+fn learn_prediction_error_falls_as_passes_are_added() {
+    // The helper the twin-log tests will use, on synthetic truth: each pass is predicted
+    // before it is added.
+    let an = analysis("tensile.nc");
+    let geom = geometry(&an);
+    let mut rng = Rng(11);
+    let mut store = Store::new(&geom, LearnSettings::default(), Strategy::PassToPass).unwrap();
+    let mut errs = Vec::new();
+    for (pass, v) in [
+        (0, 6.0),
+        (1, 7.0),
+        (2, 9.0),
+        (3, 11.0),
+        (4, 13.0),
+        (5, 8.0),
+        (6, 10.0),
+    ] {
+        let obs = synth_observation(&geom, pass, v, &mut rng);
+        errs.push(
+            store
+                .prediction_error(&geom, &obs, Strategy::PassToPass)
+                .unwrap()
+                .contour_um,
+        );
+        store.add(obs, "synthetic");
+    }
+    eprintln!("rms error on the next pass before it is added, um: {errs:.3?}");
+    // From the prior's error (the full signal) down to near the noise (0.5 µm).
+    assert!(errs[6] < 0.1 * errs[0] && errs[6] < errs[1], "{errs:?}");
+    assert!(errs[6] < 1.0, "{errs:?}");
+}
+
+mod props {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        #[test]
+        fn learn_log_reader_never_panics(text in "\\PC{0,400}") {
+            let _ = Log::from_csv(&text);
+            let _ = Log::from_csv(&format!(
+                "t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,spindle_rpm\n{text}"
+            ));
+        }
+
+        #[test]
+        fn learn_locating_random_samples_never_panics(
+            rows in proptest::collection::vec(
+                (0.0f64..1.0, -80.0f64..80.0, -30.0f64..30.0, -5.0f64..1.0, -1.0f64..1.0),
+                1..60,
+            )
+        ) {
+            static AN: std::sync::OnceLock<Analysis> = std::sync::OnceLock::new();
+            static GEOM: std::sync::OnceLock<Geometry<'static>> = std::sync::OnceLock::new();
+            let an = AN.get_or_init(|| analysis("rounded_rectangle.nc"));
+            let geom = GEOM.get_or_init(|| geometry(an));
+            let mut text = String::from(
+                "t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,spindle_rpm\n",
+            );
+            let mut t = 0.0;
+            for (dt, x, y, z, tq) in rows {
+                t += dt;
+                writeln!(text, "{t},{x},{y},{z},{x},{y},{z},{tq},1").unwrap();
+            }
+            let log = Log::from_csv(&text).unwrap();
+            for pass in 0..an.passes.len() + 1 {
+                let _ = Observation::new(geom, pass, &log, &LearnSettings::default());
+            }
+        }
+    }
+}
