@@ -335,44 +335,6 @@ impl Observation {
                 .notes
                 .push("no reference columns: samples located by measured positions".into());
         }
-        // Z: the wrong level has the same XY path, so only Z tells it apart.
-        let zs: Vec<f64> = log
-            .samples
-            .iter()
-            .filter_map(|s| s.ref_z_mm.or(s.z_mm))
-            .collect();
-        if let Some(zm) = median(zs) {
-            // Only samples at cutting depth count (a log may include the plunge).
-            let at_depth = log
-                .samples
-                .iter()
-                .filter_map(|s| s.ref_z_mm.or(s.z_mm))
-                .filter(|z| (z - p.z_mm).abs() <= ls.z_tol_mm)
-                .count();
-            if at_depth * 2 < log.samples.len() {
-                let other = an
-                    .passes
-                    .iter()
-                    .filter(|q| (q.z_mm - zm).abs() <= ls.z_tol_mm)
-                    .map(|q| q.level)
-                    .next();
-                return Err(LearnError::WrongPass {
-                    pass,
-                    message: format!(
-                        "the log is at Z = {zm:.3} mm but pass {pass} is at Z = {:.3} mm{}",
-                        p.z_mm,
-                        match other {
-                            Some(lv) => format!(" (Z = {zm:.3} is level {lv})"),
-                            None => String::new(),
-                        }
-                    ),
-                });
-            }
-        } else {
-            report
-                .notes
-                .push("no z column: the level of the log cannot be checked".into());
-        }
         // Locate.
         let mut located: Vec<(usize, f64)> = Vec::with_capacity(log.samples.len());
         let mut on = 0usize;
@@ -388,6 +350,55 @@ impl Observation {
                     s.line,
                 );
             }
+        }
+        // Z: a pass of another level has the same XY path, so only Z tells it apart. Most of
+        // the samples on the path in XY must be at the pass's Z; the others (a plunge or a
+        // retract over the path) are dropped.
+        let z_of = |i: usize| log.samples[i].ref_z_mm.or(log.samples[i].z_mm);
+        let zs: Vec<f64> = located.iter().filter_map(|&(i, _)| z_of(i)).collect();
+        if zs.is_empty() {
+            report
+                .notes
+                .push("no z column: the level of the log cannot be checked".into());
+        } else {
+            let at_depth = zs
+                .iter()
+                .filter(|z| (*z - p.z_mm).abs() <= ls.z_tol_mm)
+                .count();
+            if at_depth * 2 < zs.len() {
+                let zm = median(zs).unwrap_or(f64::NAN);
+                let other = an
+                    .levels
+                    .iter()
+                    .position(|lv| (lv.z_mm - zm).abs() <= ls.z_tol_mm);
+                return Err(LearnError::WrongPass {
+                    pass,
+                    message: format!(
+                        "the log is at Z = {zm:.3} mm but pass {pass} is at Z = {:.3} mm{}",
+                        p.z_mm,
+                        match other {
+                            Some(lv) => format!(" (Z = {zm:.3} is level {lv})"),
+                            None => String::new(),
+                        }
+                    ),
+                });
+            }
+            located.retain(|&(i, _)| {
+                let keep = z_of(i).is_none_or(|z| (z - p.z_mm).abs() <= ls.z_tol_mm);
+                if !keep {
+                    tally(
+                        &mut report.dropped,
+                        "not at the pass's Z (plunge or retract)",
+                        log.samples[i].line,
+                    );
+                }
+                keep
+            });
+        }
+        if !log.has_torque {
+            report
+                .notes
+                .push("no torque column: the torque models learn nothing from this log".into());
         }
         if (on as f64) < ls.min_on_pass * log.samples.len() as f64 {
             let own = median_distance(&log.samples, path);

@@ -128,12 +128,20 @@ fn learn_logs_with_problems_keep_the_usable_part() {
         lines[line] = f.join(",");
     }
     lines.drain(3000..3500);
+    // The first 50 samples still above the pass, as in a plunge.
+    for line in &mut lines[1..=50] {
+        let mut f: Vec<&str> = line.split(',').collect();
+        f[3] = "0.5";
+        f[6] = "0.5";
+        *line = f.join(",");
+    }
     let log = Log::from_csv(&lines.join("\n")).unwrap();
     assert_eq!(log.samples.len() + 2, log.rows_read, "{:?}", log.dropped);
     let obs = Observation::new(&geom, 0, &log, &settings).unwrap();
     assert_eq!(obs.report.gaps, 1, "{}", obs.report);
     let text = obs.report.to_string();
     assert!(text.contains("non-finite"), "{text}");
+    assert!(text.contains("50 rows: not at the pass's Z"), "{text}");
     assert!(
         obs.report.coverage > 0.97 && obs.report.coverage < 0.999,
         "{text}"
