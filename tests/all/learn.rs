@@ -685,3 +685,39 @@ mod props {
         }
     }
 }
+
+#[test]
+fn learn_pass_to_pass_beats_level_to_level_on_a_new_level() {
+    // The paper's protocol on synthetic truth: level 0 at 40 %, the first pass of level 1 at
+    // 45 %, the rest at higher feeds; then the unseen level 2 is predicted by both strategies.
+    let an = analysis("tensile.nc");
+    let geom = geometry(&an);
+    let mut rng = Rng(5);
+    let mut store = Store::new(&geom, LearnSettings::default(), Strategy::PassToPass).unwrap();
+    let feeds = [
+        6.0, 6.0, 6.0, 6.0, 6.0, 6.0, 6.75, 9.0, 10.0, 11.0, 12.0, 13.0,
+    ];
+    for (pass, &v) in feeds.iter().enumerate() {
+        store.add(synth_observation(&geom, pass, v, &mut rng), "synthetic");
+    }
+    let (mut p2p, mut l2l) = (0.0, 0.0);
+    for pass in 12..18 {
+        let obs = synth_observation(&geom, pass, 12.0, &mut rng);
+        p2p += store
+            .prediction_error(&geom, &obs, Strategy::PassToPass)
+            .unwrap()
+            .contour_um;
+        l2l += store
+            .prediction_error(&geom, &obs, Strategy::LevelToLevel)
+            .unwrap()
+            .contour_um;
+    }
+    eprintln!(
+        "mean rms on level 2 at 12 mm/s: pass-to-pass {:.3} um, level-to-level {:.3} um",
+        p2p / 6.0,
+        l2l / 6.0
+    );
+    // The measurement noise (0.5 µm) is in both; pass-to-pass is near it.
+    assert!(p2p < 0.7 * l2l, "pass-to-pass {p2p}, level-to-level {l2l}");
+    assert!(p2p / 6.0 < 0.6, "pass-to-pass {p2p}");
+}
