@@ -107,6 +107,8 @@ pub enum LearnError {
     WrongPass { pass: usize, message: String },
     #[error("the log has no usable sample on pass {pass}: {why}")]
     NoData { pass: usize, why: String },
+    #[error("this log of pass {pass} is already in the store (as {existing})")]
+    Duplicate { pass: usize, existing: String },
     #[error("invalid learning settings: {0}")]
     Settings(String),
     #[error(transparent)]

@@ -171,14 +171,18 @@ pub struct GeomFeatures {
 }
 
 impl GeomFeatures {
+    /// The features of `pass` at `s_mm`. A feature the geometry cannot give (non-finite, e.g.
+    /// a radial depth with no material boundary) is 0: it then carries no information, and
+    /// the store stays valid JSON.
     pub fn at(geom: &Geometry, pass: usize, s_mm: f64) -> GeomFeatures {
         let f = geom.features.at(geom.analysis, pass, s_mm);
+        let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
         GeomFeatures {
-            dx_ds: f.dx_ds,
-            dy_ds: f.dy_ds,
-            curvature_per_mm: f.curvature_per_mm,
-            radial_depth_mm: f.radial_depth_mm,
-            engagement_rad: f.engagement_rad,
+            dx_ds: finite(f.dx_ds),
+            dy_ds: finite(f.dy_ds),
+            curvature_per_mm: finite(f.curvature_per_mm),
+            radial_depth_mm: finite(f.radial_depth_mm),
+            engagement_rad: finite(f.engagement_rad),
         }
     }
 }

@@ -385,7 +385,9 @@ impl Store {
         serde_json::to_string(self).expect("a store of finite numbers serializes")
     }
 
-    /// Locates `log` on `pass`, adds it and returns what was kept and dropped.
+    /// Locates `log` on `pass`, adds it and returns what was kept and dropped. A log whose
+    /// training rows equal those of a log already in the store is refused: adding it twice
+    /// would count its evidence twice.
     pub fn add_log(
         &mut self,
         geom: &Geometry,
@@ -394,6 +396,16 @@ impl Store {
         source: &str,
     ) -> Result<&LogReport, LearnError> {
         let obs = Observation::new(geom, pass, log, &self.settings)?;
+        if let Some(old) = self
+            .logs
+            .iter()
+            .find(|r| r.observation.pass == pass && r.observation.rows == obs.rows)
+        {
+            return Err(LearnError::Duplicate {
+                pass,
+                existing: old.source.clone(),
+            });
+        }
         self.add(obs, source);
         Ok(&self.logs.last().expect("just pushed").observation.report)
     }

@@ -404,6 +404,12 @@ fn learn_store_round_trip_and_refusals() {
     store
         .add_log(&geom, 2, &Log::from_csv(&text).unwrap(), "pass2.csv")
         .unwrap();
+    let again = store.add_log(&geom, 2, &Log::from_csv(&text).unwrap(), "copy.csv");
+    assert!(
+        matches!(&again, Err(LearnError::Duplicate { pass: 2, existing }) if existing == "pass2.csv"),
+        "{again:?}"
+    );
+    assert_eq!(store.logs.len(), 1);
     let json = store.to_json();
     let back = Store::from_json(&json, &geom).unwrap();
     assert!(back == store, "the store changed on its way through JSON");
