@@ -27,6 +27,7 @@ pub struct LearnArgs<'a> {
     pub pass: usize,
     pub log: &'a Path,
     pub mapping: Option<&'a Path>,
+    pub trajectory: Option<&'a Path>,
     pub model: &'a Path,
     pub strategy: Option<Strategy>,
     pub settings: Option<&'a Path>,
@@ -121,8 +122,21 @@ pub fn learn(args: &LearnArgs) -> Result<ExitCode> {
     };
     let (log_name, bytes) = io::read_input(args.log)?;
     let text = String::from_utf8_lossy(&bytes);
-    let log = Log::from_csv_mapped(&text, &mapping)
+    let mut log = Log::from_csv_mapped(&text, &mapping)
         .with_context(|| format!("cannot read log {log_name}"))?;
+    if let Some(path) = args.trajectory {
+        let (name, bytes) = io::read_input(path)?;
+        let traj = feedopt::traj::Trajectory::from_csv(&String::from_utf8_lossy(&bytes))
+            .with_context(|| format!("cannot read trajectory {name}"))?;
+        if log.has_reference {
+            bail!("{log_name} has reference columns already; --trajectory is for logs without");
+        }
+        if log.reference_from(&traj) == 0 {
+            bail!(
+                "no sample of {log_name} lies within the time span of {name} (or its time does not increase)"
+            );
+        }
+    }
     let report = store
         .add_log(&geom, args.pass, &log, &log_name)
         .with_context(|| format!("cannot learn from {log_name}"))?

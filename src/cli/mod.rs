@@ -147,6 +147,11 @@ enum Command {
         /// Column mapping of a logger's CSV, JSON (see README: columns and units).
         #[arg(long, value_name = "MAPPING.json")]
         mapping: Option<PathBuf>,
+        /// The reference trajectory the pass was cut with (`t_s,x_mm,y_mm,z_mm,spindle_rpm`):
+        /// for a log without reference columns, its samples are located by the trajectory's
+        /// position at their time instead of by their measured position.
+        #[arg(long, value_name = "TRAJ.csv")]
+        trajectory: Option<PathBuf>,
         /// The model store (created if absent).
         #[arg(long, value_name = "MODEL.json")]
         model: PathBuf,
@@ -258,6 +263,7 @@ pub fn run() -> Result<ExitCode> {
             pass,
             log,
             mapping,
+            trajectory,
             model,
             strategy,
             settings,
@@ -267,6 +273,7 @@ pub fn run() -> Result<ExitCode> {
             pass,
             log: &log,
             mapping: mapping.as_deref(),
+            trajectory: trajectory.as_deref(),
             model: &model,
             strategy,
             settings: settings.as_deref(),

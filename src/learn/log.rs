@@ -428,6 +428,41 @@ impl Log {
     }
 }
 
+impl Log {
+    /// Fills in the reference positions of a log that has none from the reference trajectory
+    /// it was cut with, by its time base: the trajectory's position at each sample's time
+    /// (linear interpolation; both time bases start when the pass does). Samples outside the
+    /// trajectory's time span are dropped and counted. Returns the number filled.
+    pub fn reference_from(&mut self, traj: &crate::traj::Trajectory) -> usize {
+        let t: Vec<f64> = traj.samples.iter().map(|s| s.t_s).collect();
+        if t.len() < 2 || t.windows(2).any(|w| w[1] <= w[0] || w[1].is_nan()) {
+            return 0;
+        }
+        let (t0, t1) = (t[0], t[t.len() - 1]);
+        let mut filled = 0;
+        let mut dropped = std::mem::take(&mut self.dropped);
+        self.samples.retain_mut(|s| {
+            if !(t0..=t1).contains(&s.t_s) {
+                tally(&mut dropped, "outside the trajectory's time span", s.line);
+                return false;
+            }
+            let k = t.partition_point(|&v| v <= s.t_s).clamp(1, t.len() - 1);
+            let (a, b) = (&traj.samples[k - 1], &traj.samples[k]);
+            let f = ((s.t_s - a.t_s) / (b.t_s - a.t_s)).clamp(0.0, 1.0);
+            s.ref_xy_mm = Some([
+                a.x_mm + f * (b.x_mm - a.x_mm),
+                a.y_mm + f * (b.y_mm - a.y_mm),
+            ]);
+            s.ref_z_mm = Some(a.z_mm + f * (b.z_mm - a.z_mm));
+            filled += 1;
+            true
+        });
+        self.dropped = dropped;
+        self.has_reference = filled > 0;
+        filled
+    }
+}
+
 /// `3 rows: reason (first at line 7); …`.
 pub fn dropped_summary(dropped: &[Dropped]) -> String {
     dropped
@@ -504,6 +539,37 @@ mod tests {
         assert!((s.xy_mm[0] - 25.4).abs() < 1e-12 && (s.xy_mm[1] - 12.7).abs() < 1e-12);
         assert!((s.torque_nm.unwrap() - 0.02).abs() < 1e-15);
         assert_eq!(s.z_mm, None);
+    }
+
+    #[test]
+    fn reference_from_the_trajectory_time_base() {
+        use crate::traj::{TrajSample, Trajectory};
+        let m = ColumnMapping {
+            x_ref: None,
+            y_ref: None,
+            z_ref: None,
+            ..ColumnMapping::default()
+        };
+        let text = "t_s,x_mm,y_mm,z_mm,spindle_torque_nm\n0.0005,0.5,0,-1,0\n0.0015,1.5,0,-1,0\n0.01,9,0,-1,0\n";
+        let mut log = Log::from_csv_mapped(text, &m).unwrap();
+        assert!(!log.has_reference);
+        let traj = Trajectory {
+            samples: (0..3)
+                .map(|k| TrajSample {
+                    t_s: 0.001 * k as f64,
+                    x_mm: k as f64,
+                    y_mm: 2.0 * k as f64,
+                    z_mm: -1.0,
+                    spindle_rpm: 1.0,
+                })
+                .collect(),
+            extra: vec![],
+        };
+        assert_eq!(log.reference_from(&traj), 2);
+        assert!(log.has_reference);
+        assert_eq!(log.samples[0].ref_xy_mm, Some([0.5, 1.0]));
+        assert_eq!(log.samples[1].ref_xy_mm, Some([1.5, 3.0]));
+        assert!(dropped_summary(&log.dropped).contains("outside the trajectory's time span"));
     }
 
     #[test]
