@@ -108,8 +108,10 @@ impl Posterior {
     /// The posterior after the rows summarized in `stats` (raw features), Eq. 11.
     pub fn fit(stats: &Stats, scales: &[f64], ratio: f64, sigma_eta: f64) -> Posterior {
         let p = scales.len();
+        // Kept where I/r stays a well-scaled positive definite matrix (settings validate the
+        // narrower range 1e-6..=1e6).
         let ratio = if ratio.is_finite() && ratio > 0.0 {
-            ratio
+            ratio.clamp(1e-12, 1e12)
         } else {
             1.0
         };

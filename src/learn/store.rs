@@ -157,6 +157,12 @@ impl LearnSettings {
                 return bad(format!("{name} must be a positive number, got {v}"));
             }
         }
+        if !(1e-6..=1e6).contains(&self.prior_to_noise_ratio) {
+            return bad(format!(
+                "prior_to_noise_ratio must be in 1e-6..=1e6, got {}",
+                self.prior_to_noise_ratio
+            ));
+        }
         if !(0.0..=1.0).contains(&self.locate.min_on_pass) {
             return bad(format!(
                 "locate.min_on_pass must be in 0..=1, got {}",
@@ -595,7 +601,10 @@ impl Store {
     }
 
     /// The predictor of `pass` under `strategy`: its points are the pass's arc lengths of the
-    /// sample points s*_j, ascending.
+    /// sample points s*_j, ascending. On a closed pass s*_0 and s*_100 are one place of the
+    /// contour and map to one s (the matched start), so two points there share an s; both are
+    /// kept, as each has its own models. With no logs the predictor is the prior: mean 0 and
+    /// a wide, finite σ.
     pub fn predictor_with(
         &self,
         geom: &Geometry,
