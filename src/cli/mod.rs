@@ -127,8 +127,9 @@ enum Command {
     },
     /// Add the measurement log of one pass to a model store and refit (paper Sec. 2).
     ///
-    /// Reads the log (the twin's CSV, `t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,
-    /// spindle_torque_nm,spindle_rpm`, or any logger's CSV through --mapping), locates every
+    /// Reads the log (the twin's CSV with the header
+    /// `t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,spindle_rpm`,
+    /// or any logger's CSV through --mapping), locates every
     /// sample on the pass, computes contour error (distance from the measured position to the
     /// pass, µm) and feed, reduces them to the 501 augmented training points, adds them to the
     /// store (created when MODEL.json does not exist, written atomically) and prints the fit of
