@@ -4,6 +4,30 @@
 //! This file holds the interface the optimizer consumes, [`Predictor`]: for one pass, the
 //! constraint points along it and, at each, the predicted contour error and torque as functions
 //! of the feed there, with their derivatives for the optimizer's linearization.
+//!
+//! The way there, in data-flow order:
+//!
+//! 1. [`log`] reads a measurement log (the twin's CSV, or any logger's through a
+//!    [`ColumnMapping`]) into a [`Log`] of samples in s, mm and N·m.
+//! 2. [`observe`] locates the samples on their pass, computes contour error (distance from the
+//!    measured position to the pass) and feed, and reduces them to the 501 augmented training
+//!    rows of an [`Observation`] (Eq. 12), each with its own features (Eq. 17–18).
+//! 3. [`store`] keeps the observations of a part in a [`Store`] (versioned JSON with the part's
+//!    fingerprint) and fits, per sample point s*_j, the Bayesian linear regressions of `blr`
+//!    (Eq. 5–6, 11, 13–14) under one of two [`Strategy`]s, with the noise of Eq. 9–10; a
+//!    [`PassPredictor`] is the result for one pass.
+//!
+//! ```no_run
+//! # fn demo(an: &feedopt::geom::passes::Analysis, csv: &str) -> Result<(), Box<dyn std::error::Error>> {
+//! use feedopt::learn::{Geometry, LearnSettings, Log, Predictor, Store, Strategy};
+//! let geom = Geometry::new(an, &Default::default(), 3.175)?;
+//! let mut store = Store::new(&geom, LearnSettings::default(), Strategy::PassToPass)?;
+//! store.add_log(&geom, 0, &Log::from_csv(csv)?, "pass0.csv")?;
+//! let p = store.predictor(&geom, 1)?;
+//! let bound_um = p.predict(0, 8.0).contour_error_um.bound();
+//! let json = store.to_json(); // the CLI writes it atomically
+//! # let _ = (bound_um, json); Ok(()) }
+//! ```
 
 /// A prediction of one quantity at one point for one feed: mean and standard deviation, with
 /// their derivatives with respect to the feed (per mm/s). The credible bound is mean + 3σ
@@ -51,4 +75,42 @@ pub trait Predictor {
     /// The prediction at constraint point `point` (an index into [`Predictor::points_s_mm`])
     /// when the tool passes it at `feed_mm_s`.
     fn predict(&self, point: usize, feed_mm_s: f64) -> PointPrediction;
+}
+
+mod blr;
+pub mod log;
+pub mod observe;
+pub mod store;
+
+pub use blr::{Posterior, Stats};
+pub use log::{ColumnMapping, Log, LogError, LogSample};
+pub use observe::{Aggregate, Geometry, LocateSettings, LogReport, Observation, TrainingRow};
+pub use store::{
+    Feature, FitReport, LearnSettings, PassPredictor, PointMeasurement, PredictionRms, Store,
+    StoreError, Strategy, assign_eq12, prediction_rms,
+};
+
+/// Why learning cannot go on with the given part, pass or log.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LearnError {
+    #[error("pass {pass} does not exist: the program has {passes} passes (0..{})", passes.saturating_sub(1))]
+    NoSuchPass { pass: usize, passes: usize },
+    #[error(
+        "pass {pass} is in no matching table (an open pass, or a closed pass of no iso-contour family): it has no sample points to learn at"
+    )]
+    NotMatched { pass: usize },
+    #[error("matching table: {0}")]
+    Matching(crate::geom::matching::MatchError),
+    #[error("features: {0}")]
+    Features(crate::geom::features::FeatureError),
+    #[error("log of the wrong pass or part for pass {pass}: {message}")]
+    WrongPass { pass: usize, message: String },
+    #[error("the log has no usable sample on pass {pass}: {why}")]
+    NoData { pass: usize, why: String },
+    #[error("this log of pass {pass} is already in the store (as {existing})")]
+    Duplicate { pass: usize, existing: String },
+    #[error("invalid learning settings: {0}")]
+    Settings(String),
+    #[error(transparent)]
+    Store(#[from] StoreError),
 }
