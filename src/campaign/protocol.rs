@@ -14,22 +14,7 @@ pub const FIRST_LEVEL_PERCENT: f64 = 40.0;
 /// Conservative share for the speed-learning passes of the second level (paper: 45 %).
 pub const SECOND_LEVEL_PERCENT: f64 = 45.0;
 
-/// Which learning strategy a campaign follows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Strategy {
-    PassToPass,
-    LevelToLevel,
-}
-
-impl Strategy {
-    pub fn name(self) -> &'static str {
-        match self {
-            Strategy::PassToPass => "pass-to-pass",
-            Strategy::LevelToLevel => "level-to-level",
-        }
-    }
-}
+pub use crate::learn::store::Strategy;
 
 /// How one pass is run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

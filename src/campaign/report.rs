@@ -198,7 +198,7 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
             out,
             "{:<10} {:<15} {:>10.1} {:>14.1} {:>8.1} % {:>10} {:>8} {:>10.1} {:>10.1}",
             row.part,
-            row.strategy.name(),
+            row.strategy.to_string(),
             row.total_time_s,
             row.conservative_time_s,
             vs_cons,
