@@ -1,0 +1,375 @@
+//! Comparing two programs: do they cut the same geometry, and how do their feeds differ?
+//!
+//! # Geometry
+//!
+//! Two programs cut the same geometry when their swept paths — every motion segment in
+//! order, rapids included — coincide within a tolerance, however the path is divided into
+//! blocks (a block split into sub-blocks is the same geometry). [`compare_geometry`] walks the
+//! segments of one program with sample points every [`DiffSettings::sample_mm`] (and at every
+//! segment end), and for each point finds the matching point of the other program's path at or
+//! after the previous match: among the points within [`DiffSettings::tol_mm`] in a window of
+//! arc length just beyond the previous match, the one whose arc-length advance is closest to the
+//! sample's own. A point with no match, a rapid matched to a feed move (or the reverse), or a
+//! path left over at the end is a difference. The walk is done both ways, so neither path may
+//! have anything the other lacks. Zero-length segments are ignored.
+//!
+//! # Units
+//! mm.
+
+use crate::interp::{Segment, SegmentKind};
+use thiserror::Error;
+
+/// How closely two programs must agree.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiffSettings {
+    /// Largest distance between the two paths, mm. Default 0.001 (1 µm).
+    pub tol_mm: f64,
+    /// Spacing of the sample points along each segment, mm. Default 0.5.
+    pub sample_mm: f64,
+}
+
+impl Default for DiffSettings {
+    fn default() -> Self {
+        DiffSettings {
+            tol_mm: 0.001,
+            sample_mm: 0.5,
+        }
+    }
+}
+
+/// Where the geometry of two programs first differs.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum DiffError {
+    #[error("diff setting `{name}` must be a positive finite number, got {value}")]
+    Setting { name: &'static str, value: f64 },
+    #[error(
+        "the geometry differs: A line {a_line}, B line {b_line} (point ({:.4}, {:.4}, {:.4}) mm is {} from the other path)",
+        at[0], at[1], at[2], describe(*distance_mm)
+    )]
+    Differs {
+        /// Index into A's and B's segment lists of the first differing segments (`None` when
+        /// that program has no segment there, e.g. it ended early).
+        a_segment: Option<usize>,
+        b_segment: Option<usize>,
+        /// 1-based source lines (0 when there is no segment).
+        a_line: u32,
+        b_line: u32,
+        /// The point that has no counterpart, mm.
+        at: [f64; 3],
+        /// Its distance to the nearest candidate on the other path, mm (infinite when there is
+        /// none, or when the kinds differ).
+        distance_mm: f64,
+    },
+}
+
+fn describe(d: f64) -> String {
+    if d.is_finite() {
+        format!("{d:.4} mm")
+    } else {
+        "not matched".to_string()
+    }
+}
+
+impl DiffSettings {
+    pub fn validate(&self) -> Result<(), DiffError> {
+        for (name, value) in [("tol_mm", self.tol_mm), ("sample_mm", self.sample_mm)] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(DiffError::Setting { name, value });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The same geometry, matched: for each segment of B, the segment of A its midpoint lies on
+/// (`None` for zero-length segments).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Matching {
+    pub b_to_a: Vec<Option<usize>>,
+}
+
+/// Below this a segment has no length, mm.
+const TINY_MM: f64 = 1e-9;
+/// At most this many sample points per segment, so a huge arc stays cheap.
+const MAX_SAMPLES: usize = 4096;
+
+/// Proves that `a` and `b` sweep the same path within the tolerance, or names the first
+/// place where they do not.
+pub fn compare_geometry(
+    a: &[Segment],
+    b: &[Segment],
+    settings: &DiffSettings,
+) -> Result<Matching, DiffError> {
+    settings.validate()?;
+    let b_to_a = cover(b, a, settings).map_err(|m| m.flip())?;
+    cover(a, b, settings)?;
+    Ok(Matching { b_to_a })
+}
+
+/// A mismatch found while walking `src` over `dst`, with indices (src, dst).
+impl DiffError {
+    fn flip(self) -> DiffError {
+        match self {
+            DiffError::Differs {
+                a_segment,
+                b_segment,
+                a_line,
+                b_line,
+                at,
+                distance_mm,
+            } => DiffError::Differs {
+                a_segment: b_segment,
+                b_segment: a_segment,
+                a_line: b_line,
+                b_line: a_line,
+                at,
+                distance_mm,
+            },
+            e => e,
+        }
+    }
+}
+
+/// Walks `src` and matches every sample point on `dst`. Errors are phrased with `src` as A.
+/// Returns, per segment of `src`, the `dst` segment of its midpoint.
+fn cover(
+    src: &[Segment],
+    dst: &[Segment],
+    s: &DiffSettings,
+) -> Result<Vec<Option<usize>>, DiffError> {
+    let dst_idx: Vec<usize> = (0..dst.len())
+        .filter(|&i| dst[i].length_mm() > TINY_MM)
+        .collect();
+    let dst_len: Vec<f64> = dst_idx.iter().map(|&i| dst[i].length_mm()).collect();
+    let mut out = vec![None; src.len()];
+    // Current position on dst: index into dst_idx and arc length within that segment.
+    let (mut k, mut u) = (0usize, 0.0f64);
+    let fail = |src_i: Option<usize>, dst_k: Option<usize>, at: [f64; 3], d: f64| {
+        let dst_i = dst_k.and_then(|k| dst_idx.get(k).copied());
+        DiffError::Differs {
+            a_segment: src_i,
+            b_segment: dst_i,
+            a_line: src_i.map_or(0, |i| src[i].line()),
+            b_line: dst_i.map_or(0, |i| dst[i].line()),
+            at,
+            distance_mm: d,
+        }
+    };
+    let mut started = false;
+    for (j, seg) in src.iter().enumerate() {
+        let len = seg.length_mm();
+        if len <= TINY_MM {
+            continue;
+        }
+        if dst_idx.is_empty() {
+            return Err(fail(Some(j), None, seg.start, f64::INFINITY));
+        }
+        let n = ((len / s.sample_mm).ceil() as usize).clamp(1, MAX_SAMPLES);
+        let step = len / n as f64;
+        let rapid = seg.kind == SegmentKind::Rapid;
+        for p in 0..=n {
+            let q = point_at(seg, len * p as f64 / n as f64);
+            // The first point of the first segment has nothing before it: it must be the
+            // start of dst. Later segment starts are the previous end (advance 0).
+            let advance = if p == 0 { 0.0 } else { step };
+            if !started {
+                let d = dist(q, dst[dst_idx[0]].start);
+                if d > s.tol_mm || (dst[dst_idx[0]].kind == SegmentKind::Rapid) != rapid {
+                    return Err(fail(Some(j), Some(0), q, d));
+                }
+                started = true;
+                continue;
+            }
+            let window = advance + 4.0 * s.tol_mm + 1e-9;
+            let mut best: Option<(f64, usize, f64)> = None;
+            let mut nearest = f64::INFINITY;
+            let mut cum = 0.0;
+            for m in k..dst_idx.len() {
+                let u0 = if m == k { u } else { 0.0 };
+                if m > k {
+                    cum += if m == k + 1 {
+                        dst_len[k] - u
+                    } else {
+                        dst_len[m - 1]
+                    };
+                }
+                if cum > window {
+                    break;
+                }
+                let d_seg = &dst[dst_idx[m]];
+                let (uc, d) = closest_from(d_seg, dst_len[m], q, u0);
+                nearest = nearest.min(d);
+                if d > s.tol_mm || (d_seg.kind == SegmentKind::Rapid) != rapid {
+                    continue;
+                }
+                let score = (cum + uc - u0 - advance).abs();
+                if best.is_none_or(|b| score < b.0) {
+                    best = Some((score, m, uc));
+                }
+            }
+            match best {
+                Some((_, m, uc)) => {
+                    k = m;
+                    u = uc;
+                }
+                None => return Err(fail(Some(j), Some(k), q, nearest)),
+            }
+            if p == n / 2 || (n == 1 && p == 1) {
+                out[j] = Some(dst_idx[k]);
+            }
+        }
+    }
+    // Everything of dst must have been reached.
+    if let Some(last) = dst_idx.len().checked_sub(1) {
+        let left = (last - k.min(last)) as f64 + (dst_len[last] - if k == last { u } else { 0.0 });
+        if !started || k < last || left > 4.0 * s.tol_mm {
+            let src_last = (0..src.len()).rev().find(|&i| src[i].length_mm() > TINY_MM);
+            let at = point_at(&dst[dst_idx[k]], u);
+            return Err(fail(src_last, Some(k.min(last)), at, f64::INFINITY));
+        }
+    }
+    Ok(out)
+}
+
+fn dist(p: [f64; 3], q: [f64; 3]) -> f64 {
+    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+}
+
+/// The point at arc length `u` (0 ≤ u ≤ length) along a segment. On an arc the radius goes
+/// linearly from the start radius to the end radius (exact for a true arc), the normal
+/// coordinate linearly from start to end (a helix).
+pub fn point_at(s: &Segment, u: f64) -> [f64; 3] {
+    let len = s.length_mm();
+    let f = if len > 0.0 {
+        (u / len).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    match s.arc {
+        None => [
+            s.start[0] + (s.end[0] - s.start[0]) * f,
+            s.start[1] + (s.end[1] - s.start[1]) * f,
+            s.start[2] + (s.end[2] - s.start[2]) * f,
+        ],
+        Some(arc) => {
+            let (i, j, n) = arc.plane.axes();
+            let c = arc.center;
+            let a0 = (s.start[j] - c[j]).atan2(s.start[i] - c[i]);
+            let r1 = ((s.end[i] - c[i]).powi(2) + (s.end[j] - c[j]).powi(2)).sqrt();
+            let r = arc.radius_mm + (r1 - arc.radius_mm) * f;
+            let a = a0 + arc.sweep_rad * f;
+            let mut p = [0.0; 3];
+            p[i] = c[i] + r * a.cos();
+            p[j] = c[j] + r * a.sin();
+            p[n] = s.start[n] + (s.end[n] - s.start[n]) * f;
+            if f == 1.0 {
+                return s.end;
+            }
+            p
+        }
+    }
+}
+
+/// The point of the segment at arc length ≥ `u0` closest to `q`: (arc length, distance).
+fn closest_from(s: &Segment, len: f64, q: [f64; 3], u0: f64) -> (f64, f64) {
+    let mut cands: Vec<f64> = vec![u0, len];
+    match s.arc {
+        None => {
+            let d = [
+                s.end[0] - s.start[0],
+                s.end[1] - s.start[1],
+                s.end[2] - s.start[2],
+            ];
+            let t = ((q[0] - s.start[0]) * d[0]
+                + (q[1] - s.start[1]) * d[1]
+                + (q[2] - s.start[2]) * d[2])
+                / (len * len);
+            cands.push((t * len).clamp(u0, len));
+        }
+        Some(arc) => {
+            let (i, j, _) = arc.plane.axes();
+            let c = arc.center;
+            let a0 = (s.start[j] - c[j]).atan2(s.start[i] - c[i]);
+            let aq = (q[j] - c[j]).atan2(q[i] - c[i]);
+            let sweep = arc.sweep_rad.abs();
+            if sweep > 0.0 {
+                let dir = arc.sweep_rad.signum();
+                let tau = std::f64::consts::TAU;
+                let mut phi = (dir * (aq - a0)).rem_euclid(tau);
+                // Every turn of the arc passes the angle once; take those at or after u0, and
+                // the angle on either side of it for a helix whose normal coordinate moves.
+                while phi <= sweep + 1e-12 {
+                    let uc = len * phi / sweep;
+                    if uc >= u0 {
+                        cands.push(uc.min(len));
+                    }
+                    phi += tau;
+                }
+            }
+        }
+    }
+    let mut best = (u0, f64::INFINITY);
+    for uc in cands {
+        let d = dist(point_at(s, uc), q);
+        if d < best.1 - 1e-15 || (d <= best.1 + 1e-15 && uc < best.0) {
+            best = (uc, d);
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::interp::{Settings, interpret};
+    use crate::syntax::parse;
+
+    fn segs(src: &str) -> Vec<Segment> {
+        let i = interpret(&parse(src.as_bytes()), &Settings::default());
+        assert!(!i.has_errors(), "{:?}", i.diagnostics);
+        i.segments
+    }
+
+    fn check(a: &str, b: &str) -> Result<Matching, DiffError> {
+        compare_geometry(&segs(a), &segs(b), &DiffSettings::default())
+    }
+
+    #[test]
+    fn splits_are_the_same_geometry() {
+        let a = "G21 G0 X0 Y0\nG1 X10 F100\nG3 X20 Y10 I0 J10\n";
+        let b = "G21 G0 X0 Y0\nG1 X4 F100\nX10\nG3 X17.0710678 Y2.9289322 I0 J10\nG3 X20 Y10 I-7.0710678 J7.0710678\n";
+        let m = check(a, b).unwrap();
+        assert_eq!(m.b_to_a, vec![None, Some(1), Some(1), Some(2), Some(2)]);
+        assert!(check(b, a).is_ok());
+    }
+
+    #[test]
+    fn a_moved_endpoint_is_named() {
+        let a = "G21 G1 X10 F100\nY10\nX0\n";
+        let b = "G21 G1 X10 F100\nY10.01\nX0\n";
+        match check(a, b) {
+            Err(DiffError::Differs { a_line, b_line, .. }) => {
+                assert_eq!((a_line, b_line), (2, 2));
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_missing_tail_or_a_rapid_for_a_feed_differs() {
+        assert!(check("G21 G1 X10 F100\nY10\n", "G21 G1 X10 F100\n").is_err());
+        assert!(check("G21 G1 X10 F100\n", "G21 G1 X10 F100\nY10\n").is_err());
+        assert!(check("G21 G1 X10 F100\n", "G21 G0 X10\n").is_err());
+        // A line is not the arc over the same chord.
+        assert!(check("G21 G1 X10 F100\n", "G21 G2 X10 R10 F100\n").is_err());
+    }
+
+    #[test]
+    fn full_circles_and_reversals() {
+        let a = "G21 G1 X10 F100\nG2 X10 Y0 I5 J0\nG1 X0\n";
+        let b = "G21 G1 X10 F100\nG2 X20 Y0 I5 J0\nG2 X10 Y0 I-5 J0\nG1 X5\nX0\n";
+        assert!(check(a, b).is_ok());
+        // Out and back along one line is not just out.
+        assert!(check("G21 G1 X10 F100\nX0\n", "G21 G1 X10 F100\n").is_err());
+    }
+}
