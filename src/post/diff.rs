@@ -16,6 +16,8 @@
 //! # Units
 //! mm.
 
+use super::planner::{PlanError, PlannerSettings, plan};
+use crate::geom::passes::{PassSettings, analyze};
 use crate::interp::{Segment, SegmentKind};
 use thiserror::Error;
 
@@ -42,6 +44,8 @@ impl Default for DiffSettings {
 pub enum DiffError {
     #[error("diff setting `{name}` must be a positive finite number, got {value}")]
     Setting { name: &'static str, value: f64 },
+    #[error(transparent)]
+    Plan(#[from] PlanError),
     #[error(
         "the geometry differs: A line {a_line}, B line {b_line} (point ({:.4}, {:.4}, {:.4}) mm is {} from the other path)",
         at[0], at[1], at[2], describe(*distance_mm)
@@ -318,6 +322,118 @@ fn closest_from(s: &Segment, len: f64, q: [f64; 3], u0: f64) -> (f64, f64) {
     best
 }
 
+/// A block whose feed changed (or the start of a run of sub-blocks that share one).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeedDiff {
+    /// 1-based source lines in A and B.
+    pub a_line: u32,
+    pub b_line: u32,
+    /// Feeds, mm/min.
+    pub old_mm_min: f64,
+    pub new_mm_min: f64,
+}
+
+impl FeedDiff {
+    /// The change, % of the old feed.
+    pub fn percent(&self) -> f64 {
+        100.0 * (self.new_mm_min - self.old_mm_min) / self.old_mm_min
+    }
+}
+
+/// The feed changes from A to B, one per block of B whose feed differs from that of the A block
+/// it lies on (relative difference above 1e-9).
+pub fn feed_changes(a: &[Segment], b: &[Segment], matching: &Matching) -> Vec<FeedDiff> {
+    let mut out: Vec<FeedDiff> = Vec::new();
+    for (j, sb) in b.iter().enumerate() {
+        let Some(i) = matching.b_to_a.get(j).copied().flatten() else {
+            continue;
+        };
+        let (Some(old), Some(new)) = (a[i].feed_mm_min, sb.feed_mm_min) else {
+            continue;
+        };
+        if (new - old).abs() <= 1e-9 * old.abs() {
+            continue;
+        }
+        if out.last().is_some_and(|l| l.b_line == sb.line()) {
+            continue;
+        }
+        out.push(FeedDiff {
+            a_line: a[i].line(),
+            b_line: sb.line(),
+            old_mm_min: old,
+            new_mm_min: new,
+        });
+    }
+    out
+}
+
+/// Planned time of one pass.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PassTime {
+    pub id: usize,
+    pub first_line: u32,
+    pub last_line: u32,
+    pub time_s: f64,
+}
+
+/// Planned cycle time of a program: total and per pass (passes as [`analyze`] finds them;
+/// none when it finds none).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CycleTime {
+    pub total_s: f64,
+    pub passes: Vec<PassTime>,
+}
+
+/// The planned cycle time of a program's segments.
+pub fn cycle_time(
+    segments: &[Segment],
+    planner: &PlannerSettings,
+    passes: &PassSettings,
+) -> Result<CycleTime, PlanError> {
+    let p = plan(segments, planner)?;
+    let passes = analyze(segments, passes)
+        .map(|a| {
+            a.passes
+                .iter()
+                .map(|pass| PassTime {
+                    id: pass.id,
+                    first_line: pass.first_line,
+                    last_line: pass.last_line,
+                    time_s: p.time_of(pass.segments.clone()),
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    Ok(CycleTime {
+        total_s: p.total_s,
+        passes,
+    })
+}
+
+/// Everything `feedopt diff` reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DiffReport {
+    pub feed_changes: Vec<FeedDiff>,
+    pub a_time: CycleTime,
+    pub b_time: CycleTime,
+}
+
+/// Proves the geometry the same, then lists the feed changes and plans both programs.
+pub fn diff_programs(
+    a: &[Segment],
+    b: &[Segment],
+    settings: &DiffSettings,
+    planner: &PlannerSettings,
+    passes: &PassSettings,
+) -> Result<DiffReport, DiffError> {
+    let matching = compare_geometry(a, b, settings)?;
+    Ok(DiffReport {
+        feed_changes: feed_changes(a, b, &matching),
+        a_time: cycle_time(a, planner, passes)?,
+        b_time: cycle_time(b, planner, passes)?,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -362,6 +478,27 @@ mod tests {
         assert!(check("G21 G1 X10 F100\n", "G21 G0 X10\n").is_err());
         // A line is not the arc over the same chord.
         assert!(check("G21 G1 X10 F100\n", "G21 G2 X10 R10 F100\n").is_err());
+    }
+
+    #[test]
+    fn feed_changes_follow_splits() {
+        let a = "G21 G1 X10 F100\nY10\n";
+        let b = "G21 G1 X5 F150\nX10\nY10 F100\n";
+        let r = diff_programs(
+            &segs(a),
+            &segs(b),
+            &DiffSettings::default(),
+            &PlannerSettings::default(),
+            &PassSettings::default(),
+        )
+        .unwrap();
+        // Both halves of A's line 1 run at 150 in B.
+        assert_eq!(r.feed_changes.len(), 2);
+        let c = r.feed_changes[0];
+        assert_eq!((c.a_line, c.b_line), (1, 1));
+        assert_eq!(r.feed_changes[1].b_line, 2);
+        assert!((c.percent() - 50.0).abs() < 1e-9);
+        assert!(r.b_time.total_s < r.a_time.total_s);
     }
 
     #[test]
