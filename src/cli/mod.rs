@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 the input has errors (diagnostics were printed), 2 the command
 //! itself failed (unreadable file, bad option value).
 
+mod diff;
 mod io;
 mod passes;
 
@@ -110,7 +111,13 @@ enum Command {
     /// and the result is re-interpreted to prove the motion unchanged but for the feeds.
     /// Writes to standard output, or atomically to `-o FILE` (a temporary file renamed into
     /// place, so a failure leaves no half-written output).
-    #[command(group(clap::ArgGroup::new("how").required(true).args(["feed_scale", "set_feed"])))]
+    ///
+    /// `--profile TRAJ.csv --pass ID` sets the feeds of one pass from an optimizer trajectory
+    /// (its `s` column, 0..1 along the pass, and `feed_mm_s`): each block gets the least feed
+    /// of the profile over its extent, at most `--max-feed-mm-s` and at least `--floor-mm-s`.
+    /// `--split-mm L` first splits the pass's blocks longer than L mm into exact sub-lines and
+    /// sub-arcs. Pass ids are those `feedopt passes` prints.
+    #[command(group(clap::ArgGroup::new("how").required(true).args(["feed_scale", "set_feed", "profile"])))]
     Rewrite {
         /// G-code file (`-` for standard input).
         file: PathBuf,
@@ -120,9 +127,63 @@ enum Command {
         /// New feed for one block: 1-based line and mm/min, e.g. `--set-feed 12=450`.
         #[arg(long, value_name = "LINE=MM_PER_MIN", value_parser = parse_set_feed)]
         set_feed: Vec<(usize, f64)>,
+        /// Trajectory CSV with `s` and `feed_mm_s` columns for the pass given by --pass.
+        #[arg(long, value_name = "TRAJ.csv", requires = "pass")]
+        profile: Option<PathBuf>,
+        /// The pass the profile is for (id as `feedopt passes` prints it).
+        #[arg(long, value_name = "ID", requires = "profile")]
+        pass: Option<usize>,
+        /// Split the pass's blocks longer than this into sub-blocks first, mm.
+        #[arg(long, value_name = "L", requires = "profile")]
+        split_mm: Option<f64>,
+        /// F_max: no feed is set above this, mm/s.
+        #[arg(
+            long,
+            value_name = "MM_PER_S",
+            default_value_t = 15.0,
+            requires = "profile"
+        )]
+        max_feed_mm_s: f64,
+        /// No feed is set below this, mm/s.
+        #[arg(
+            long,
+            value_name = "MM_PER_S",
+            default_value_t = 0.5,
+            requires = "profile"
+        )]
+        floor_mm_s: f64,
         /// Output file (default: standard output).
         #[arg(short, long, value_name = "FILE")]
         output: Option<PathBuf>,
+    },
+    /// Prove two programs cut the same geometry; list feed changes and cycle times.
+    ///
+    /// Compares the swept paths of A and B (rapids included; a block split into sub-blocks is
+    /// the same geometry) within --tol-mm. When they agree, lists each block whose feed changed
+    /// (old -> new mm/min, %) and the cycle time of each program, per pass and in total, from a
+    /// controller-like planner: per-axis acceleration projected on each block, junction speeds
+    /// by grbl's junction-deviation rule, look-ahead from rest to rest, rapids at --rapid-mm-min.
+    /// Exits 1 when the geometry differs, naming the first differing block of each as
+    /// `A:line: B:line:`. --json prints one object for scripts.
+    Diff {
+        /// The original program (`-` for standard input).
+        a: PathBuf,
+        /// The re-posted program.
+        b: PathBuf,
+        #[arg(long)]
+        json: bool,
+        /// Largest distance between the two paths, mm.
+        #[arg(long, value_name = "T", default_value_t = 0.001)]
+        tol_mm: f64,
+        /// Acceleration limit of every axis, mm/s^2.
+        #[arg(long, value_name = "A", default_value_t = 500.0)]
+        acc_mm_s2: f64,
+        /// Rapid rate, mm/min.
+        #[arg(long, value_name = "MM_PER_MIN", default_value_t = 3000.0)]
+        rapid_mm_min: f64,
+        /// Junction deviation, mm (grbl's `$11`).
+        #[arg(long, value_name = "MM", default_value_t = 0.01)]
+        junction_deviation_mm: f64,
     },
 }
 
@@ -164,8 +225,46 @@ pub fn run() -> Result<ExitCode> {
             file,
             feed_scale,
             set_feed,
+            profile,
+            pass,
+            split_mm,
+            max_feed_mm_s,
+            floor_mm_s,
             output,
-        } => rewrite(&file, feed_scale, &set_feed, output.as_deref()),
+        } => match (profile, pass) {
+            (Some(profile), Some(pass)) => repost_profile(&RepostArgs {
+                file: &file,
+                profile: &profile,
+                pass,
+                split_mm,
+                max_feed_mm_s,
+                floor_mm_s,
+                output: output.as_deref(),
+            }),
+            _ => rewrite(&file, feed_scale, &set_feed, output.as_deref()),
+        },
+        Command::Diff {
+            a,
+            b,
+            json,
+            tol_mm,
+            acc_mm_s2,
+            rapid_mm_min,
+            junction_deviation_mm,
+        } => diff::run(&diff::Args {
+            a: &a,
+            b: &b,
+            json,
+            diff: feedopt::post::DiffSettings {
+                tol_mm,
+                ..Default::default()
+            },
+            planner: feedopt::post::PlannerSettings {
+                acc_mm_s2: [acc_mm_s2; 3],
+                rapid_mm_min,
+                junction_deviation_mm,
+            },
+        }),
     }
 }
 
@@ -399,6 +498,71 @@ fn rewrite(
         None => {
             let mut so = std::io::stdout().lock();
             so.write_all(&out)?;
+            so.flush()?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+struct RepostArgs<'a> {
+    file: &'a std::path::Path,
+    profile: &'a std::path::Path,
+    pass: usize,
+    split_mm: Option<f64>,
+    max_feed_mm_s: f64,
+    floor_mm_s: f64,
+    output: Option<&'a std::path::Path>,
+}
+
+/// `rewrite --profile TRAJ --pass ID [--split-mm L]`.
+fn repost_profile(args: &RepostArgs<'_>) -> Result<ExitCode> {
+    use feedopt::post::{ProfileSettings, RepostOptions, SplitSettings, repost_pass_trajectory};
+    let (name, bytes) = io::read_input(args.file)?;
+    let (traj_name, traj_bytes) = io::read_input(args.profile)?;
+    let text =
+        String::from_utf8(traj_bytes).with_context(|| format!("{traj_name} is not UTF-8 text"))?;
+    let traj = feedopt::traj::Trajectory::from_csv(&text)
+        .with_context(|| format!("cannot read the trajectory {traj_name}"))?;
+    if let Some(l) = args.split_mm
+        && !(l.is_finite() && l > 0.0)
+    {
+        bail!("--split-mm must be a positive finite number of mm, got {l}");
+    }
+    let program = syntax::parse(&bytes);
+    let options = RepostOptions {
+        profile: ProfileSettings {
+            max_feed_mm_s: args.max_feed_mm_s,
+            floor_mm_s: args.floor_mm_s,
+            ..ProfileSettings::default()
+        },
+        split: args
+            .split_mm
+            .map(|max_block_mm| SplitSettings { max_block_mm }),
+        ..RepostOptions::default()
+    };
+    let r = repost_pass_trajectory(
+        &program,
+        &interp::Settings::default(),
+        args.pass,
+        &traj,
+        &options,
+    )
+    .with_context(|| format!("cannot re-post pass {} of {name}", args.pass))?;
+    for (line, why) in &r.kept_whole {
+        eprintln!("{name}:{line}: warning: block kept whole: {why}");
+    }
+    eprintln!(
+        "pass {}: {} feeds set, {} blocks split into {} sub-blocks",
+        args.pass,
+        r.changes.len(),
+        r.blocks_split,
+        r.sub_blocks
+    );
+    match args.output {
+        Some(o) => io::write_atomically(o, &r.text)?,
+        None => {
+            let mut so = std::io::stdout().lock();
+            so.write_all(&r.text)?;
             so.flush()?;
         }
     }

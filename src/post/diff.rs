@@ -68,7 +68,7 @@ pub enum DiffError {
 
 fn describe(d: f64) -> String {
     if d.is_finite() {
-        format!("{d:.4} mm")
+        format!("{d:.6} mm")
     } else {
         "not matched".to_string()
     }
@@ -168,7 +168,9 @@ fn cover(
         if dst_idx.is_empty() {
             return Err(fail(Some(j), None, seg.start, f64::INFINITY));
         }
-        let n = ((len / s.sample_mm).ceil() as usize).clamp(1, MAX_SAMPLES);
+        // At least one interior point, the midpoint, which says which segment of dst this
+        // one lies on.
+        let n = ((len / s.sample_mm).ceil() as usize).clamp(2, MAX_SAMPLES);
         let step = len / n as f64;
         let rapid = seg.kind == SegmentKind::Rapid;
         for p in 0..=n {
@@ -207,7 +209,9 @@ fn cover(
                     continue;
                 }
                 let score = (cum + uc - u0 - advance).abs();
-                if best.is_none_or(|b| score < b.0) {
+                // At a joint the end of one segment and the start of the next score the same
+                // up to rounding: keep the earlier.
+                if best.is_none_or(|b| score + 1e-9 < b.0) {
                     best = Some((score, m, uc));
                 }
             }
@@ -218,7 +222,7 @@ fn cover(
                 }
                 None => return Err(fail(Some(j), Some(k), q, nearest)),
             }
-            if p == n / 2 || (n == 1 && p == 1) {
+            if p == n / 2 {
                 out[j] = Some(dst_idx[k]);
             }
         }

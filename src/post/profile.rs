@@ -366,6 +366,34 @@ pub fn repost_pass(
     profile: &FeedProfile,
     options: &RepostOptions,
 ) -> Result<Reposted, ProfileError> {
+    repost_with(program, settings, pass_id, |_| Ok(profile.clone()), options)
+}
+
+/// [`repost_pass`] with the profile of an optimizer trajectory for the pass: its `s` column
+/// (0..1 along the pass path) scaled by the pass's path length, and its `feed_mm_s` column.
+pub fn repost_pass_trajectory(
+    program: &Program,
+    settings: &Settings,
+    pass_id: usize,
+    trajectory: &Trajectory,
+    options: &RepostOptions,
+) -> Result<Reposted, ProfileError> {
+    repost_with(
+        program,
+        settings,
+        pass_id,
+        |pass| FeedProfile::from_trajectory(trajectory, pass.path.length()),
+        options,
+    )
+}
+
+fn repost_with(
+    program: &Program,
+    settings: &Settings,
+    pass_id: usize,
+    profile: impl FnOnce(&Pass) -> Result<FeedProfile, ProfileError>,
+    options: &RepostOptions,
+) -> Result<Reposted, ProfileError> {
     options.profile.validate()?;
     let interp = interpret(program, settings);
     if let Some(d) = interp.diagnostics.iter().find(|d| d.is_error()) {
@@ -379,6 +407,7 @@ pub fn repost_pass(
             id: pass_id,
             count: analysis.passes.len(),
         })?;
+    let profile = profile(pass)?;
     let extents = pass_extents(&interp.segments, pass)?;
     let (split_program, extents, blocks_split, sub_blocks, kept_whole) = match &options.split {
         Some(split) => {
@@ -394,7 +423,7 @@ pub fn repost_pass(
         None => (None, extents, 0, 0, Vec::new()),
     };
     let target = split_program.as_ref().unwrap_or(program);
-    let changes = feeds_for_extents(&extents, profile, &options.profile)?;
+    let changes = feeds_for_extents(&extents, &profile, &options.profile)?;
     let text = rewrite_feeds(target, settings, &changes)?;
     if split_program.is_some() {
         let after = interpret(&parse(&text), settings);

@@ -3,9 +3,11 @@
 mod cli;
 mod common;
 mod corpus;
+mod diff;
 mod grammar;
 mod interp_props;
 mod passes;
+mod repost;
 mod rewrite;
 mod roundtrip;
 mod rs274;

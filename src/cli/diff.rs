@@ -1,0 +1,174 @@
+//! `feedopt diff A B`: same geometry?, feed changes, planned cycle times.
+
+use super::{Loaded, print_diagnostics};
+use anyhow::Result;
+use feedopt::geom::passes::PassSettings;
+use feedopt::post::diff::{CycleTime, DiffError, DiffSettings, diff_programs};
+use feedopt::post::planner::PlannerSettings;
+use serde_json::json;
+use std::io::Write;
+use std::path::Path;
+use std::process::ExitCode;
+
+pub(crate) struct Args<'a> {
+    pub a: &'a Path,
+    pub b: &'a Path,
+    pub json: bool,
+    pub diff: DiffSettings,
+    pub planner: PlannerSettings,
+}
+
+pub(crate) fn run(args: &Args<'_>) -> Result<ExitCode> {
+    args.diff.validate()?;
+    args.planner.validate()?;
+    let a = Loaded::read(args.a)?;
+    let b = Loaded::read(args.b)?;
+    if a.has_errors() || b.has_errors() {
+        print_diagnostics(&a);
+        print_diagnostics(&b);
+        eprintln!("feedopt: error: cannot compare programs with errors");
+        return Ok(ExitCode::from(1));
+    }
+    let result = diff_programs(
+        &a.interp.segments,
+        &b.interp.segments,
+        &args.diff,
+        &args.planner,
+        &PassSettings::default(),
+    );
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let code = match result {
+        Err(DiffError::Differs {
+            a_line,
+            b_line,
+            at,
+            distance_mm,
+            ..
+        }) => {
+            let where_a = format!("{}:{a_line}", a.name);
+            let where_b = format!("{}:{b_line}", b.name);
+            if args.json {
+                let v = json!({
+                    "same_geometry": false,
+                    "tol_mm": args.diff.tol_mm,
+                    "first_difference": {
+                        "a": {"file": a.name, "line": a_line},
+                        "b": {"file": b.name, "line": b_line},
+                        "at_mm": at,
+                        "distance_mm": if distance_mm.is_finite() { json!(distance_mm) } else { json!(null) },
+                    },
+                });
+                writeln!(out, "{v}")?;
+            }
+            let dist = if distance_mm.is_finite() {
+                format!("{distance_mm:.6} mm from the other path")
+            } else {
+                "not matched by the other path".to_string()
+            };
+            eprintln!(
+                "{where_a}: {where_b}: error: the geometry differs: point ({:.4}, {:.4}, {:.4}) mm is {dist} (tolerance {} mm)",
+                at[0], at[1], at[2], args.diff.tol_mm
+            );
+            ExitCode::from(1)
+        }
+        Err(e) => return Err(e.into()),
+        Ok(report) => {
+            if args.json {
+                let times = |t: &CycleTime| {
+                    json!({
+                        "total_s": t.total_s,
+                        "passes": t.passes.iter().map(|p| json!({
+                            "id": p.id, "first_line": p.first_line, "last_line": p.last_line,
+                            "time_s": p.time_s,
+                        })).collect::<Vec<_>>(),
+                    })
+                };
+                let v = json!({
+                    "same_geometry": true,
+                    "tol_mm": args.diff.tol_mm,
+                    "first_difference": null,
+                    "feed_changes": report.feed_changes.iter().map(|c| json!({
+                        "a_line": c.a_line, "b_line": c.b_line,
+                        "old_mm_min": c.old_mm_min, "new_mm_min": c.new_mm_min,
+                        "percent": c.percent(),
+                    })).collect::<Vec<_>>(),
+                    "time": {"a": times(&report.a_time), "b": times(&report.b_time)},
+                    "planner": {
+                        "acc_mm_s2": args.planner.acc_mm_s2,
+                        "rapid_mm_min": args.planner.rapid_mm_min,
+                        "junction_deviation_mm": args.planner.junction_deviation_mm,
+                    },
+                });
+                writeln!(out, "{v}")?;
+            } else {
+                writeln!(
+                    out,
+                    "geometry: the same within {} mm ({} and {} segments)",
+                    args.diff.tol_mm,
+                    a.interp.segments.len(),
+                    b.interp.segments.len()
+                )?;
+                writeln!(out, "feed changes: {} blocks", report.feed_changes.len())?;
+                for c in &report.feed_changes {
+                    writeln!(
+                        out,
+                        "  {}:{} -> {}:{}  {:.1} -> {:.1} mm/min ({:+.1} %)",
+                        a.name,
+                        c.a_line,
+                        b.name,
+                        c.b_line,
+                        c.old_mm_min,
+                        c.new_mm_min,
+                        c.percent()
+                    )?;
+                }
+                writeln!(
+                    out,
+                    "cycle time (planner: acceleration {:?} mm/s^2, junction deviation {} mm, rapids {} mm/min):",
+                    args.planner.acc_mm_s2,
+                    args.planner.junction_deviation_mm,
+                    args.planner.rapid_mm_min
+                )?;
+                let (ta, tb) = (&report.a_time, &report.b_time);
+                if ta.passes.len() == tb.passes.len() && !ta.passes.is_empty() {
+                    writeln!(
+                        out,
+                        "  {:>5} {:>13} {:>13} {:>10} {:>10} {:>8}",
+                        "pass", "lines A", "lines B", "A_s", "B_s", "change"
+                    )?;
+                    for (pa, pb) in ta.passes.iter().zip(&tb.passes) {
+                        writeln!(
+                            out,
+                            "  {:>5} {:>13} {:>13} {:>10.3} {:>10.3} {:>7.1}%",
+                            pa.id,
+                            format!("{}-{}", pa.first_line, pa.last_line),
+                            format!("{}-{}", pb.first_line, pb.last_line),
+                            pa.time_s,
+                            pb.time_s,
+                            percent(pa.time_s, pb.time_s)
+                        )?;
+                    }
+                }
+                writeln!(
+                    out,
+                    "  total: A {:.3} s, B {:.3} s ({:+.1} %)",
+                    ta.total_s,
+                    tb.total_s,
+                    percent(ta.total_s, tb.total_s)
+                )?;
+            }
+            ExitCode::SUCCESS
+        }
+    };
+    out.flush()?;
+    Ok(code)
+}
+
+fn percent(old: f64, new: f64) -> f64 {
+    if old > 0.0 {
+        100.0 * (new - old) / old
+    } else {
+        0.0
+    }
+}

@@ -1,0 +1,200 @@
+//! Re-posting passes from a feed profile, on the samples and on the corpus's contour programs:
+//! the geometry is proved unchanged by `diff`'s comparison, no F exceeds F_max, only the pass
+//! changes, and a program with nothing to change comes back byte for byte.
+
+use crate::common::corpus_dir;
+use feedopt::geom::passes::{PassSettings, analyze};
+use feedopt::interp::{Segment, Settings, interpret};
+use feedopt::post::diff::{DiffSettings, compare_geometry, feed_changes};
+use feedopt::post::fwords::REL_TOL;
+use feedopt::post::{
+    FeedProfile, ProfileError, ProfileSettings, RepostOptions, SplitSettings, repost_pass,
+    repost_pass_trajectory,
+};
+use feedopt::syntax::parse;
+use feedopt::traj::{TrajSample, Trajectory};
+
+fn segments(src: &[u8]) -> Vec<Segment> {
+    let i = interpret(&parse(src), &Settings::default());
+    assert!(!i.has_errors(), "{:?}", i.diagnostics.first());
+    i.segments
+}
+
+/// A sinusoidal profile between 4 and 14 mm/s (under F_max = 15 mm/s) along a pass of
+/// `length` mm, 5 periods, 1001 samples.
+fn sinusoid(length: f64) -> FeedProfile {
+    let n = 1001;
+    let s: Vec<f64> = (0..n).map(|i| length * i as f64 / (n - 1) as f64).collect();
+    let f = s
+        .iter()
+        .map(|s| 9.0 + 5.0 * (std::f64::consts::TAU * 5.0 * s / length).sin())
+        .collect();
+    FeedProfile::new(s, f).unwrap()
+}
+
+/// Re-posts the given passes of a program (with and without splitting) and checks the
+/// invariants.
+fn check_program(name: &str, src: &[u8], passes: &[usize]) {
+    let before = segments(src);
+    let analysis = analyze(&before, &PassSettings::default()).unwrap();
+    let f_max = ProfileSettings::default().max_feed_mm_s * 60.0;
+    for pass in passes.iter().map(|&p| &analysis.passes[p]) {
+        for split in [None, Some(SplitSettings { max_block_mm: 2.0 })] {
+            let options = RepostOptions {
+                split,
+                ..RepostOptions::default()
+            };
+            let out = repost_pass(
+                &parse(src),
+                &Settings::default(),
+                pass.id,
+                &sinusoid(pass.path.length()),
+                &options,
+            )
+            .unwrap_or_else(|e| panic!("{name} pass {}: {e}", pass.id));
+            let after = segments(&out.text);
+            let m = compare_geometry(&before, &after, &DiffSettings::default())
+                .unwrap_or_else(|e| panic!("{name} pass {} split {split:?}: {e}", pass.id));
+            // Only blocks of the pass changed, and none above F_max.
+            let lines = pass.first_line..=pass.last_line;
+            for c in feed_changes(&before, &after, &m) {
+                assert!(
+                    lines.contains(&c.a_line),
+                    "{name} pass {}: line {} outside the pass changed",
+                    pass.id,
+                    c.a_line
+                );
+                assert!(c.new_mm_min <= f_max * (1.0 + REL_TOL), "{name}: {c:?}");
+                assert!(
+                    c.new_mm_min >= 4.0 * 60.0 * (1.0 - REL_TOL),
+                    "{name}: {c:?}"
+                );
+            }
+            if split.is_none() {
+                assert_eq!(after.len(), before.len(), "{name}");
+            } else if out.blocks_split > 0 {
+                assert!(after.len() > before.len(), "{name}");
+            }
+        }
+    }
+}
+
+#[test]
+fn samples_repost_with_the_same_geometry() {
+    // Debug builds are slow on the 16 000-line gear: one pass of each large part (a
+    // roughing, a semi-finishing and a finishing one), every pass of the small one.
+    for (name, passes) in [
+        ("rounded_rectangle", &[0, 1, 2, 3, 4, 5][..]),
+        ("airfoil", &[0]),
+        ("tensile", &[9]),
+        ("gear", &[17]),
+    ] {
+        let path = format!("{}/samples/{name}.nc", env!("CARGO_MANIFEST_DIR"));
+        let src = std::fs::read(&path).unwrap();
+        check_program(name, &src, passes);
+    }
+}
+
+#[test]
+fn corpus_contour_programs_repost_with_the_same_geometry() {
+    // A Fusion 360 square profile, a LinuxCNC inch program with open zig-zags and closed
+    // profiles, and CamBam's many small loops with 4-decimal coordinates.
+    for (rel, passes) in [
+        ("led_floor/cad/nc/6mm/1024_block_14bit.nc", &[0, 2][..]),
+        ("linuxcnc/nc_files/cds.ngc", &[0, 2]),
+        ("universal-gcode-sender/test_files/communicator.nc", &[0]),
+    ] {
+        let src = std::fs::read(corpus_dir().join(rel)).unwrap();
+        check_program(rel, &src, passes);
+    }
+}
+
+#[test]
+fn nothing_to_change_comes_back_byte_for_byte() {
+    // The samples cut at F360 = 6 mm/s; a flat 6 mm/s profile changes nothing.
+    let src = std::fs::read(format!("{}/samples/tensile.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let prog = parse(&src);
+    let flat = FeedProfile::new(vec![0.0, 1e6], vec![6.0, 6.0]).unwrap();
+    for pass in [0, 5, 17] {
+        let out = repost_pass(
+            &prog,
+            &Settings::default(),
+            pass,
+            &flat,
+            &RepostOptions::default(),
+        )
+        .unwrap();
+        assert!(out.changes.is_empty());
+        assert!(out.text == src, "pass {pass}");
+    }
+}
+
+#[test]
+fn a_trajectory_gives_the_profile() {
+    let src = std::fs::read(format!(
+        "{}/samples/rounded_rectangle.nc",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    // 0 → 10 mm/s along s, 0..1.
+    let n = 101;
+    let traj = Trajectory {
+        samples: vec![TrajSample::default(); n],
+        extra: vec![
+            ("s".into(), (0..n).map(|i| i as f64 / 100.0).collect()),
+            (
+                "feed_mm_s".into(),
+                (0..n).map(|i| 2.0 + i as f64 * 0.08).collect(),
+            ),
+        ],
+    };
+    let r = repost_pass_trajectory(
+        &parse(&src),
+        &Settings::default(),
+        1,
+        &traj,
+        &RepostOptions::default(),
+    )
+    .unwrap();
+    // Feeds grow along the pass: every block gets the profile at its start.
+    let feeds: Vec<f64> = r.changes.iter().map(|c| c.feed_mm_min).collect();
+    assert!(feeds.windows(2).all(|w| w[0] <= w[1]), "{feeds:?}");
+    assert!((feeds[0] - 120.0).abs() < 1e-9, "{feeds:?}");
+    // A trajectory without the optimizer's columns is refused.
+    let bare = Trajectory {
+        samples: vec![TrajSample::default(); 2],
+        extra: vec![],
+    };
+    assert!(matches!(
+        repost_pass_trajectory(
+            &parse(&src),
+            &Settings::default(),
+            1,
+            &bare,
+            &RepostOptions::default()
+        ),
+        Err(ProfileError::MissingColumn("s"))
+    ));
+    // So is a pass that does not exist, and a program with errors.
+    let flat = FeedProfile::new(vec![0.0], vec![5.0]).unwrap();
+    assert!(matches!(
+        repost_pass(
+            &parse(&src),
+            &Settings::default(),
+            99,
+            &flat,
+            &RepostOptions::default()
+        ),
+        Err(ProfileError::NoSuchPass { id: 99, count: 6 })
+    ));
+    assert!(matches!(
+        repost_pass(
+            &parse(b"G1 X1\n"),
+            &Settings::default(),
+            0,
+            &flat,
+            &RepostOptions::default()
+        ),
+        Err(ProfileError::BadProgram { line: 1 })
+    ));
+}
