@@ -243,7 +243,7 @@ impl Trajectory {
             let mut abs = [0.0; 3];
             for a in 0..3 {
                 abs[a] = (p[a] * steps_per_mm[a]).round();
-                if !(abs[a].abs() < LIMIT) {
+                if abs[a].is_nan() || abs[a].abs() >= LIMIT {
                     return Err(TrajError::Binary(format!(
                         "sample {}: position {} mm is too far to count in steps",
                         i + 1,
@@ -372,11 +372,11 @@ impl Trajectory {
                 b.copy_from_slice(&row[8 * c..8 * c + 8]);
                 f64::from_le_bytes(b)
             };
-            for c in 0..cols.len() {
+            for (c, name) in cols.iter().enumerate() {
                 if !v(c).is_finite() {
                     return Err(TrajError::Row {
                         row: r + 1,
-                        message: format!("`{}` is not finite", cols[c]),
+                        message: format!("`{name}` is not finite"),
                     });
                 }
             }

@@ -19,6 +19,7 @@ pub use fwords::{FeedWordEdit, PostError, scale_feed_words, set_feed_words};
 pub use planner::{Plan, PlanError, PlannerSettings, plan};
 pub use profile::{
     BlockExtent, FeedProfile, ProfileError, ProfileSettings, RepostOptions, Reposted,
-    feeds_for_extents, feeds_from_profile, pass_extents, repost_pass, repost_pass_trajectory,
+    feeds_for_extents, feeds_from_profile, pass_extents, repost_analyzed, repost_pass,
+    repost_pass_trajectory,
 };
 pub use split::{SplitError, SplitProgram, SplitSettings, split_pass_blocks};

@@ -231,10 +231,10 @@ fn block_acceleration(s: &Segment, length_mm: f64, acc: &[f64; 3]) -> (f64, f64)
         None => {
             let mut a = f64::INFINITY;
             if length_mm > TINY_MM {
-                for i in 0..3 {
+                for (i, limit) in acc.iter().enumerate() {
                     let u = ((s.end[i] - s.start[i]) / length_mm).abs();
                     if u > 1e-12 {
-                        a = a.min(acc[i] / u);
+                        a = a.min(limit / u);
                     }
                 }
             }

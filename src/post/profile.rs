@@ -408,10 +408,25 @@ fn repost_with(
             count: analysis.passes.len(),
         })?;
     let profile = profile(pass)?;
-    let extents = pass_extents(&interp.segments, pass)?;
+    repost_analyzed(program, settings, &interp.segments, pass, &profile, options)
+}
+
+/// [`repost_pass`] for a caller that has already interpreted and analysed the program (the
+/// optimizer): `segments` must be `program`'s interpretation under `settings` and `pass` one of
+/// its passes. `options.passes` is not used.
+pub fn repost_analyzed(
+    program: &Program,
+    settings: &Settings,
+    segments: &[Segment],
+    pass: &Pass,
+    profile: &FeedProfile,
+    options: &RepostOptions,
+) -> Result<Reposted, ProfileError> {
+    options.profile.validate()?;
+    let extents = pass_extents(segments, pass)?;
     let (split_program, extents, blocks_split, sub_blocks, kept_whole) = match &options.split {
         Some(split) => {
-            let s = split_pass_blocks(program, settings, &interp.segments, &extents, split)?;
+            let s = split_pass_blocks(program, settings, segments, &extents, split)?;
             (
                 Some(parse(&s.text)),
                 s.extents,
@@ -423,11 +438,11 @@ fn repost_with(
         None => (None, extents, 0, 0, Vec::new()),
     };
     let target = split_program.as_ref().unwrap_or(program);
-    let changes = feeds_for_extents(&extents, &profile, &options.profile)?;
+    let changes = feeds_for_extents(&extents, profile, &options.profile)?;
     let text = rewrite_feeds(target, settings, &changes)?;
     if split_program.is_some() {
         let after = interpret(&parse(&text), settings);
-        compare_geometry(&interp.segments, &after.segments, &DiffSettings::default())
+        compare_geometry(segments, &after.segments, &DiffSettings::default())
             .map_err(ProfileError::Verify)?;
     }
     Ok(Reposted {

@@ -8,8 +8,8 @@ use feedopt::interp::{Segment, Settings, interpret};
 use feedopt::post::diff::{DiffSettings, compare_geometry, feed_changes};
 use feedopt::post::fwords::REL_TOL;
 use feedopt::post::{
-    FeedProfile, ProfileError, ProfileSettings, RepostOptions, SplitSettings, repost_pass,
-    repost_pass_trajectory,
+    FeedProfile, ProfileError, ProfileSettings, RepostOptions, SplitSettings, repost_analyzed,
+    repost_pass, repost_pass_trajectory,
 };
 use feedopt::syntax::parse;
 use feedopt::traj::{TrajSample, Trajectory};
@@ -44,10 +44,11 @@ fn check_program(name: &str, src: &[u8], passes: &[usize]) {
                 split,
                 ..RepostOptions::default()
             };
-            let out = repost_pass(
+            let out = repost_analyzed(
                 &parse(src),
                 &Settings::default(),
-                pass.id,
+                &before,
+                pass,
                 &sinusoid(pass.path.length()),
                 &options,
             )
