@@ -229,8 +229,7 @@ fn cover(
     }
     // Everything of dst must have been reached.
     if let Some(last) = dst_idx.len().checked_sub(1) {
-        let left = (last - k.min(last)) as f64 + (dst_len[last] - if k == last { u } else { 0.0 });
-        if !started || k < last || left > 4.0 * s.tol_mm {
+        if !started || k < last || dst_len[last] - u > 4.0 * s.tol_mm {
             let src_last = (0..src.len()).rev().find(|&i| src[i].length_mm() > TINY_MM);
             let at = point_at(&dst[dst_idx[k]], u);
             return Err(fail(src_last, Some(k.min(last)), at, f64::INFINITY));
@@ -303,15 +302,16 @@ fn closest_from(s: &Segment, len: f64, q: [f64; 3], u0: f64) -> (f64, f64) {
             if sweep > 0.0 {
                 let dir = arc.sweep_rad.signum();
                 let tau = std::f64::consts::TAU;
-                let mut phi = (dir * (aq - a0)).rem_euclid(tau);
-                // Every turn of the arc passes the angle once; take those at or after u0, and
-                // the angle on either side of it for a helix whose normal coordinate moves.
-                while phi <= sweep + 1e-12 {
-                    let uc = len * phi / sweep;
-                    if uc >= u0 {
-                        cands.push(uc.min(len));
+                let phi = (dir * (aq - a0)).rem_euclid(tau);
+                // Every turn of the arc passes the angle once: take the first two passes at or
+                // after u0 (computed, not searched, so an arc of a million turns costs the same).
+                let phi0 = sweep * u0 / len;
+                let turns = ((phi0 - phi) / tau).ceil().max(0.0);
+                for k in 0..2 {
+                    let p = phi + tau * (turns + f64::from(k));
+                    if p <= sweep + 1e-12 {
+                        cands.push((len * p / sweep).clamp(u0, len));
                     }
-                    phi += tau;
                 }
             }
         }

@@ -199,3 +199,132 @@ fn a_trajectory_gives_the_profile() {
         Err(ProfileError::BadProgram { line: 1 })
     ));
 }
+
+mod split_props {
+    //! Seeded random programs of lines and centre-format arcs, every block split: the result
+    //! interprets cleanly, sweeps the same path, and no sub-block is longer than asked.
+
+    use feedopt::interp::{SegmentKind, Settings, interpret};
+    use feedopt::post::diff::{DiffSettings, compare_geometry};
+    use feedopt::post::{BlockExtent, SplitSettings, split_pass_blocks};
+    use feedopt::syntax::parse;
+    use proptest::prelude::*;
+
+    /// A move: a line to (x, y) µm, or an arc about an offset centre (i, j) µm to an angle.
+    #[derive(Debug, Clone)]
+    enum Move {
+        Line(i32, i32),
+        Arc {
+            i: i32,
+            j: i32,
+            angle_mdeg: i32,
+            ccw: bool,
+        },
+    }
+
+    fn moves() -> impl Strategy<Value = Vec<Move>> {
+        let m = prop_oneof![
+            (-50_000i32..50_000, -50_000i32..50_000).prop_map(|(x, y)| Move::Line(x, y)),
+            (
+                -20_000i32..20_000,
+                -20_000i32..20_000,
+                -180_000i32..180_000,
+                any::<bool>()
+            )
+                .prop_filter("a real radius", |(i, j, _, _)| i.abs() + j.abs() > 500)
+                .prop_map(|(i, j, angle_mdeg, ccw)| Move::Arc {
+                    i,
+                    j,
+                    angle_mdeg,
+                    ccw
+                }),
+        ];
+        prop::collection::vec(m, 1..12)
+    }
+
+    fn program(moves: &[Move], lower: bool) -> String {
+        let mut s = String::from("G21 G90 G17 G1 X0 Y0 F300\n");
+        let (mut x, mut y) = (0i64, 0i64);
+        for m in moves {
+            match *m {
+                Move::Line(nx, ny) => {
+                    s.push_str(&format!(
+                        "G1 X{:.3} Y{:.3}\n",
+                        nx as f64 / 1e3,
+                        ny as f64 / 1e3
+                    ));
+                    (x, y) = (nx as i64, ny as i64);
+                }
+                Move::Arc {
+                    i,
+                    j,
+                    angle_mdeg,
+                    ccw,
+                } => {
+                    let (cx, cy) = ((x + i as i64) as f64, (y + j as i64) as f64);
+                    let r = ((i as f64).powi(2) + (j as f64).powi(2)).sqrt();
+                    let a = (angle_mdeg as f64 / 1e3).to_radians();
+                    let (nx, ny) = (
+                        (cx + r * a.cos()).round() as i64,
+                        (cy + r * a.sin()).round() as i64,
+                    );
+                    s.push_str(&format!(
+                        "G{} X{:.3} Y{:.3} I{:.3} J{:.3}\n",
+                        if ccw { 3 } else { 2 },
+                        nx as f64 / 1e3,
+                        ny as f64 / 1e3,
+                        i as f64 / 1e3,
+                        j as f64 / 1e3
+                    ));
+                    (x, y) = (nx, ny);
+                }
+            }
+        }
+        if lower { s.to_lowercase() } else { s }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+        #[test]
+        fn split_programs_sweep_the_same_path(moves in moves(), l in 0.3f64..40.0, lower in any::<bool>()) {
+            let src = program(&moves, lower);
+            let prog = parse(src.as_bytes());
+            let before = interpret(&prog, &Settings::default());
+            prop_assume!(!before.has_errors());
+            let mut s = 0.0;
+            let extents: Vec<BlockExtent> = before
+                .segments
+                .iter()
+                .filter(|g| g.kind != SegmentKind::Rapid)
+                .map(|g| {
+                    let e = BlockExtent {
+                        line_index: g.line_index as usize,
+                        s0_mm: s,
+                        s1_mm: s + g.length_mm(),
+                        feed_mm_min: 300.0,
+                    };
+                    s += g.length_mm();
+                    e
+                })
+                .collect();
+            let out = split_pass_blocks(
+                &prog,
+                &Settings::default(),
+                &before.segments,
+                &extents,
+                &SplitSettings { max_block_mm: l },
+            )
+            .unwrap();
+            let text = String::from_utf8(out.text).unwrap();
+            let after = interpret(&parse(text.as_bytes()), &Settings::default());
+            prop_assert!(!after.has_errors(), "{}\n{:?}", text, after.diagnostics);
+            prop_assert!(out.kept_whole.is_empty(), "{:?}", out.kept_whole);
+            if let Err(e) = compare_geometry(&before.segments, &after.segments, &DiffSettings::default()) {
+                return Err(TestCaseError::fail(format!("{e}\n{src}\n{text}")));
+            }
+            for seg in &after.segments {
+                prop_assert!(seg.length_mm() <= l * (1.0 + 1e-6) + 1e-3, "{} > {l}", seg.length_mm());
+            }
+        }
+    }
+}
