@@ -111,6 +111,39 @@ fn corpus_contour_programs_repost_with_the_same_geometry() {
 }
 
 #[test]
+fn every_reposting_corpus_program_keeps_its_geometry() {
+    // Pass 0 of every corpus program that interprets cleanly and has passes (24 of 39), its
+    // blocks split at 1.5 mm; the rest are refused with a reason, never mangled.
+    let (mut reposted, mut refused) = (0, 0);
+    for rel in crate::common::corpus_files() {
+        let src = std::fs::read(corpus_dir().join(&rel)).unwrap();
+        let prog = parse(&src);
+        let options = RepostOptions {
+            split: Some(SplitSettings { max_block_mm: 1.5 }),
+            ..RepostOptions::default()
+        };
+        let before = interpret(&prog, &Settings::default());
+        match repost_pass(&prog, &Settings::default(), 0, &sinusoid(50.0), &options) {
+            Ok(out) => {
+                let after = segments(&out.text);
+                compare_geometry(&before.segments, &after, &DiffSettings::default())
+                    .unwrap_or_else(|e| panic!("{}: {e}", rel.display()));
+                reposted += 1;
+            }
+            Err(e) => {
+                assert!(
+                    matches!(e, ProfileError::BadProgram { .. } | ProfileError::Passes(_)),
+                    "{}: {e}",
+                    rel.display()
+                );
+                refused += 1;
+            }
+        }
+    }
+    assert!(reposted >= 20, "{reposted} re-posted, {refused} refused");
+}
+
+#[test]
 fn nothing_to_change_comes_back_byte_for_byte() {
     // The samples cut at F360 = 6 mm/s; a flat 6 mm/s profile changes nothing.
     let src = std::fs::read(format!("{}/samples/tensile.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
