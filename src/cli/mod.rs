@@ -156,6 +156,26 @@ enum Command {
         #[arg(short, long, value_name = "FILE")]
         output: Option<PathBuf>,
     },
+    /// Convert a trajectory CSV into the binary form for a drive interface.
+    ///
+    /// Writes OUT (rows of little-endian f64, row-major: t_s, x_mm, y_mm, z_mm, spindle_rpm,
+    /// then the CSV's other columns) and OUT.json, the sidecar: `format`, `dtype`, `columns`,
+    /// `units`, `ts_s`, `rows`, `source_fingerprint` (FNV-1a 64 of the program's bytes) and
+    /// `steps_per_mm`. The sample period is the CSV's, which must be uniform. With
+    /// --steps-per-mm, appends `steps_x/y/z`: integer steps per tick, without drift.
+    Trajectory {
+        /// Trajectory CSV (`-` for standard input).
+        csv: PathBuf,
+        /// The program the trajectory was made from (for the fingerprint).
+        #[arg(long, value_name = "PROGRAM.nc")]
+        program: PathBuf,
+        /// Output file; the sidecar goes to OUT.json. Both are written atomically.
+        #[arg(short, long, value_name = "OUT")]
+        output: PathBuf,
+        /// Steps per mm of X, Y and Z, e.g. `800,800,400`.
+        #[arg(long, value_name = "X,Y,Z", value_parser = parse_steps)]
+        steps_per_mm: Option<[f64; 3]>,
+    },
     /// Prove two programs cut the same geometry; list feed changes and cycle times.
     ///
     /// Compares the swept paths of A and B (rapids included; a block split into sub-blocks is
@@ -243,6 +263,12 @@ pub fn run() -> Result<ExitCode> {
             }),
             _ => rewrite(&file, feed_scale, &set_feed, output.as_deref()),
         },
+        Command::Trajectory {
+            csv,
+            program,
+            output,
+            steps_per_mm,
+        } => trajectory_bin(&csv, &program, &output, steps_per_mm),
         Command::Diff {
             a,
             b,
@@ -566,5 +592,70 @@ fn repost_profile(args: &RepostArgs<'_>) -> Result<ExitCode> {
             so.flush()?;
         }
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `X,Y,Z` steps per mm, each positive and finite.
+fn parse_steps(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("expected X,Y,Z steps per mm, got '{s}'"))?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|k| k.is_finite() && *k > 0.0) => Ok([x, y, z]),
+        _ => Err(format!(
+            "expected three positive steps-per-mm values X,Y,Z, got '{s}'"
+        )),
+    }
+}
+
+/// `feedopt trajectory CSV --program P -o OUT`.
+fn trajectory_bin(
+    csv: &std::path::Path,
+    program: &std::path::Path,
+    output: &std::path::Path,
+    steps_per_mm: Option<[f64; 3]>,
+) -> Result<ExitCode> {
+    let (name, bytes) = io::read_input(csv)?;
+    let text = String::from_utf8(bytes).with_context(|| format!("{name} is not UTF-8 text"))?;
+    let traj = feedopt::traj::Trajectory::from_csv(&text)
+        .with_context(|| format!("cannot read the trajectory {name}"))?;
+    let (_, source) = io::read_input(program)?;
+    let t: Vec<f64> = traj.samples.iter().map(|s| s.t_s).collect();
+    let ts_s = match t.len() {
+        0 | 1 => 0.001,
+        n => (t[n - 1] - t[0]) / (n - 1) as f64,
+    };
+    if !(ts_s.is_finite() && ts_s > 0.0) {
+        bail!("{name}: the time column does not increase");
+    }
+    if let Some(i) = (1..t.len()).find(|&i| ((t[i] - t[i - 1]) - ts_s).abs() > 0.01 * ts_s) {
+        bail!(
+            "{name}: sample {} is {} s after the one before, not the period {ts_s} s: a drive needs uniform samples",
+            i + 1,
+            t[i] - t[i - 1]
+        );
+    }
+    let (data, sidecar) = traj
+        .to_binary(&feedopt::traj::BinaryOptions {
+            ts_s,
+            source: &source,
+            steps_per_mm,
+        })
+        .with_context(|| format!("cannot convert {name}"))?;
+    let mut side_path = output.as_os_str().to_owned();
+    side_path.push(".json");
+    let side_path = PathBuf::from(side_path);
+    let side = serde_json::to_vec_pretty(&sidecar)?;
+    io::write_atomically(output, &data)?;
+    io::write_atomically(&side_path, &side)?;
+    eprintln!(
+        "wrote {} rows of {} columns to {} and {}",
+        sidecar.rows,
+        sidecar.columns.len(),
+        output.display(),
+        side_path.display()
+    );
     Ok(ExitCode::SUCCESS)
 }

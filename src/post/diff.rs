@@ -228,12 +228,12 @@ fn cover(
         }
     }
     // Everything of dst must have been reached.
-    if let Some(last) = dst_idx.len().checked_sub(1) {
-        if !started || k < last || dst_len[last] - u > 4.0 * s.tol_mm {
-            let src_last = (0..src.len()).rev().find(|&i| src[i].length_mm() > TINY_MM);
-            let at = point_at(&dst[dst_idx[k]], u);
-            return Err(fail(src_last, Some(k.min(last)), at, f64::INFINITY));
-        }
+    if let Some(last) = dst_idx.len().checked_sub(1)
+        && (!started || k < last || dst_len[last] - u > 4.0 * s.tol_mm)
+    {
+        let src_last = (0..src.len()).rev().find(|&i| src[i].length_mm() > TINY_MM);
+        let at = point_at(&dst[dst_idx[k]], u);
+        return Err(fail(src_last, Some(k.min(last)), at, f64::INFINITY));
     }
     Ok(out)
 }

@@ -269,3 +269,71 @@ fn bad_input_is_a_clear_error_and_nothing_is_overwritten() {
     );
     assert_eq!(r.status.code(), Some(2));
 }
+
+#[test]
+fn trajectory_csv_to_binary_and_back() {
+    let d = tmp_dir("traj");
+    let csv = d.join("t.csv");
+    let mut s = String::from("t_s,x_mm,y_mm,z_mm,spindle_rpm,feed_mm_s\n");
+    for i in 0..200 {
+        let t = i as f64 * 0.001;
+        s.push_str(&format!(
+            "{t},{},{},-1.5,10000,{}\n",
+            0.0123 * i as f64,
+            (t * 9.0).sin(),
+            12.3
+        ));
+    }
+    std::fs::write(&csv, &s).unwrap();
+    let out = d.join("t.bin");
+    let r = feedopt(
+        &[
+            "trajectory",
+            path_str(&csv),
+            "--program",
+            "samples/rounded_rectangle.nc",
+            "-o",
+            path_str(&out),
+            "--steps-per-mm",
+            "800,800,400",
+        ],
+        None,
+    );
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let side: feedopt::traj::BinarySidecar =
+        serde_json::from_slice(&std::fs::read(d.join("t.bin.json")).unwrap()).unwrap();
+    assert_eq!(side.rows, 200);
+    assert!((side.ts_s - 0.001).abs() < 1e-12);
+    let program = std::fs::read(format!(
+        "{}/samples/rounded_rectangle.nc",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    assert_eq!(
+        side.source_fingerprint,
+        feedopt::traj::fingerprint(&program)
+    );
+    let back =
+        feedopt::traj::Trajectory::from_binary(&std::fs::read(&out).unwrap(), &side).unwrap();
+    let orig = feedopt::traj::Trajectory::from_csv(&s).unwrap();
+    assert_eq!(back.samples, orig.samples);
+    let steps: f64 = back.column("steps_x").unwrap().iter().sum();
+    assert_eq!(steps, (0.0123 * 199.0 * 800.0f64).round());
+    // Non-uniform time: refused, nothing written.
+    std::fs::write(&csv, s.replace("\n0.005,", "\n0.0057,")).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    let r = feedopt(
+        &[
+            "trajectory",
+            path_str(&csv),
+            "--program",
+            "samples/gear.nc",
+            "-o",
+            path_str(&out),
+        ],
+        None,
+    );
+    assert_eq!(r.status.code(), Some(2));
+    assert!(text(&r.stderr).contains("uniform"), "{}", text(&r.stderr));
+    assert!(!out.exists());
+}
