@@ -3,7 +3,7 @@
 use super::{Loaded, print_diagnostics};
 use anyhow::Result;
 use feedopt::geom::passes::PassSettings;
-use feedopt::post::diff::{CycleTime, DiffError, DiffSettings, diff_programs};
+use feedopt::post::diff::{CycleTime, DiffError, DiffSettings, describe_mismatch, diff_programs};
 use feedopt::post::planner::PlannerSettings;
 use serde_json::json;
 use std::io::Write;
@@ -61,14 +61,10 @@ pub(crate) fn run(args: &Args<'_>) -> Result<ExitCode> {
                 });
                 writeln!(out, "{v}")?;
             }
-            let dist = if distance_mm.is_finite() {
-                format!("{distance_mm:.6} mm from the other path")
-            } else {
-                "not matched by the other path".to_string()
-            };
             eprintln!(
-                "{where_a}: {where_b}: error: the geometry differs: point ({:.4}, {:.4}, {:.4}) mm is {dist} (tolerance {} mm)",
-                at[0], at[1], at[2], args.diff.tol_mm
+                "{where_a}: {where_b}: error: the geometry differs: {} (tolerance {} mm)",
+                describe_mismatch(at, distance_mm),
+                args.diff.tol_mm
             );
             ExitCode::from(1)
         }

@@ -47,8 +47,8 @@ pub enum DiffError {
     #[error(transparent)]
     Plan(#[from] PlanError),
     #[error(
-        "the geometry differs: A line {a_line}, B line {b_line} (point ({:.4}, {:.4}, {:.4}) mm is {} from the other path)",
-        at[0], at[1], at[2], describe(*distance_mm)
+        "the geometry differs: A line {a_line}, B line {b_line}: {}",
+        describe_mismatch(*at, *distance_mm)
     )]
     Differs {
         /// Index into A's and B's segment lists of the first differing segments (`None` when
@@ -60,17 +60,20 @@ pub enum DiffError {
         b_line: u32,
         /// The point that has no counterpart, mm.
         at: [f64; 3],
-        /// Its distance to the nearest candidate on the other path, mm (infinite when there is
-        /// none, or when the kinds differ).
+        /// Its distance to the nearest candidate of the same kind (rapid or feed move) on the
+        /// other path, mm; infinite when there is none (e.g. a rapid where the other path
+        /// feeds).
         distance_mm: f64,
     },
 }
 
-fn describe(d: f64) -> String {
-    if d.is_finite() {
-        format!("{d:.6} mm")
+/// `point (x, y, z) mm is d mm from the other path`, or that it has no counterpart.
+pub fn describe_mismatch(at: [f64; 3], distance_mm: f64) -> String {
+    let p = format!("point ({:.4}, {:.4}, {:.4}) mm", at[0], at[1], at[2]);
+    if distance_mm.is_finite() {
+        format!("{p} is {distance_mm:.6} mm from the other path")
     } else {
-        "not matched".to_string()
+        format!("{p} has no move of the same kind (rapid or feed) there on the other path")
     }
 }
 
@@ -179,8 +182,13 @@ fn cover(
             // start of dst. Later segment starts are the previous end (advance 0).
             let advance = if p == 0 { 0.0 } else { step };
             if !started {
-                let d = dist(q, dst[dst_idx[0]].start);
-                if d > s.tol_mm || (dst[dst_idx[0]].kind == SegmentKind::Rapid) != rapid {
+                let first = &dst[dst_idx[0]];
+                let d = if (first.kind == SegmentKind::Rapid) == rapid {
+                    dist(q, first.start)
+                } else {
+                    f64::INFINITY
+                };
+                if d > s.tol_mm {
                     return Err(fail(Some(j), Some(0), q, d));
                 }
                 started = true;
@@ -204,8 +212,11 @@ fn cover(
                 }
                 let d_seg = &dst[dst_idx[m]];
                 let (uc, d) = closest_from(d_seg, dst_len[m], q, u0);
+                if (d_seg.kind == SegmentKind::Rapid) != rapid {
+                    continue;
+                }
                 nearest = nearest.min(d);
-                if d > s.tol_mm || (d_seg.kind == SegmentKind::Rapid) != rapid {
+                if d > s.tol_mm {
                     continue;
                 }
                 let score = (cum + uc - u0 - advance).abs();

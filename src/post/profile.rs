@@ -111,8 +111,14 @@ pub enum ProfileError {
 
 impl FeedProfile {
     /// A profile from samples of (arc length mm, feed mm/s). Arc lengths must be finite and
-    /// non-decreasing, feeds finite and ≥ 0.
-    pub fn new(s_mm: Vec<f64>, feed_mm_s: Vec<f64>) -> Result<FeedProfile, ProfileError> {
+    /// non-decreasing (a decrease of up to 1 nm, numerical noise of a solver at rest, is
+    /// levelled), feeds finite and ≥ 0.
+    pub fn new(mut s_mm: Vec<f64>, feed_mm_s: Vec<f64>) -> Result<FeedProfile, ProfileError> {
+        for i in 1..s_mm.len() {
+            if s_mm[i] < s_mm[i - 1] && s_mm[i - 1] - s_mm[i] <= 1e-6 {
+                s_mm[i] = s_mm[i - 1];
+            }
+        }
         if s_mm.len() != feed_mm_s.len() {
             return Err(ProfileError::Lengths {
                 s: s_mm.len(),

@@ -234,7 +234,9 @@ fn eligible(
     seg: &Segment,
     absolute: Option<bool>,
 ) -> Option<&'static str> {
-    let line = program.lines().get(line_index)?;
+    let Some(line) = program.lines().get(line_index) else {
+        return Some("the block is not in the program");
+    };
     if seg.kind == SegmentKind::Rapid {
         return Some("the block is a rapid");
     }
@@ -256,12 +258,11 @@ fn eligible(
         match item.kind {
             ItemKind::Whitespace | ItemKind::ParenComment { .. } | ItemKind::LineComment => {}
             ItemKind::Word { .. } => {
-                let w = item.word()?;
-                let Value::Number(v) = w.value else {
+                let Some(Value::Number(v)) = item.word().map(|w| w.value) else {
                     return Some("the block has a computed value");
                 };
                 let v10 = (v * 10.0).round() as i64;
-                let ok = match w.letter {
+                let ok = match item.letter().unwrap_or(b'?') {
                     b'N' | b'X' | b'Y' | b'Z' | b'I' | b'J' | b'R' | b'F' | b'S' | b'T' => true,
                     b'M' => !matches!(v10, 0 | 10 | 20 | 300 | 600),
                     b'G' => matches!(
