@@ -1,10 +1,11 @@
 //! `feedopt diff A B`: same geometry?, feed changes, planned cycle times.
 
 use super::{Loaded, print_diagnostics};
-use anyhow::Result;
+use anyhow::{Context, Result, bail};
 use feedopt::geom::passes::PassSettings;
 use feedopt::post::diff::{CycleTime, DiffError, DiffSettings, describe_mismatch, diff_programs};
 use feedopt::post::planner::PlannerSettings;
+use feedopt::traj::Trajectory;
 use serde_json::json;
 use std::io::Write;
 use std::path::Path;
@@ -16,6 +17,42 @@ pub(crate) struct Args<'a> {
     pub json: bool,
     pub diff: DiffSettings,
     pub planner: PlannerSettings,
+    /// (side 'A' or 'B', pass id, trajectory CSV) whose duration replaces the planner's time.
+    pub trajectories: &'a [(char, usize, std::path::PathBuf)],
+}
+
+/// Replaces the planned time of a pass by a trajectory's duration; returns the pass ids done.
+fn apply_trajectories(
+    time: &mut CycleTime,
+    side: char,
+    list: &[(char, usize, std::path::PathBuf)],
+) -> Result<Vec<usize>> {
+    let mut done = Vec::new();
+    for (s, pass, file) in list.iter().filter(|t| t.0 == side) {
+        let (name, bytes) = super::io::read_input(file)?;
+        let text = String::from_utf8(bytes).with_context(|| format!("{name} is not UTF-8 text"))?;
+        let traj = Trajectory::from_csv(&text)
+            .with_context(|| format!("cannot read the trajectory {name}"))?;
+        let (Some(first), Some(last)) = (traj.samples.first(), traj.samples.last()) else {
+            bail!("{name} has no samples");
+        };
+        let duration = last.t_s - first.t_s;
+        if !(duration.is_finite() && duration >= 0.0) {
+            bail!(
+                "{name}: time runs backwards ({} s to {} s)",
+                first.t_s,
+                last.t_s
+            );
+        }
+        let count = time.passes.len();
+        let Some(p) = time.passes.get_mut(*pass) else {
+            bail!("--trajectory {s}:{pass}: program {s} has no pass {pass} ({count} passes)");
+        };
+        time.total_s += duration - p.time_s;
+        p.time_s = duration;
+        done.push(*pass);
+    }
+    Ok(done)
 }
 
 pub(crate) fn run(args: &Args<'_>) -> Result<ExitCode> {
@@ -69,14 +106,17 @@ pub(crate) fn run(args: &Args<'_>) -> Result<ExitCode> {
             ExitCode::from(1)
         }
         Err(e) => return Err(e.into()),
-        Ok(report) => {
+        Ok(mut report) => {
+            let from_a = apply_trajectories(&mut report.a_time, 'A', args.trajectories)?;
+            let from_b = apply_trajectories(&mut report.b_time, 'B', args.trajectories)?;
             if args.json {
-                let times = |t: &CycleTime| {
+                let times = |t: &CycleTime, traj: &[usize]| {
                     json!({
                         "total_s": t.total_s,
                         "passes": t.passes.iter().map(|p| json!({
                             "id": p.id, "first_line": p.first_line, "last_line": p.last_line,
                             "time_s": p.time_s,
+                            "source": if traj.contains(&p.id) { "trajectory" } else { "planner" },
                         })).collect::<Vec<_>>(),
                     })
                 };
@@ -89,7 +129,7 @@ pub(crate) fn run(args: &Args<'_>) -> Result<ExitCode> {
                         "old_mm_min": c.old_mm_min, "new_mm_min": c.new_mm_min,
                         "percent": c.percent(),
                     })).collect::<Vec<_>>(),
-                    "time": {"a": times(&report.a_time), "b": times(&report.b_time)},
+                    "time": {"a": times(&report.a_time, &from_a), "b": times(&report.b_time, &from_b)},
                     "planner": {
                         "acc_mm_s2": args.planner.acc_mm_s2,
                         "rapid_mm_min": args.planner.rapid_mm_min,
@@ -136,13 +176,19 @@ pub(crate) fn run(args: &Args<'_>) -> Result<ExitCode> {
                     for (pa, pb) in ta.passes.iter().zip(&tb.passes) {
                         writeln!(
                             out,
-                            "  {:>5} {:>13} {:>13} {:>10.3} {:>10.3} {:>7.1}%",
+                            "  {:>5} {:>13} {:>13} {:>10.3} {:>10.3} {:>7.1}%{}",
                             pa.id,
                             format!("{}-{}", pa.first_line, pa.last_line),
                             format!("{}-{}", pb.first_line, pb.last_line),
                             pa.time_s,
                             pb.time_s,
-                            percent(pa.time_s, pb.time_s)
+                            percent(pa.time_s, pb.time_s),
+                            match (from_a.contains(&pa.id), from_b.contains(&pb.id)) {
+                                (false, false) => "",
+                                (true, false) => "  (A from its trajectory)",
+                                (false, true) => "  (B from its trajectory)",
+                                (true, true) => "  (both from trajectories)",
+                            }
                         )?;
                     }
                 }

@@ -204,6 +204,10 @@ enum Command {
         /// Junction deviation, mm (grbl's `$11`).
         #[arg(long, value_name = "MM", default_value_t = 0.01)]
         junction_deviation_mm: f64,
+        /// Time a pass by an optimizer trajectory instead of the planner:
+        /// `A:PASS=FILE` or `B:PASS=FILE` (its last minus first `t_s`). Repeatable.
+        #[arg(long = "trajectory", value_name = "A|B:PASS=FILE", value_parser = parse_traj_arg)]
+        trajectories: Vec<(char, usize, PathBuf)>,
     },
 }
 
@@ -277,7 +281,9 @@ pub fn run() -> Result<ExitCode> {
             acc_mm_s2,
             rapid_mm_min,
             junction_deviation_mm,
+            trajectories,
         } => diff::run(&diff::Args {
+            trajectories: &trajectories,
             a: &a,
             b: &b,
             json,
@@ -658,4 +664,24 @@ fn trajectory_bin(
         side_path.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// `A:PASS=FILE` or `B:PASS=FILE`.
+fn parse_traj_arg(s: &str) -> Result<(char, usize, PathBuf), String> {
+    let bad = || format!("expected A:PASS=FILE or B:PASS=FILE, got '{s}'");
+    let (head, file) = s.split_once('=').ok_or_else(bad)?;
+    let (side, pass) = head.split_once(':').ok_or_else(bad)?;
+    let side = match side.trim() {
+        "A" | "a" => 'A',
+        "B" | "b" => 'B',
+        _ => return Err(bad()),
+    };
+    let pass = pass
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{pass}' is not a pass id"))?;
+    if file.is_empty() {
+        return Err(bad());
+    }
+    Ok((side, pass, PathBuf::from(file)))
 }

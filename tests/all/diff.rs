@@ -183,6 +183,38 @@ fn planner_time_of_a_line_is_the_trapezoid() {
     // L/F + F/A = 100/10 + 10/250.
     assert!((t - 10.04).abs() < 1e-9, "{t}");
     assert_eq!(v["feed_changes"].as_array().unwrap().len(), 0);
+
+    // An optimizer trajectory of 7.5 s for pass 0 of B replaces the planner's time.
+    let traj = d.join("t.csv");
+    std::fs::write(
+        &traj,
+        "t_s,x_mm,y_mm,z_mm,spindle_rpm\n0.5,0,0,0,0\n8.0,100,0,0,0\n",
+    )
+    .unwrap();
+    let arg = format!("B:0={}", path_str(&traj));
+    let r = feedopt(
+        &[
+            "diff",
+            path_str(&a),
+            path_str(&a),
+            "--json",
+            "--trajectory",
+            &arg,
+        ],
+        None,
+    );
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let v: serde_json::Value = serde_json::from_str(text(&r.stdout).trim()).unwrap();
+    assert_eq!(v["time"]["b"]["passes"][0]["source"], "trajectory");
+    assert_eq!(v["time"]["a"]["passes"][0]["source"], "planner");
+    assert!((v["time"]["b"]["total_s"].as_f64().unwrap() - 7.5).abs() < 1e-9);
+    let arg = format!("B:3={}", path_str(&traj));
+    let r = feedopt(
+        &["diff", path_str(&a), path_str(&a), "--trajectory", &arg],
+        None,
+    );
+    assert_eq!(r.status.code(), Some(2));
+    assert!(text(&r.stderr).contains("no pass 3"), "{}", text(&r.stderr));
 }
 
 #[test]
