@@ -126,8 +126,15 @@ fn every_reposting_corpus_program_keeps_its_geometry() {
         match repost_pass(&prog, &Settings::default(), 0, &sinusoid(50.0), &options) {
             Ok(out) => {
                 let after = segments(&out.text);
-                compare_geometry(&before.segments, &after, &DiffSettings::default())
+                let m = compare_geometry(&before.segments, &after, &DiffSettings::default())
                     .unwrap_or_else(|e| panic!("{}: {e}", rel.display()));
+                for c in feed_changes(&before.segments, &after, &m) {
+                    assert!(
+                        c.new_mm_min <= 900.0 * (1.0 + REL_TOL),
+                        "{}: {c:?}",
+                        rel.display()
+                    );
+                }
                 reposted += 1;
             }
             Err(e) => {
