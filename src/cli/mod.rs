@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 the input has errors (diagnostics were printed), 2 the command
 //! itself failed (unreadable file, bad option value).
 
+mod diff;
 mod io;
 mod learn;
 mod passes;
@@ -111,7 +112,13 @@ enum Command {
     /// and the result is re-interpreted to prove the motion unchanged but for the feeds.
     /// Writes to standard output, or atomically to `-o FILE` (a temporary file renamed into
     /// place, so a failure leaves no half-written output).
-    #[command(group(clap::ArgGroup::new("how").required(true).args(["feed_scale", "set_feed"])))]
+    ///
+    /// `--profile TRAJ.csv --pass ID` sets the feeds of one pass from an optimizer trajectory
+    /// (its `s` column, 0..1 along the pass, and `feed_mm_s`): each block gets the least feed
+    /// of the profile over its extent, at most `--max-feed-mm-s` and at least `--floor-mm-s`.
+    /// `--split-mm L` first splits the pass's blocks longer than L mm into exact sub-lines and
+    /// sub-arcs. Pass ids are those `feedopt passes` prints.
+    #[command(group(clap::ArgGroup::new("how").required(true).args(["feed_scale", "set_feed", "profile"])))]
     Rewrite {
         /// G-code file (`-` for standard input).
         file: PathBuf,
@@ -121,9 +128,87 @@ enum Command {
         /// New feed for one block: 1-based line and mm/min, e.g. `--set-feed 12=450`.
         #[arg(long, value_name = "LINE=MM_PER_MIN", value_parser = parse_set_feed)]
         set_feed: Vec<(usize, f64)>,
+        /// Trajectory CSV with `s` and `feed_mm_s` columns for the pass given by --pass.
+        #[arg(long, value_name = "TRAJ.csv", requires = "pass")]
+        profile: Option<PathBuf>,
+        /// The pass the profile is for (id as `feedopt passes` prints it).
+        #[arg(long, value_name = "ID", requires = "profile")]
+        pass: Option<usize>,
+        /// Split the pass's blocks longer than this into sub-blocks first, mm.
+        #[arg(long, value_name = "L", requires = "profile")]
+        split_mm: Option<f64>,
+        /// F_max: no feed is set above this, mm/s.
+        #[arg(
+            long,
+            value_name = "MM_PER_S",
+            default_value_t = 15.0,
+            requires = "profile"
+        )]
+        max_feed_mm_s: f64,
+        /// No feed is set below this, mm/s.
+        #[arg(
+            long,
+            value_name = "MM_PER_S",
+            default_value_t = 0.5,
+            requires = "profile"
+        )]
+        floor_mm_s: f64,
         /// Output file (default: standard output).
         #[arg(short, long, value_name = "FILE")]
         output: Option<PathBuf>,
+    },
+    /// Convert a trajectory CSV into the binary form for a drive interface.
+    ///
+    /// Writes OUT (rows of little-endian f64, row-major: t_s, x_mm, y_mm, z_mm, spindle_rpm,
+    /// then the CSV's other columns) and OUT.json, the sidecar: `format`, `dtype`, `columns`,
+    /// `units`, `ts_s`, `rows`, `source_fingerprint` (FNV-1a 64 of the program's bytes) and
+    /// `steps_per_mm`. The sample period is the CSV's, which must be uniform. With
+    /// --steps-per-mm, appends `steps_x/y/z`: integer steps per tick, without drift.
+    Trajectory {
+        /// Trajectory CSV (`-` for standard input).
+        csv: PathBuf,
+        /// The program the trajectory was made from (for the fingerprint).
+        #[arg(long, value_name = "PROGRAM.nc")]
+        program: PathBuf,
+        /// Output file; the sidecar goes to OUT.json. Both are written atomically.
+        #[arg(short, long, value_name = "OUT")]
+        output: PathBuf,
+        /// Steps per mm of X, Y and Z, e.g. `800,800,400`.
+        #[arg(long, value_name = "X,Y,Z", value_parser = parse_steps)]
+        steps_per_mm: Option<[f64; 3]>,
+    },
+    /// Prove two programs cut the same geometry; list feed changes and cycle times.
+    ///
+    /// Compares the swept paths of A and B (rapids included; a block split into sub-blocks is
+    /// the same geometry) within --tol-mm. When they agree, lists each block whose feed changed
+    /// (old -> new mm/min, %) and the cycle time of each program, per pass and in total, from a
+    /// controller-like planner: per-axis acceleration projected on each block, junction speeds
+    /// by grbl's junction-deviation rule, look-ahead from rest to rest, rapids at --rapid-mm-min.
+    /// Exits 1 when the geometry differs, naming the first differing block of each as
+    /// `A:line: B:line:`. --json prints one object for scripts.
+    Diff {
+        /// The original program (`-` for standard input).
+        a: PathBuf,
+        /// The re-posted program.
+        b: PathBuf,
+        #[arg(long)]
+        json: bool,
+        /// Largest distance between the two paths, mm.
+        #[arg(long, value_name = "T", default_value_t = 0.001)]
+        tol_mm: f64,
+        /// Acceleration limit of every axis, mm/s^2.
+        #[arg(long, value_name = "A", default_value_t = 500.0)]
+        acc_mm_s2: f64,
+        /// Rapid rate, mm/min.
+        #[arg(long, value_name = "MM_PER_MIN", default_value_t = 3000.0)]
+        rapid_mm_min: f64,
+        /// Junction deviation, mm (grbl's `$11`).
+        #[arg(long, value_name = "MM", default_value_t = 0.01)]
+        junction_deviation_mm: f64,
+        /// Time a pass by an optimizer trajectory instead of the planner:
+        /// `A:PASS=FILE` or `B:PASS=FILE` (its last minus first `t_s`). Repeatable.
+        #[arg(long = "trajectory", value_name = "A|B:PASS=FILE", value_parser = parse_traj_arg)]
+        trajectories: Vec<(char, usize, PathBuf)>,
     },
     /// Add the measurement log of one pass to a model store and refit (paper Sec. 2).
     ///
@@ -257,8 +342,30 @@ pub fn run() -> Result<ExitCode> {
             file,
             feed_scale,
             set_feed,
+            profile,
+            pass,
+            split_mm,
+            max_feed_mm_s,
+            floor_mm_s,
             output,
-        } => rewrite(&file, feed_scale, &set_feed, output.as_deref()),
+        } => match (profile, pass) {
+            (Some(profile), Some(pass)) => repost_profile(&RepostArgs {
+                file: &file,
+                profile: &profile,
+                pass,
+                split_mm,
+                max_feed_mm_s,
+                floor_mm_s,
+                output: output.as_deref(),
+            }),
+            _ => rewrite(&file, feed_scale, &set_feed, output.as_deref()),
+        },
+        Command::Trajectory {
+            csv,
+            program,
+            output,
+            steps_per_mm,
+        } => trajectory_bin(&csv, &program, &output, steps_per_mm),
         Command::Learn {
             part,
             pass,
@@ -294,6 +401,30 @@ pub fn run() -> Result<ExitCode> {
             feed_mm_min: feed,
             strategy,
             json,
+        }),
+        Command::Diff {
+            a,
+            b,
+            json,
+            tol_mm,
+            acc_mm_s2,
+            rapid_mm_min,
+            junction_deviation_mm,
+            trajectories,
+        } => diff::run(&diff::Args {
+            trajectories: &trajectories,
+            a: &a,
+            b: &b,
+            json,
+            diff: feedopt::post::DiffSettings {
+                tol_mm,
+                ..Default::default()
+            },
+            planner: feedopt::post::PlannerSettings {
+                acc_mm_s2: [acc_mm_s2; 3],
+                rapid_mm_min,
+                junction_deviation_mm,
+            },
         }),
     }
 }
@@ -532,4 +663,154 @@ fn rewrite(
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+struct RepostArgs<'a> {
+    file: &'a std::path::Path,
+    profile: &'a std::path::Path,
+    pass: usize,
+    split_mm: Option<f64>,
+    max_feed_mm_s: f64,
+    floor_mm_s: f64,
+    output: Option<&'a std::path::Path>,
+}
+
+/// `rewrite --profile TRAJ --pass ID [--split-mm L]`.
+fn repost_profile(args: &RepostArgs<'_>) -> Result<ExitCode> {
+    use feedopt::post::{ProfileSettings, RepostOptions, SplitSettings, repost_pass_trajectory};
+    let (name, bytes) = io::read_input(args.file)?;
+    let (traj_name, traj_bytes) = io::read_input(args.profile)?;
+    let text =
+        String::from_utf8(traj_bytes).with_context(|| format!("{traj_name} is not UTF-8 text"))?;
+    let traj = feedopt::traj::Trajectory::from_csv(&text)
+        .with_context(|| format!("cannot read the trajectory {traj_name}"))?;
+    if let Some(l) = args.split_mm
+        && !(l.is_finite() && l > 0.0)
+    {
+        bail!("--split-mm must be a positive finite number of mm, got {l}");
+    }
+    let program = syntax::parse(&bytes);
+    let options = RepostOptions {
+        profile: ProfileSettings {
+            max_feed_mm_s: args.max_feed_mm_s,
+            floor_mm_s: args.floor_mm_s,
+            ..ProfileSettings::default()
+        },
+        split: args
+            .split_mm
+            .map(|max_block_mm| SplitSettings { max_block_mm }),
+        ..RepostOptions::default()
+    };
+    let r = repost_pass_trajectory(
+        &program,
+        &interp::Settings::default(),
+        args.pass,
+        &traj,
+        &options,
+    )
+    .with_context(|| format!("cannot re-post pass {} of {name}", args.pass))?;
+    for (line, why) in &r.kept_whole {
+        eprintln!("{name}:{line}: warning: block kept whole: {why}");
+    }
+    eprintln!(
+        "pass {}: {} feeds set, {} blocks split into {} sub-blocks",
+        args.pass,
+        r.changes.len(),
+        r.blocks_split,
+        r.sub_blocks
+    );
+    match args.output {
+        Some(o) => io::write_atomically(o, &r.text)?,
+        None => {
+            let mut so = std::io::stdout().lock();
+            so.write_all(&r.text)?;
+            so.flush()?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `X,Y,Z` steps per mm, each positive and finite.
+fn parse_steps(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("expected X,Y,Z steps per mm, got '{s}'"))?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|k| k.is_finite() && *k > 0.0) => Ok([x, y, z]),
+        _ => Err(format!(
+            "expected three positive steps-per-mm values X,Y,Z, got '{s}'"
+        )),
+    }
+}
+
+/// `feedopt trajectory CSV --program P -o OUT`.
+fn trajectory_bin(
+    csv: &std::path::Path,
+    program: &std::path::Path,
+    output: &std::path::Path,
+    steps_per_mm: Option<[f64; 3]>,
+) -> Result<ExitCode> {
+    let (name, bytes) = io::read_input(csv)?;
+    let text = String::from_utf8(bytes).with_context(|| format!("{name} is not UTF-8 text"))?;
+    let traj = feedopt::traj::Trajectory::from_csv(&text)
+        .with_context(|| format!("cannot read the trajectory {name}"))?;
+    let (_, source) = io::read_input(program)?;
+    let t: Vec<f64> = traj.samples.iter().map(|s| s.t_s).collect();
+    let ts_s = match t.len() {
+        0 | 1 => 0.001,
+        n => (t[n - 1] - t[0]) / (n - 1) as f64,
+    };
+    if !(ts_s.is_finite() && ts_s > 0.0) {
+        bail!("{name}: the time column does not increase");
+    }
+    if let Some(i) = (1..t.len()).find(|&i| ((t[i] - t[i - 1]) - ts_s).abs() > 0.01 * ts_s) {
+        bail!(
+            "{name}: sample {} is {} s after the one before, not the period {ts_s} s: a drive needs uniform samples",
+            i + 1,
+            t[i] - t[i - 1]
+        );
+    }
+    let (data, sidecar) = traj
+        .to_binary(&feedopt::traj::BinaryOptions {
+            ts_s,
+            source: &source,
+            steps_per_mm,
+        })
+        .with_context(|| format!("cannot convert {name}"))?;
+    let mut side_path = output.as_os_str().to_owned();
+    side_path.push(".json");
+    let side_path = PathBuf::from(side_path);
+    let side = serde_json::to_vec_pretty(&sidecar)?;
+    io::write_atomically(output, &data)?;
+    io::write_atomically(&side_path, &side)?;
+    eprintln!(
+        "wrote {} rows of {} columns to {} and {}",
+        sidecar.rows,
+        sidecar.columns.len(),
+        output.display(),
+        side_path.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `A:PASS=FILE` or `B:PASS=FILE`.
+fn parse_traj_arg(s: &str) -> Result<(char, usize, PathBuf), String> {
+    let bad = || format!("expected A:PASS=FILE or B:PASS=FILE, got '{s}'");
+    let (head, file) = s.split_once('=').ok_or_else(bad)?;
+    let (side, pass) = head.split_once(':').ok_or_else(bad)?;
+    let side = match side.trim() {
+        "A" | "a" => 'A',
+        "B" | "b" => 'B',
+        _ => return Err(bad()),
+    };
+    let pass = pass
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{pass}' is not a pass id"))?;
+    if file.is_empty() {
+        return Err(bad());
+    }
+    Ok((side, pass, PathBuf::from(file)))
 }

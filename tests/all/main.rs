@@ -3,10 +3,12 @@
 mod cli;
 mod common;
 mod corpus;
+mod diff;
 mod grammar;
 mod interp_props;
 mod learn;
 mod passes;
+mod repost;
 mod rewrite;
 mod roundtrip;
 mod rs274;
