@@ -12,3 +12,4 @@ pub mod post;
 pub mod samples;
 pub mod syntax;
 pub mod traj;
+pub mod twin;

@@ -136,9 +136,501 @@ impl Trajectory {
     }
 }
 
+
+/// A trajectory whose time base or motion a machine cannot execute. `sample` is the 0-based
+/// index into [`Trajectory::samples`] (the CLI turns it into a file line).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CheckError {
+    #[error("sample {sample}: {message}")]
+    Sample { sample: usize, message: String },
+    #[error("the trajectory has {0} samples, at least 2 are needed")]
+    TooShort(usize),
+}
+
+/// What [`Trajectory::check`] holds a trajectory to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CheckSettings {
+    /// Sampling time, s. Default 0.001 (the paper's 1 kHz).
+    pub ts_s: f64,
+    /// Allowed deviation of a time step from `ts_s`, as a fraction of it. Default 0.01.
+    pub ts_tol: f64,
+    /// Highest speed of any axis between two samples, mm/s (a faster step is a jump the
+    /// axes cannot make). Default 50.
+    pub max_axis_speed_mm_s: f64,
+    /// Highest spindle speed, rev/min. Default 24 000.
+    pub max_spindle_rpm: f64,
+}
+
+impl Default for CheckSettings {
+    fn default() -> Self {
+        CheckSettings {
+            ts_s: 0.001,
+            ts_tol: 0.01,
+            max_axis_speed_mm_s: 50.0,
+            max_spindle_rpm: 24_000.0,
+        }
+    }
+}
+
+impl Trajectory {
+    /// Checks the time base (strictly increasing, every step `ts_s` within `ts_tol`, so no
+    /// gaps), finite values, extra columns as long as the samples, and that no axis moves
+    /// faster than `max_axis_speed_mm_s` between two samples.
+    pub fn check(&self, settings: &CheckSettings) -> Result<(), CheckError> {
+        let n = self.samples.len();
+        if n < 2 {
+            return Err(CheckError::TooShort(n));
+        }
+        let bad = |sample: usize, message: String| CheckError::Sample { sample, message };
+        for (name, values) in &self.extra {
+            if values.len() != n {
+                return Err(bad(
+                    values.len().min(n.saturating_sub(1)),
+                    format!("column `{name}` has {} values for {n} samples", values.len()),
+                ));
+            }
+        }
+        for (i, s) in self.samples.iter().enumerate() {
+            let vals = [s.t_s, s.x_mm, s.y_mm, s.z_mm, s.spindle_rpm];
+            if vals.iter().any(|v| !v.is_finite()) {
+                return Err(bad(i, "a value is not finite".into()));
+            }
+            if s.spindle_rpm.abs() > settings.max_spindle_rpm {
+                return Err(bad(
+                    i,
+                    format!(
+                        "spindle speed {} rev/min is beyond the machine's {} rev/min",
+                        s.spindle_rpm, settings.max_spindle_rpm
+                    ),
+                ));
+            }
+            if i == 0 {
+                continue;
+            }
+            let p = &self.samples[i - 1];
+            let dt = s.t_s - p.t_s;
+            if dt <= 0.0 {
+                return Err(bad(
+                    i,
+                    format!("time {} s does not increase (previous {} s)", s.t_s, p.t_s),
+                ));
+            }
+            if (dt - settings.ts_s).abs() > settings.ts_tol * settings.ts_s {
+                let what = if dt > settings.ts_s { "a gap" } else { "an irregular step" };
+                return Err(bad(
+                    i,
+                    format!(
+                        "{what} in time: step {:.6} s, the sampling time is {} s",
+                        dt, settings.ts_s
+                    ),
+                ));
+            }
+            for (axis, a, b) in [
+                ("x", p.x_mm, s.x_mm),
+                ("y", p.y_mm, s.y_mm),
+                ("z", p.z_mm, s.z_mm),
+            ] {
+                let speed = (b - a).abs() / dt;
+                if speed > settings.max_axis_speed_mm_s {
+                    return Err(bad(
+                        i,
+                        format!(
+                            "{axis} jumps {:.4} mm in {:.4} s ({speed:.1} mm/s), the axes reach at most {} mm/s",
+                            (b - a).abs(),
+                            dt,
+                            settings.max_axis_speed_mm_s
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Rest-to-rest jerk-limited (S-curve, seven-phase) motion over a distance: jerk ±J, then
+/// constant acceleration A, constant feed F, and the mirror image to rest. When the distance
+/// is too short to reach F (or A), the peak feed is lowered until it fits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SCurve {
+    /// (duration s, jerk mm/s³) of each phase.
+    phases: Vec<(f64, f64)>,
+    /// (s mm, v mm/s, a mm/s²) at the start of each phase.
+    starts: Vec<(f64, f64, f64)>,
+    distance_mm: f64,
+    duration_s: f64,
+}
+
+/// Limits that are not positive finite numbers, or a distance that is not.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("S-curve: {0}")]
+pub struct SCurveError(pub String);
+
+impl SCurve {
+    /// The profile over `distance_mm` with peak feed `feed_mm_s`, acceleration `acc_mm_s2`
+    /// and jerk `jerk_mm_s3`.
+    pub fn new(
+        distance_mm: f64,
+        feed_mm_s: f64,
+        acc_mm_s2: f64,
+        jerk_mm_s3: f64,
+    ) -> Result<SCurve, SCurveError> {
+        for (name, v) in [
+            ("feed_mm_s", feed_mm_s),
+            ("acc_mm_s2", acc_mm_s2),
+            ("jerk_mm_s3", jerk_mm_s3),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(SCurveError(format!(
+                    "{name} must be a positive finite number, got {v}"
+                )));
+            }
+        }
+        if !(distance_mm.is_finite() && distance_mm >= 0.0) {
+            return Err(SCurveError(format!(
+                "distance must be a finite number ≥ 0, got {distance_mm}"
+            )));
+        }
+        // Acceleration phase reaching feed v: ramp time tj, constant-acceleration time ta.
+        let accel = |v: f64| -> (f64, f64, f64) {
+            let (tj, ta) = if v * jerk_mm_s3 <= acc_mm_s2 * acc_mm_s2 {
+                ((v / jerk_mm_s3).sqrt(), 0.0)
+            } else {
+                (acc_mm_s2 / jerk_mm_s3, v / acc_mm_s2 - acc_mm_s2 / jerk_mm_s3)
+            };
+            // Symmetric S: the distance is the mean feed (v/2) times the phase time.
+            (tj, ta, v * (2.0 * tj + ta) / 2.0)
+        };
+        let mut v = feed_mm_s;
+        if 2.0 * accel(v).2 > distance_mm {
+            let (mut lo, mut hi) = (0.0, feed_mm_s);
+            for _ in 0..100 {
+                let mid = 0.5 * (lo + hi);
+                if 2.0 * accel(mid).2 > distance_mm {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            v = lo;
+        }
+        let (tj, ta, d) = accel(v);
+        let tc = if v > 0.0 {
+            ((distance_mm - 2.0 * d) / v).max(0.0)
+        } else {
+            0.0
+        };
+        let j = jerk_mm_s3;
+        let phases = vec![
+            (tj, j),
+            (ta, 0.0),
+            (tj, -j),
+            (tc, 0.0),
+            (tj, -j),
+            (ta, 0.0),
+            (tj, j),
+        ];
+        let mut starts = Vec::with_capacity(7);
+        let (mut s, mut vel, mut a) = (0.0, 0.0, 0.0);
+        for &(t, jk) in &phases {
+            starts.push((s, vel, a));
+            s += vel * t + a * t * t / 2.0 + jk * t * t * t / 6.0;
+            vel += a * t + jk * t * t / 2.0;
+            a += jk * t;
+        }
+        Ok(SCurve {
+            duration_s: phases.iter().map(|p| p.0).sum(),
+            phases,
+            starts,
+            distance_mm,
+        })
+    }
+
+    /// Total time, s.
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    /// Distance (mm) and feed (mm/s) at time `t_s`, clamped to [0, duration].
+    pub fn at(&self, t_s: f64) -> (f64, f64) {
+        if t_s >= self.duration_s {
+            return (self.distance_mm, 0.0);
+        }
+        let mut t = t_s.max(0.0);
+        for (k, &(dur, j)) in self.phases.iter().enumerate() {
+            if t <= dur || k == self.phases.len() - 1 {
+                let (s0, v0, a0) = self.starts[k];
+                let s = s0 + v0 * t + a0 * t * t / 2.0 + j * t * t * t / 6.0;
+                let v = v0 + a0 * t + j * t * t / 2.0;
+                return (s.clamp(0.0, self.distance_mm), v.max(0.0));
+            }
+            t -= dur;
+        }
+        (self.distance_mm, 0.0)
+    }
+}
+
+/// The conservative reference for one pass: rest to rest along `path` from its start to its
+/// end, sampled every `ts_s`, at height `z_mm` and spindle speed `spindle_rpm`, holding the
+/// path-level feed, acceleration and jerk `limits`. Extra columns: `s` (progress 0..1) and
+/// `feed_mm_s`.
+///
+/// On a path without corners or tight curves this is the seven-phase [`SCurve`]. Otherwise
+/// the feed is first capped along the path — by `sqrt(A/|ρ|)` on curves (centripetal
+/// acceleration at most A) and at a corner of turn θ by `A·Ts / (2 sin(θ/2))` (the velocity
+/// change within one sample at most A·Ts) — the caps are widened by the distance the
+/// smoothing below spans, a forward and backward pass holds the acceleration to A, and a
+/// moving average of length 2A/J over the timed progress holds the jerk to J, which makes
+/// every speed change a jerk-limited S-curve.
+pub fn along_path(
+    path: &crate::geom::path::Path,
+    z_mm: f64,
+    spindle_rpm: f64,
+    limits: &crate::limits::Limits,
+    ts_s: f64,
+) -> Result<Trajectory, SCurveError> {
+    if !(ts_s.is_finite() && ts_s > 0.0) {
+        return Err(SCurveError(format!(
+            "sampling time must be positive, got {ts_s}"
+        )));
+    }
+    let (f, a, j) = (limits.feed_mm_s, limits.acc_mm_s2, limits.jerk_mm_s3);
+    let length = path.length();
+    let progress = capped_progress(path, f, a, j, ts_s)?;
+    let progress = match progress {
+        Some(p) => p,
+        None => {
+            let curve = SCurve::new(length, f, a, j)?;
+            let n = (curve.duration_s() / ts_s).ceil() as usize + 1;
+            (0..n).map(|k| curve.at(k as f64 * ts_s).0).collect()
+        }
+    };
+    let n = progress.len();
+    let mut traj = Trajectory {
+        samples: Vec::with_capacity(n),
+        extra: vec![
+            ("s".into(), Vec::with_capacity(n)),
+            ("feed_mm_s".into(), Vec::with_capacity(n)),
+        ],
+    };
+    for (k, &s) in progress.iter().enumerate() {
+        let p = path.position(s);
+        traj.samples.push(TrajSample {
+            t_s: k as f64 * ts_s,
+            x_mm: p[0],
+            y_mm: p[1],
+            z_mm,
+            spindle_rpm,
+        });
+        traj.extra[0]
+            .1
+            .push(if length > 0.0 { s / length } else { 1.0 });
+        let v = if k + 1 < n {
+            (progress[k + 1] - s) / ts_s
+        } else {
+            0.0
+        };
+        traj.extra[1].1.push(v);
+    }
+    Ok(traj)
+}
+
+/// Progress (arc length, mm) every `ts_s` under curvature and corner caps; `None` when
+/// nothing on the path caps the feed below `f` (the plain S-curve then applies).
+fn capped_progress(
+    path: &crate::geom::path::Path,
+    f: f64,
+    a: f64,
+    j: f64,
+    ts_s: f64,
+) -> Result<Option<Vec<f64>>, SCurveError> {
+    let length = path.length();
+    if length <= 0.0 {
+        return Ok(None);
+    }
+    let ds = 0.02f64.min(length / 4.0);
+    let m = (length / ds).ceil() as usize;
+    let ds = length / m as f64;
+    let mut cap = vec![f; m + 1];
+    let mut capped = false;
+    for (i, c) in cap.iter_mut().enumerate() {
+        let k = path.curvature(i as f64 * ds).abs();
+        if k > 0.0 && (a / k).sqrt() < f {
+            *c = (a / k).sqrt();
+            capped = true;
+        }
+    }
+    // Every junction of pieces counts, not only the sharp corners: fine G1 chords turn a few
+    // degrees each, and their smoothed curvature does not show the velocity step.
+    let mut junctions = Vec::new();
+    let mut s_c = 0.0;
+    let pieces = path.pieces();
+    for piece in &pieces[..pieces.len().saturating_sub(1)] {
+        s_c += piece.length();
+        let d = 1e-4f64.min(0.25 * piece.length());
+        let (p0, p1, p2) = (
+            path.position(s_c - d),
+            path.position(s_c),
+            path.position(s_c + d),
+        );
+        let a0 = (p1[1] - p0[1]).atan2(p1[0] - p0[0]);
+        let a1 = (p2[1] - p1[1]).atan2(p2[0] - p1[0]);
+        let turn = crate::geom::path::turn(a0, a1);
+        if turn.abs() > 1e-3 {
+            junctions.push((s_c, turn));
+        }
+    }
+    for (s_c, turn) in junctions {
+        let v = a * ts_s / (2.0 * (0.5 * turn.abs()).sin()).max(1e-9);
+        let i = ((s_c / ds).round() as usize).min(m);
+        if v < cap[i] {
+            cap[i] = v;
+            capped = true;
+        }
+    }
+    if !capped {
+        return Ok(None);
+    }
+    // The moving average spans `w` samples: widen each cap over the distance it covers.
+    let w = ((2.0 * a / j) / ts_s).round().max(1.0) as usize;
+    let reach = ((f * w as f64 * ts_s) / ds).ceil() as usize;
+    let mut widened = cap.clone();
+    let mut deque: std::collections::VecDeque<usize> = Default::default();
+    // Sliding-window minimum over [i − reach, i + reach].
+    for i in 0..=m + reach {
+        if i <= m {
+            while deque.back().is_some_and(|&b| cap[b] >= cap[i]) {
+                deque.pop_back();
+            }
+            deque.push_back(i);
+        }
+        if i >= reach {
+            let c = i - reach;
+            while deque.front().is_some_and(|&fr| fr + 2 * reach < i) {
+                deque.pop_front();
+            }
+            if let Some(&fr) = deque.front() {
+                widened[c] = cap[fr];
+            }
+        }
+    }
+    widened[0] = 0.0;
+    widened[m] = 0.0;
+    // Acceleration limit forward and backward: v² may change by 2·a·ds per step.
+    let mut v = widened;
+    for i in 1..=m {
+        v[i] = v[i].min((v[i - 1] * v[i - 1] + 2.0 * a * ds).sqrt());
+    }
+    for i in (0..m).rev() {
+        v[i] = v[i].min((v[i + 1] * v[i + 1] + 2.0 * a * ds).sqrt());
+    }
+    // Time at each grid point (trapezoidal in 1/v), then progress every ts_s.
+    let mut t = vec![0.0; m + 1];
+    for i in 1..=m {
+        let vm = 0.5 * (v[i] + v[i - 1]);
+        if vm <= 0.0 {
+            return Err(SCurveError("the feed cap reached zero inside the path".into()));
+        }
+        t[i] = t[i - 1] + ds / vm;
+    }
+    let total = t[m];
+    let n = (total / ts_s).ceil() as usize + 1;
+    let mut raw = Vec::with_capacity(n);
+    let mut seg = 0;
+    for k in 0..n {
+        let tk = (k as f64 * ts_s).min(total);
+        while seg + 1 < m && t[seg + 1] < tk {
+            seg += 1;
+        }
+        let (t0, t1) = (t[seg], t[seg + 1]);
+        // Within a grid step the acceleration is constant: s − s0 = v0 τ + (v1² − v0²) τ² / (4 ds)
+        // holds only approximately; linear in time between the two speeds is enough here.
+        let tau = (tk - t0).clamp(0.0, t1 - t0);
+        let (v0, v1) = (v[seg], v[seg + 1]);
+        let acc = if t1 > t0 { (v1 - v0) / (t1 - t0) } else { 0.0 };
+        let s = (seg as f64 * ds + v0 * tau + 0.5 * acc * tau * tau).min((seg + 1) as f64 * ds);
+        raw.push(s.clamp(0.0, length));
+    }
+    // Moving average of length w, with the path's ends held before and after.
+    let mut out = Vec::with_capacity(n + w);
+    let at = |k: isize| -> f64 {
+        if k < 0 {
+            0.0
+        } else {
+            raw[(k as usize).min(n - 1)]
+        }
+    };
+    let mut sum: f64 = (0..w as isize).map(|k| at(k - w as isize + 1)).sum();
+    for k in 0..(n + w - 1) as isize {
+        if k > 0 {
+            sum += at(k) - at(k - w as isize);
+        }
+        out.push((sum / w as f64).clamp(0.0, length));
+    }
+    if let Some(last) = out.last_mut() {
+        *last = length;
+    }
+    Ok(Some(out))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scurve_holds_its_limits_and_ends_at_rest() {
+        for (d, f, a, j) in [
+            (100.0, 15.0, 500.0, 25_000.0),
+            (0.05, 15.0, 500.0, 25_000.0),
+            (3.0, 6.0, 200.0, 10_000.0),
+            (0.0, 1.0, 1.0, 1.0),
+        ] {
+            let c = SCurve::new(d, f, a, j).unwrap();
+            let dt = 1e-4;
+            let n = (c.duration_s() / dt).ceil() as usize + 2;
+            let (mut ps, mut pv, mut pa) = (0.0, 0.0, 0.0);
+            for k in 1..n {
+                let (s, v) = c.at(k as f64 * dt);
+                assert!(s >= ps - 1e-9 && v <= f + 1e-6, "{d}: s {s} v {v}");
+                let acc = (v - pv) / dt;
+                assert!(acc.abs() <= a * 1.01 + 1e-6, "{d}: a {acc}");
+                if k > 1 {
+                    assert!(((acc - pa) / dt).abs() <= j * 1.05 + 1.0, "{d}: jerk");
+                }
+                (ps, pv, pa) = (s, v, acc);
+            }
+            assert_eq!(c.at(c.duration_s() + 1.0), (d, 0.0));
+            assert!((ps - d).abs() < 1e-9);
+        }
+        assert!(SCurve::new(1.0, f64::NAN, 1.0, 1.0).is_err());
+        assert!(SCurve::new(-1.0, 1.0, 1.0, 1.0).is_err());
+    }
+
+    #[test]
+    fn check_finds_gaps_reversed_time_and_jumps() {
+        let mk = |ts: &[f64], xs: &[f64]| Trajectory {
+            samples: ts
+                .iter()
+                .zip(xs)
+                .map(|(&t_s, &x_mm)| TrajSample {
+                    t_s,
+                    x_mm,
+                    spindle_rpm: 10_000.0,
+                    ..Default::default()
+                })
+                .collect(),
+            extra: vec![],
+        };
+        let cs = CheckSettings::default();
+        assert_eq!(mk(&[0.0, 0.001, 0.002], &[0.0, 0.01, 0.02]).check(&cs), Ok(()));
+        let e = mk(&[0.0, 0.001, 0.003], &[0.0; 3]).check(&cs).unwrap_err();
+        assert!(e.to_string().contains("sample 2: a gap"), "{e}");
+        let e = mk(&[0.0, 0.001, 0.0005], &[0.0; 3]).check(&cs).unwrap_err();
+        assert!(e.to_string().contains("does not increase"), "{e}");
+        let e = mk(&[0.0, 0.001], &[0.0, 1.0]).check(&cs).unwrap_err();
+        assert!(e.to_string().contains("x jumps"), "{e}");
+        assert_eq!(mk(&[0.0], &[0.0]).check(&cs), Err(CheckError::TooShort(1)));
+    }
 
     #[test]
     fn round_trip_with_extra_columns() {

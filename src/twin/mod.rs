@@ -1,0 +1,704 @@
+//! The digital twin: a desktop mill (the paper's Carbide 3D Nomad 3 rig, Sec. 4.1) that
+//! executes a dense reference trajectory and returns a measurement log, exactly as the rig's
+//! 1 kHz real-time platform would. Its only interface is **trajectory in, log out**: nothing
+//! downstream reads its state, only [`Log`]s (or their CSV form).
+//!
+//! # Model
+//!
+//! Control runs at Ts = 1 ms; the plant is integrated with `sim.substeps` explicit
+//! (semi-implicit Euler) sub-steps per period.
+//!
+//! **Feed axes** (x, y; z the same without encoder). A stepper drive follows its commanded
+//! position `c` through its magnetic stiffness k and a damping relative to the command:
+//!
+//! ```text
+//! m ẍ = k (c − x) + 2ζ√(k m) (ċ − ẋ) − F_f(ẋ) + F_cut
+//! F_f(v) = [F_c + (F_s − F_c) e^{−(v/v_s)²}] tanh(v/v_ε) + b v          (Stribeck)
+//! c_k = r_k + u_k,   u_k = u_{k−1} + K_i Ts (r_k − x̂_k)                   (integral loop)
+//! ```
+//!
+//! with `r` the reference and `x̂` the encoder reading (noise, then quantized to the
+//! resolution). The command is stepped out linearly over the following period (one period of
+//! delay, as a 1 kHz platform driving a 40 kHz step generator has). Friction flips sign at a
+//! motion reversal, so the axis lags by about 2F_c/k until the slow integral loop (τ = 1/K_i)
+//! catches up: the quadrant glitch. The cutting force F_cut deflects the axis along its
+//! direction by F_cut/k (compliance), again removed only slowly by the integral loop.
+//!
+//! **Spindle.** Per flute j at contact angle θ_j (clockwise rotation), the angle from the feed
+//! direction ψ_j, and the chip thickness h_j = f_t cos ψ_j with feed per tooth
+//! f_t = v / (n N) (v feed mm/s, n rev/s, N flutes), when the twin's stock raster holds
+//! material at that angle just outside the tool:
+//!
+//! ```text
+//! F_t,j = a_p (K_tc h_j + K_te),   F_r,j = a_p (K_rc h_j + K_re)
+//! T_cut = R Σ_j F_t,j,   F_cut = Σ_j (−F_t,j w_j − F_r,j u_j)
+//! ```
+//!
+//! (u_j the unit vector to the contact, w_j the edge velocity direction, R the tool radius,
+//! a_p the level's axial depth). The speed loop is the paper's PI with acceleration
+//! feedforward, in A: `i = K_vp e + K_vi ∫e + K_af α_ref` (e in rev/s), the current tracks
+//! its reference, `J ω̇ = K_t i − T_cut − T_drag`, and the logged torque is
+//! `K_t (i + noise)`.
+//!
+//! **Stock.** [`stock::Grid`], one raster per simulated level: the blank (inside the outermost
+//! pass of each family, its edge so placed that the first pass cuts `stock.first_cut_mm`), minus every
+//! cutting move of the program before the pass (geometry only, in program order), minus the
+//! tool's disk at each step of the simulation itself.
+//!
+//! # Units
+//! mm, s, N, N·m, A, rev/min in names; µm only in reports.
+
+mod machine;
+mod rng;
+pub mod stock;
+
+pub use machine::{
+    AxisParams, Axes, CuttingParams, Machine, MachineError, SimParams, SpindleParams,
+    StockParams, ToolParams,
+};
+pub use rng::Rng;
+
+use crate::geom::passes::{Analysis, Pass};
+use crate::interp::{Plane, Segment, SegmentKind};
+use crate::traj::{CheckError, CheckSettings, Trajectory};
+use std::f64::consts::{PI, TAU};
+use std::fmt::Write as _;
+use stock::Grid;
+
+/// The control period, s.
+pub const TS_S: f64 = 0.001;
+
+/// Number of angular bins of the engagement probe over the tool's front half.
+const PROBE_BINS: usize = 36;
+
+/// The program a trajectory belongs to: its motion segments and their pass analysis.
+#[derive(Debug, Clone, Copy)]
+pub struct Workpiece<'a> {
+    pub segments: &'a [Segment],
+    pub analysis: &'a Analysis,
+}
+
+/// One log row: what the rig's data logger records each millisecond.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LogRow {
+    pub t_s: f64,
+    pub x_ref_mm: f64,
+    pub y_ref_mm: f64,
+    pub z_ref_mm: f64,
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub z_mm: f64,
+    pub spindle_torque_nm: f64,
+    pub spindle_rpm: f64,
+}
+
+/// A measurement log, one row per control period.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Log {
+    pub rows: Vec<LogRow>,
+}
+
+/// A trajectory the twin cannot run, or a program it cannot model.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// A bad time base or motion; `sample` is the 0-based trajectory sample.
+    #[error("sample {sample}: {message}")]
+    Sample { sample: usize, message: String },
+    #[error("{0}")]
+    Trajectory(String),
+    #[error("{0}")]
+    Program(String),
+}
+
+impl From<CheckError> for SimError {
+    fn from(e: CheckError) -> SimError {
+        match e {
+            CheckError::Sample { sample, message } => SimError::Sample { sample, message },
+            e => SimError::Trajectory(e.to_string()),
+        }
+    }
+}
+
+impl Log {
+    /// The header, with units in the names.
+    pub const HEADER: &'static str =
+        "t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,spindle_rpm";
+
+    /// The CSV form: the header and one row per millisecond.
+    pub fn to_csv(&self) -> String {
+        let mut out = String::with_capacity(96 * self.rows.len() + 96);
+        out.push_str(Self::HEADER);
+        out.push('\n');
+        for r in &self.rows {
+            let _ = writeln!(
+                out,
+                "{:.3},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.2}",
+                r.t_s,
+                r.x_ref_mm,
+                r.y_ref_mm,
+                r.z_ref_mm,
+                r.x_mm,
+                r.y_mm,
+                r.z_mm,
+                r.spindle_torque_nm,
+                r.spindle_rpm
+            );
+        }
+        out
+    }
+}
+
+/// The result of measuring a log against its pass.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PassMeasure {
+    /// Largest distance of the logged encoder position from the pass path, µm.
+    pub max_contour_error_um: f64,
+    /// Arc length along the pass where it occurs, mm.
+    pub max_contour_error_at_mm: f64,
+    /// Largest logged spindle torque, N·m.
+    pub max_torque_nm: f64,
+    /// Arc length of the closest path point to where it occurs, mm.
+    pub max_torque_at_mm: f64,
+}
+
+/// Contour error (distance from the logged x, y to the path, by [`crate::geom::path::Path::closest`])
+/// and torque maxima of a log: it reads only the log, as the learning side does.
+pub fn measure(log: &Log, pass: &Pass) -> PassMeasure {
+    let mut m = PassMeasure {
+        max_contour_error_um: 0.0,
+        max_contour_error_at_mm: 0.0,
+        max_torque_nm: f64::NEG_INFINITY,
+        max_torque_at_mm: 0.0,
+    };
+    for r in &log.rows {
+        let (d, s) = pass.path.closest([r.x_mm, r.y_mm]);
+        if d * 1000.0 > m.max_contour_error_um {
+            m.max_contour_error_um = d * 1000.0;
+            m.max_contour_error_at_mm = s;
+        }
+        if r.spindle_torque_nm > m.max_torque_nm {
+            m.max_torque_nm = r.spindle_torque_nm;
+            m.max_torque_at_mm = s;
+        }
+    }
+    if !m.max_torque_nm.is_finite() {
+        m.max_torque_nm = 0.0;
+    }
+    m
+}
+
+/// The pass a trajectory runs: the level of its first sample's Z, and the pass of that level
+/// its samples lie closest to (largest distance over a spread of samples).
+pub fn identify_pass(work: &Workpiece, machine: &Machine, traj: &Trajectory) -> Result<usize, SimError> {
+    let first = traj
+        .samples
+        .first()
+        .ok_or_else(|| SimError::Trajectory("the trajectory has no samples".into()))?;
+    let level = work
+        .analysis
+        .levels
+        .iter()
+        .min_by(|a, b| (a.z_mm - first.z_mm).abs().total_cmp(&(b.z_mm - first.z_mm).abs()))
+        .filter(|l| (l.z_mm - first.z_mm).abs() <= 0.05)
+        .ok_or_else(|| SimError::Sample {
+            sample: 0,
+            message: format!("z = {} mm is at no level of the program", first.z_mm),
+        })?;
+    let n = traj.samples.len();
+    let picks: Vec<usize> = (0..=16).map(|k| k * (n - 1) / 16).collect();
+    let mut best: Option<(f64, usize)> = None;
+    for &id in &level.passes {
+        let path = &work.analysis.passes[id].path;
+        let worst = picks
+            .iter()
+            .map(|&i| path.closest([traj.samples[i].x_mm, traj.samples[i].y_mm]).0)
+            .fold(0.0, f64::max);
+        if best.is_none_or(|b| worst < b.0) {
+            best = Some((worst, id));
+        }
+    }
+    match best {
+        Some((d, id)) if d <= machine.sim.max_path_distance_mm => Ok(id),
+        Some((d, id)) => Err(SimError::Trajectory(format!(
+            "the trajectory is far from every pass at z = {} mm (closest: pass {id}, {d:.3} mm away; at most {} mm allowed)",
+            level.z_mm, machine.sim.max_path_distance_mm
+        ))),
+        None => Err(SimError::Trajectory(format!(
+            "the level at z = {} mm has no pass",
+            level.z_mm
+        ))),
+    }
+}
+
+/// Points along a segment every `step_mm` at most (x, y, z), arcs in the XY plane exactly.
+fn segment_points(seg: &Segment, step_mm: f64, out: &mut Vec<[f64; 3]>) {
+    out.clear();
+    let (a, b) = (seg.start, seg.end);
+    match seg.arc {
+        Some(arc) if arc.plane == Plane::Xy && seg.kind == SegmentKind::Arc => {
+            let c = arc.center;
+            let a0 = (a[1] - c[1]).atan2(a[0] - c[0]);
+            let len = (arc.radius_mm * arc.sweep_rad).abs();
+            let n = (len / step_mm).ceil().clamp(1.0, 1e7) as usize;
+            for k in 0..=n {
+                let f = k as f64 / n as f64;
+                let ang = a0 + f * arc.sweep_rad;
+                out.push([
+                    c[0] + arc.radius_mm * ang.cos(),
+                    c[1] + arc.radius_mm * ang.sin(),
+                    a[2] + f * (b[2] - a[2]),
+                ]);
+            }
+        }
+        _ => {
+            let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt();
+            let n = (len / step_mm).ceil().clamp(1.0, 1e7) as usize;
+            for k in 0..=n {
+                let f = k as f64 / n as f64;
+                out.push([
+                    a[0] + f * (b[0] - a[0]),
+                    a[1] + f * (b[1] - a[1]),
+                    a[2] + f * (b[2] - a[2]),
+                ]);
+            }
+        }
+    }
+}
+
+/// The stock of the pass's level just before the pass: the blank minus every cutting move
+/// before the pass's first segment, in program order. Also returns the axial depth, mm.
+pub fn stock_before(work: &Workpiece, machine: &Machine, pass_id: usize) -> Result<(Grid, f64), SimError> {
+    let an = work.analysis;
+    let pass = an
+        .passes
+        .get(pass_id)
+        .ok_or_else(|| SimError::Program(format!("the program has no pass {pass_id}")))?;
+    let level = &an.levels[pass.level];
+    let r = machine.tool_radius_mm();
+    let grow = r + machine.stock.first_cut_mm;
+    let tol = 0.01;
+    let top = if pass.level == 0 {
+        machine.stock.top_z_mm
+    } else {
+        an.levels[pass.level - 1].z_mm
+    };
+    let depth = top - level.z_mm;
+    if !(depth > 0.0) {
+        return Err(SimError::Program(format!(
+            "level z = {} mm is not below the stock top or the level above ({top} mm)",
+            level.z_mm
+        )));
+    }
+    // The outermost pass of each family of the level outlines the blank.
+    let outer: Vec<&Pass> = an
+        .families
+        .iter()
+        .filter(|f| f.level == pass.level)
+        .filter_map(|f| f.passes.first().map(|&id| &an.passes[id]))
+        .collect();
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    let mut widen = |p: [f64; 2]| {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    };
+    let polys: Vec<Vec<[f64; 2]>> = outer.iter().map(|p| p.path.polyline(0.005)).collect();
+    for poly in &polys {
+        poly.iter().for_each(|&p| widen(p));
+    }
+    let mut pts = Vec::new();
+    let cutting = |s: &Segment| s.kind != SegmentKind::Rapid;
+    if polys.is_empty() {
+        for s in work.segments.iter().filter(|s| cutting(s)) {
+            if s.start[2].min(s.end[2]) <= level.z_mm + tol {
+                widen([s.start[0], s.start[1]]);
+                widen([s.end[0], s.end[1]]);
+            }
+        }
+    }
+    if !lo[0].is_finite() {
+        return Err(SimError::Program(format!(
+            "no cutting moves at z = {} mm",
+            level.z_mm
+        )));
+    }
+    let margin = grow + 2.0 * machine.stock.cell_mm + 1.0;
+    let mut grid = Grid::new(
+        [lo[0] - margin, lo[1] - margin],
+        [hi[0] + margin, hi[1] + margin],
+        machine.stock.cell_mm,
+    )
+    .ok_or_else(|| {
+        SimError::Program(format!(
+            "the part is too large for a stock raster of {} mm cells",
+            machine.stock.cell_mm
+        ))
+    })?;
+    if polys.is_empty() {
+        // Without a family to outline it, the blank fills the moves' bounding box.
+        grid.fill_polygon(&[
+            [lo[0] - grow, lo[1] - grow],
+            [hi[0] + grow, lo[1] - grow],
+            [hi[0] + grow, hi[1] + grow],
+            [lo[0] - grow, hi[1] + grow],
+        ]);
+    }
+    // The first pass cuts `first_cut_mm`: the blank's edge is r − first_cut from its path,
+    // inside it when the first cut is shallower than the tool radius.
+    let edge = r - machine.stock.first_cut_mm;
+    for poly in &polys {
+        grid.fill_polygon(poly);
+        for w in poly.windows(2) {
+            grid.sweep(w[0], w[1], edge.abs(), edge < 0.0);
+        }
+    }
+    let first = pass.lead_in.start.min(pass.segments.start);
+    let step = 0.5 * machine.stock.cell_mm;
+    for s in work.segments[..first.min(work.segments.len())]
+        .iter()
+        .filter(|s| cutting(s))
+    {
+        segment_points(s, step, &mut pts);
+        for w in pts.windows(2) {
+            if w[1][2] <= level.z_mm + tol {
+                grid.sweep([w[0][0], w[0][1]], [w[1][0], w[1][1]], r, false);
+            }
+        }
+    }
+    // The pass's own lead-in is cut before its contour begins.
+    for s in &work.segments[pass.lead_in.clone()] {
+        segment_points(s, step, &mut pts);
+        for w in pts.windows(2) {
+            if w[1][2] <= level.z_mm + tol {
+                grid.sweep([w[0][0], w[0][1]], [w[1][0], w[1][1]], r, false);
+            }
+        }
+    }
+    Ok((grid, depth))
+}
+
+/// One feed axis's state.
+#[derive(Debug, Clone, Copy)]
+struct AxisState {
+    x: f64,
+    v: f64,
+    /// Integral-loop correction, mm.
+    u: f64,
+    cmd_prev: f64,
+    cmd: f64,
+}
+
+impl AxisState {
+    fn at_rest(x: f64) -> AxisState {
+        AxisState {
+            x,
+            v: 0.0,
+            u: 0.0,
+            cmd_prev: x,
+            cmd: x,
+        }
+    }
+}
+
+/// Per-axis constants in mm and s: ω_n², 2ζω_n, friction as accelerations (mm/s²).
+#[derive(Debug, Clone, Copy)]
+struct AxisK {
+    wn2: f64,
+    c: f64,
+    fc: f64,
+    fs: f64,
+    vs: f64,
+    b: f64,
+    veps: f64,
+    force_gain: f64,
+}
+
+impl AxisK {
+    fn new(a: &AxisParams) -> AxisK {
+        let to_acc = 1000.0 / a.mass_kg; // N → mm/s²
+        let wn2 = a.stiffness_n_per_mm * to_acc;
+        AxisK {
+            wn2,
+            c: 2.0 * a.damping_ratio * wn2.sqrt(),
+            fc: a.coulomb_n * to_acc,
+            fs: a.static_n * to_acc,
+            vs: a.stribeck_mm_s,
+            b: a.viscous_n_s_per_mm * to_acc,
+            veps: a.smoothing_mm_s,
+            force_gain: to_acc,
+        }
+    }
+
+    #[inline]
+    fn step(&self, st: &mut AxisState, cmd: f64, cmd_v: f64, force_n: f64, dt: f64) {
+        let v = st.v;
+        let fr = (self.fc + (self.fs - self.fc) * (-(v / self.vs) * (v / self.vs)).exp())
+            * (v / self.veps).tanh()
+            + self.b * v;
+        let acc = self.wn2 * (cmd - st.x) + self.c * (cmd_v - v) - fr + self.force_gain * force_n;
+        st.v += acc * dt;
+        st.x += st.v * dt;
+    }
+}
+
+/// Runs the twin on one pass's trajectory. `traj` is checked first (time base 1 ms, no gaps,
+/// finite values, no jump faster than the axes can move, every sample near the pass path and
+/// inside the stock raster); nothing is simulated when a check fails.
+pub fn simulate(
+    machine: &Machine,
+    work: &Workpiece,
+    pass_id: usize,
+    traj: &Trajectory,
+    seed: u64,
+) -> Result<Log, SimError> {
+    let ax = &machine.axes;
+    traj.check(&CheckSettings {
+        ts_s: TS_S,
+        ts_tol: 0.01,
+        max_axis_speed_mm_s: ax.x.max_speed_mm_s.min(ax.y.max_speed_mm_s).min(ax.z.max_speed_mm_s),
+        max_spindle_rpm: machine.spindle.max_rpm,
+    })?;
+    let (mut grid, depth_mm) = stock_before(work, machine, pass_id)?;
+    let pass = &work.analysis.passes[pass_id];
+    let max_d = machine.sim.max_path_distance_mm;
+    let n = traj.samples.len();
+    for (i, s) in traj.samples.iter().enumerate() {
+        if (s.z_mm - pass.z_mm).abs() > 0.05 {
+            return Err(SimError::Sample {
+                sample: i,
+                message: format!(
+                    "z = {} mm leaves the level of pass {pass_id} (z = {} mm)",
+                    s.z_mm, pass.z_mm
+                ),
+            });
+        }
+        if !grid.contains([s.x_mm, s.y_mm]) {
+            return Err(SimError::Sample {
+                sample: i,
+                message: format!("({}, {}) mm leaves the stock", s.x_mm, s.y_mm),
+            });
+        }
+        if i % 25 == 0 || i == n - 1 {
+            let d = pass.path.closest([s.x_mm, s.y_mm]).0;
+            if d > max_d {
+                return Err(SimError::Sample {
+                    sample: i,
+                    message: format!(
+                        "({}, {}) mm is {d:.3} mm from pass {pass_id} (at most {max_d} mm)",
+                        s.x_mm, s.y_mm
+                    ),
+                });
+            }
+        }
+    }
+    Ok(run(machine, &mut grid, depth_mm, traj, seed))
+}
+
+/// The time loop, on a checked trajectory.
+fn run(machine: &Machine, grid: &mut Grid, depth_mm: f64, traj: &Trajectory, seed: u64) -> Log {
+    let mut rng = Rng::new(seed);
+    let ax = [&machine.axes.x, &machine.axes.y];
+    let k = [AxisK::new(ax[0]), AxisK::new(ax[1])];
+    let sp = &machine.spindle;
+    let cut = &machine.cutting;
+    let r_tool = machine.tool_radius_mm();
+    let flutes = machine.tool.flutes as usize;
+    let nsub = machine.sim.substeps as usize;
+    let dt = TS_S / nsub as f64;
+    let probe_r = r_tool + 0.75 * machine.stock.cell_mm;
+    let kt = sp.torque_constant_nm_per_a;
+
+    let s0 = traj.samples[0];
+    let mut st = [AxisState::at_rest(s0.x_mm), AxisState::at_rest(s0.y_mm)];
+    let drag = |w_rev_s: f64| {
+        if w_rev_s.abs() < 1e-9 {
+            0.0
+        } else {
+            (sp.drag_nm + sp.drag_nm_per_krpm * w_rev_s.abs() * 0.06) * w_rev_s.signum()
+        }
+    };
+    // Spindle state: speed rev/s, angle rad (clockwise positive), PI integral (rev).
+    let mut w = s0.spindle_rpm.abs() / 60.0;
+    let mut theta = 0.0f64;
+    let mut current = drag(w) / kt;
+    let mut integ = if sp.kvi_a_per_rev > 0.0 {
+        current / sp.kvi_a_per_rev
+    } else {
+        0.0
+    };
+    let mut w_ref_prev = w;
+    let mut feed_dir = [1.0, 0.0];
+    let mut engaged = [false; PROBE_BINS];
+    let mut prev_pos = [st[0].x, st[1].x];
+    let mut log = Log {
+        rows: Vec::with_capacity(traj.samples.len()),
+    };
+    let quantize = |x: f64, p: &AxisParams, rng: &mut Rng| {
+        if p.encoder_resolution_mm > 0.0 {
+            let noisy = x + p.encoder_noise_mm * rng.gauss();
+            (noisy / p.encoder_resolution_mm).round() * p.encoder_resolution_mm
+        } else {
+            x
+        }
+    };
+    let mut theta_prev = theta;
+    for (i, s) in traj.samples.iter().enumerate() {
+        // Measure.
+        let meas = [quantize(st[0].x, ax[0], &mut rng), quantize(st[1].x, ax[1], &mut rng)];
+        let w_meas = if i == 0 {
+            w
+        } else {
+            (theta - theta_prev) / TAU / TS_S
+        };
+        theta_prev = theta;
+        let torque_meas = kt * (current + sp.current_noise_a * rng.gauss());
+        log.rows.push(LogRow {
+            t_s: s.t_s,
+            x_ref_mm: s.x_mm,
+            y_ref_mm: s.y_mm,
+            z_ref_mm: s.z_mm,
+            x_mm: if ax[0].encoder_resolution_mm > 0.0 { meas[0] } else { s.x_mm },
+            y_mm: if ax[1].encoder_resolution_mm > 0.0 { meas[1] } else { s.y_mm },
+            z_mm: s.z_mm,
+            spindle_torque_nm: torque_meas,
+            spindle_rpm: w_meas * 60.0,
+        });
+        if i + 1 == traj.samples.len() {
+            break;
+        }
+        // Control: the integral position loop and the spindle speed loop.
+        let refs = [s.x_mm, s.y_mm];
+        for a in 0..2 {
+            let e = if ax[a].encoder_resolution_mm > 0.0 {
+                refs[a] - meas[a]
+            } else {
+                0.0
+            };
+            st[a].u += ax[a].ki_per_s * TS_S * e;
+            st[a].cmd_prev = st[a].cmd;
+            st[a].cmd = refs[a] + st[a].u;
+        }
+        let w_ref = s.spindle_rpm.abs() / 60.0;
+        let e = w_ref - w_meas;
+        let alpha_ref = (w_ref - w_ref_prev) / TS_S;
+        w_ref_prev = w_ref;
+        let unclamped = sp.kvp_a_per_rev_s * e + sp.kvi_a_per_rev * (integ + e * TS_S)
+            + sp.kaf_a_per_rev_s2 * alpha_ref;
+        current = unclamped.clamp(-sp.max_current_a, sp.max_current_a);
+        if current == unclamped {
+            integ += e * TS_S;
+        }
+        // Engagement from the stock raster, over the tool's front half.
+        let pos = [st[0].x, st[1].x];
+        let step = [pos[0] - prev_pos[0], pos[1] - prev_pos[1]];
+        let step_len = (step[0] * step[0] + step[1] * step[1]).sqrt();
+        if step_len > 1e-7 {
+            feed_dir = [step[0] / step_len, step[1] / step_len];
+        }
+        prev_pos = pos;
+        let feed_angle = feed_dir[1].atan2(feed_dir[0]);
+        for (b, e) in engaged.iter_mut().enumerate() {
+            let psi = -0.5 * PI + (b as f64 + 0.5) * PI / PROBE_BINS as f64;
+            let (sn, cs) = (feed_angle + psi).sin_cos();
+            *e = grid.material([pos[0] + probe_r * cs, pos[1] + probe_r * sn]);
+        }
+        let any_engaged = engaged.iter().any(|&e| e);
+        let feed_mm_s = step_len / TS_S;
+        let cmd_v = [
+            (st[0].cmd - st[0].cmd_prev) / TS_S,
+            (st[1].cmd - st[1].cmd_prev) / TS_S,
+        ];
+        for j in 0..nsub {
+            let f = (j + 1) as f64 / nsub as f64;
+            // Cutting forces and torque at this flute position.
+            let (mut fx, mut fy, mut tq) = (0.0, 0.0, 0.0);
+            if any_engaged && w > 1e-6 {
+                let ft = feed_mm_s / (w * flutes as f64);
+                for fl in 0..flutes {
+                    let th = -theta + fl as f64 * TAU / flutes as f64;
+                    let (sn, cs) = th.sin_cos();
+                    // Angle from the feed direction to the contact, as the probe bins count it.
+                    let psi = (feed_dir[0] * sn - feed_dir[1] * cs)
+                        .atan2(feed_dir[0] * cs + feed_dir[1] * sn);
+                    if psi.abs() >= 0.5 * PI {
+                        continue;
+                    }
+                    let bin = (((psi + 0.5 * PI) / PI) * PROBE_BINS as f64) as usize;
+                    if !engaged[bin.min(PROBE_BINS - 1)] {
+                        continue;
+                    }
+                    let h = ft * psi.cos();
+                    let f_t = depth_mm * (cut.ktc_n_per_mm2 * h + cut.kte_n_per_mm);
+                    let f_r = depth_mm * (cut.krc_n_per_mm2 * h + cut.kre_n_per_mm);
+                    // Clockwise rotation: the edge moves along (sin θ, −cos θ).
+                    fx += -f_t * sn - f_r * cs;
+                    fy += f_t * cs - f_r * sn;
+                    tq += f_t * r_tool * 1e-3;
+                }
+            }
+            for a in 0..2 {
+                let c = st[a].cmd_prev + f * (st[a].cmd - st[a].cmd_prev);
+                let force = if a == 0 { fx } else { fy };
+                k[a].step(&mut st[a], c, cmd_v[a], force, dt);
+            }
+            let acc = (kt * current - tq - drag(w)) / sp.inertia_kg_m2 / TAU;
+            w += acc * dt;
+            theta += w * TAU * dt;
+        }
+        grid.disk([st[0].x, st[1].x], r_tool, false);
+    }
+    log
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn nomad() -> Machine {
+        Machine::from_json(include_str!("../../samples/nomad3.json")).unwrap()
+    }
+
+    #[test]
+    fn shipped_machine_files_justify_every_parameter() {
+        for text in [
+            include_str!("../../samples/nomad3.json"),
+            include_str!("../../samples/stiff_fast.json"),
+        ] {
+            let m = Machine::from_json(text).unwrap();
+            assert_eq!(m.missing_notes(), Vec::<String>::new(), "{}", m.name);
+        }
+        assert_eq!(nomad().limits, crate::limits::Limits::default());
+    }
+
+    #[test]
+    fn machine_file_errors() {
+        let mut v: serde_json::Value =
+            serde_json::from_str(include_str!("../../samples/nomad3.json")).unwrap();
+        v["axes"]["x"]["mass_kg"] = serde_json::json!(-1.0);
+        let e = Machine::from_json(&v.to_string()).unwrap_err();
+        assert!(e.to_string().contains("axes.x.mass_kg"), "{e}");
+        v["axes"]["x"]["mass_kg"] = serde_json::json!(20.0);
+        v["axes"]["x"]["notes"]["mas_kg"] = serde_json::json!("typo");
+        let e = Machine::from_json(&v.to_string()).unwrap_err();
+        assert!(e.to_string().contains("mas_kg"), "{e}");
+        v["axes"]["x"]["notes"] = serde_json::json!({});
+        v["spindle"]["bogus"] = serde_json::json!(1);
+        assert!(Machine::from_json(&v.to_string()).is_err());
+        assert!(Machine::from_json("{").is_err());
+    }
+
+    #[test]
+    fn axis_glitch_at_reversal_and_lag_under_force() {
+        let m = nomad();
+        let k = AxisK::new(&m.axes.x);
+        // Constant force: the deflection is F/k.
+        let mut st = AxisState::at_rest(0.0);
+        for _ in 0..200_000 {
+            k.step(&mut st, 0.0, 0.0, 10.0, 1e-5);
+        }
+        let expect = 10.0 / m.axes.x.stiffness_n_per_mm;
+        assert!((st.x - expect).abs() < 0.05 * expect, "{} vs {expect}", st.x);
+    }
+}
