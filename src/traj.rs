@@ -136,7 +136,6 @@ impl Trajectory {
     }
 }
 
-
 /// A trajectory whose time base or motion a machine cannot execute. `sample` is the 0-based
 /// index into [`Trajectory::samples`] (the CLI turns it into a file line).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -186,7 +185,10 @@ impl Trajectory {
             if values.len() != n {
                 return Err(bad(
                     values.len().min(n.saturating_sub(1)),
-                    format!("column `{name}` has {} values for {n} samples", values.len()),
+                    format!(
+                        "column `{name}` has {} values for {n} samples",
+                        values.len()
+                    ),
                 ));
             }
         }
@@ -216,7 +218,11 @@ impl Trajectory {
                 ));
             }
             if (dt - settings.ts_s).abs() > settings.ts_tol * settings.ts_s {
-                let what = if dt > settings.ts_s { "a gap" } else { "an irregular step" };
+                let what = if dt > settings.ts_s {
+                    "a gap"
+                } else {
+                    "an irregular step"
+                };
                 return Err(bad(
                     i,
                     format!(
@@ -296,7 +302,10 @@ impl SCurve {
             let (tj, ta) = if v * jerk_mm_s3 <= acc_mm_s2 * acc_mm_s2 {
                 ((v / jerk_mm_s3).sqrt(), 0.0)
             } else {
-                (acc_mm_s2 / jerk_mm_s3, v / acc_mm_s2 - acc_mm_s2 / jerk_mm_s3)
+                (
+                    acc_mm_s2 / jerk_mm_s3,
+                    v / acc_mm_s2 - acc_mm_s2 / jerk_mm_s3,
+                )
             };
             // Symmetric S: the distance is the mean feed (v/2) times the phase time.
             (tj, ta, v * (2.0 * tj + ta) / 2.0)
@@ -529,7 +538,9 @@ fn capped_progress(
     for i in 1..=m {
         let vm = 0.5 * (v[i] + v[i - 1]);
         if vm <= 0.0 {
-            return Err(SCurveError("the feed cap reached zero inside the path".into()));
+            return Err(SCurveError(
+                "the feed cap reached zero inside the path".into(),
+            ));
         }
         t[i] = t[i - 1] + ds / vm;
     }
@@ -622,7 +633,10 @@ mod tests {
             extra: vec![],
         };
         let cs = CheckSettings::default();
-        assert_eq!(mk(&[0.0, 0.001, 0.002], &[0.0, 0.01, 0.02]).check(&cs), Ok(()));
+        assert_eq!(
+            mk(&[0.0, 0.001, 0.002], &[0.0, 0.01, 0.02]).check(&cs),
+            Ok(())
+        );
         let e = mk(&[0.0, 0.001, 0.003], &[0.0; 3]).check(&cs).unwrap_err();
         assert!(e.to_string().contains("sample 2: a gap"), "{e}");
         let e = mk(&[0.0, 0.001, 0.0005], &[0.0; 3]).check(&cs).unwrap_err();

@@ -5,6 +5,7 @@
 
 mod io;
 mod passes;
+mod simulate;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
@@ -101,6 +102,51 @@ enum Command {
         #[arg(short, long, value_name = "FILE")]
         output: Option<PathBuf>,
     },
+    /// Run the digital twin: a reference trajectory in, a measurement log out.
+    ///
+    /// With --trajectory, runs one pass's 1 kHz reference (CSV with a header naming at least
+    /// `t_s,x_mm,y_mm,z_mm,spindle_rpm`; other columns are ignored) and writes its log to --out.
+    /// The pass is the one of the program the trajectory follows. Without it, runs every pass
+    /// (or the --pass ones) of the program on the conservative jerk-limited profile at
+    /// --feed-percent K % of the machine's kinematic limits, or at the program's own feeds
+    /// (--programmed, capped by the limits), and writes DIR/pass_<id>.csv.
+    ///
+    /// The log's header is `t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,
+    /// spindle_rpm`: reference and encoder positions, torque from the measured spindle
+    /// current. --summary-json prints per pass one JSON object with the maximum contour error
+    /// (µm, logged x, y against the pass path) and torque next to the pass's limits. A bad
+    /// trajectory (time not increasing by 1 ms, gaps, NaN, a jump the axes cannot make, far
+    /// from every pass, off the stock) is an error naming the file line; no log is written.
+    #[command(group(clap::ArgGroup::new("how").required(true).args(["trajectory", "feed_percent", "programmed"])))]
+    Simulate {
+        /// Machine file (JSON), e.g. samples/nomad3.json.
+        #[arg(long, value_name = "MACHINE.json")]
+        machine: PathBuf,
+        /// The part program the trajectory cuts (stock, passes, tool path).
+        #[arg(long, value_name = "PART.nc")]
+        program: PathBuf,
+        /// One pass's reference trajectory (CSV, 1 ms samples).
+        #[arg(long, value_name = "TRAJ.csv")]
+        trajectory: Option<PathBuf>,
+        /// Run every pass at K % of the kinematic limits (0 < K ≤ 100).
+        #[arg(long, value_name = "K")]
+        feed_percent: Option<f64>,
+        /// Run every pass at the program's F words, capped by the limits.
+        #[arg(long)]
+        programmed: bool,
+        /// The log file (with --trajectory) or the directory for pass_<id>.csv.
+        #[arg(long, value_name = "LOG.csv|DIR")]
+        out: PathBuf,
+        /// Seed of the measurement noise; the same trajectory and seed give the same log.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print per pass the maximum contour error and torque with the limits, as JSON lines.
+        #[arg(long)]
+        summary_json: bool,
+        /// Only these passes (repeatable; default all).
+        #[arg(long = "pass", value_name = "ID")]
+        pass_ids: Vec<usize>,
+    },
     /// Rewrite F words, leaving every other byte of the program as it is.
     ///
     /// `--feed-scale K` multiplies every feed by K, written in the program's own number style
@@ -159,6 +205,27 @@ pub fn run() -> Result<ExitCode> {
             svg_level,
             job: job.as_deref(),
             classes: &classes,
+        }),
+        Command::Simulate {
+            machine,
+            program,
+            trajectory,
+            feed_percent,
+            programmed,
+            out,
+            seed,
+            summary_json,
+            pass_ids,
+        } => simulate::run(&simulate::Args {
+            machine: &machine,
+            program: &program,
+            trajectory: trajectory.as_deref(),
+            feed_percent,
+            programmed,
+            out: &out,
+            seed,
+            summary_json,
+            pass_ids: &pass_ids,
         }),
         Command::Rewrite {
             file,

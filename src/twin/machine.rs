@@ -273,7 +273,11 @@ impl Machine {
             }
         }
         let mut checks: Vec<(String, f64, bool)> = Vec::new();
-        for (axis, a) in [("x", &self.axes.x), ("y", &self.axes.y), ("z", &self.axes.z)] {
+        for (axis, a) in [
+            ("x", &self.axes.x),
+            ("y", &self.axes.y),
+            ("z", &self.axes.z),
+        ] {
             let p = |n: &str| format!("axes.{axis}.{n}");
             checks.extend([
                 (p("mass_kg"), a.mass_kg, true),
@@ -307,10 +311,26 @@ impl Machine {
             ("spindle.max_current_a".into(), s.max_current_a, true),
             ("spindle.max_rpm".into(), s.max_rpm, true),
             ("tool.diameter_mm".into(), self.tool.diameter_mm, true),
-            ("cutting.ktc_n_per_mm2".into(), self.cutting.ktc_n_per_mm2, false),
-            ("cutting.krc_n_per_mm2".into(), self.cutting.krc_n_per_mm2, false),
-            ("cutting.kte_n_per_mm".into(), self.cutting.kte_n_per_mm, false),
-            ("cutting.kre_n_per_mm".into(), self.cutting.kre_n_per_mm, false),
+            (
+                "cutting.ktc_n_per_mm2".into(),
+                self.cutting.ktc_n_per_mm2,
+                false,
+            ),
+            (
+                "cutting.krc_n_per_mm2".into(),
+                self.cutting.krc_n_per_mm2,
+                false,
+            ),
+            (
+                "cutting.kte_n_per_mm".into(),
+                self.cutting.kte_n_per_mm,
+                false,
+            ),
+            (
+                "cutting.kre_n_per_mm".into(),
+                self.cutting.kre_n_per_mm,
+                false,
+            ),
             ("stock.cell_mm".into(), self.stock.cell_mm, true),
             (
                 "stock.blank_allowance_mm".into(),
@@ -368,7 +388,11 @@ impl Machine {
         // Explicit integration of the stiffest term (friction's slope near zero velocity,
         // and the spring) must stay stable at the sub-step.
         let dt = 1e-3 / self.sim.substeps as f64;
-        for (axis, a) in [("x", &self.axes.x), ("y", &self.axes.y), ("z", &self.axes.z)] {
+        for (axis, a) in [
+            ("x", &self.axes.x),
+            ("y", &self.axes.y),
+            ("z", &self.axes.z),
+        ] {
             let wn = (a.stiffness_n_per_mm * 1000.0 / a.mass_kg).sqrt();
             let slope = (a.static_n.max(a.coulomb_n) / a.smoothing_mm_s + a.viscous_n_s_per_mm)
                 * 1000.0

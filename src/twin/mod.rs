@@ -53,8 +53,8 @@ mod rng;
 pub mod stock;
 
 pub use machine::{
-    AxisParams, Axes, CuttingParams, Machine, MachineError, SimParams, SpindleParams,
-    StockParams, ToolParams,
+    Axes, AxisParams, CuttingParams, Machine, MachineError, SimParams, SpindleParams, StockParams,
+    ToolParams,
 };
 pub use rng::Rng;
 
@@ -189,7 +189,11 @@ pub fn measure(log: &Log, pass: &Pass) -> PassMeasure {
 
 /// The pass a trajectory runs: the level of its first sample's Z, and the pass of that level
 /// its samples lie closest to (largest distance over a spread of samples).
-pub fn identify_pass(work: &Workpiece, machine: &Machine, traj: &Trajectory) -> Result<usize, SimError> {
+pub fn identify_pass(
+    work: &Workpiece,
+    machine: &Machine,
+    traj: &Trajectory,
+) -> Result<usize, SimError> {
     let first = traj
         .samples
         .first()
@@ -198,7 +202,11 @@ pub fn identify_pass(work: &Workpiece, machine: &Machine, traj: &Trajectory) -> 
         .analysis
         .levels
         .iter()
-        .min_by(|a, b| (a.z_mm - first.z_mm).abs().total_cmp(&(b.z_mm - first.z_mm).abs()))
+        .min_by(|a, b| {
+            (a.z_mm - first.z_mm)
+                .abs()
+                .total_cmp(&(b.z_mm - first.z_mm).abs())
+        })
         .filter(|l| (l.z_mm - first.z_mm).abs() <= 0.05)
         .ok_or_else(|| SimError::Sample {
             sample: 0,
@@ -251,7 +259,8 @@ fn segment_points(seg: &Segment, step_mm: f64, out: &mut Vec<[f64; 3]>) {
             }
         }
         _ => {
-            let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt();
+            let len =
+                ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt();
             let n = (len / step_mm).ceil().clamp(1.0, 1e7) as usize;
             for k in 0..=n {
                 let f = k as f64 / n as f64;
@@ -267,7 +276,11 @@ fn segment_points(seg: &Segment, step_mm: f64, out: &mut Vec<[f64; 3]>) {
 
 /// The stock of the pass's level just before the pass: the blank minus every cutting move
 /// before the pass's first segment, in program order. Also returns the axial depth, mm.
-pub fn stock_before(work: &Workpiece, machine: &Machine, pass_id: usize) -> Result<(Grid, f64), SimError> {
+pub fn stock_before(
+    work: &Workpiece,
+    machine: &Machine,
+    pass_id: usize,
+) -> Result<(Grid, f64), SimError> {
     let an = work.analysis;
     let pass = an
         .passes
@@ -457,7 +470,11 @@ pub fn simulate(
     traj.check(&CheckSettings {
         ts_s: TS_S,
         ts_tol: 0.01,
-        max_axis_speed_mm_s: ax.x.max_speed_mm_s.min(ax.y.max_speed_mm_s).min(ax.z.max_speed_mm_s),
+        max_axis_speed_mm_s: ax
+            .x
+            .max_speed_mm_s
+            .min(ax.y.max_speed_mm_s)
+            .min(ax.z.max_speed_mm_s),
         max_spindle_rpm: machine.spindle.max_rpm,
     })?;
     let (mut grid, depth_mm) = stock_before(work, machine, pass_id)?;
@@ -546,7 +563,10 @@ fn run(machine: &Machine, grid: &mut Grid, depth_mm: f64, traj: &Trajectory, see
     let mut theta_prev = theta;
     for (i, s) in traj.samples.iter().enumerate() {
         // Measure.
-        let meas = [quantize(st[0].x, ax[0], &mut rng), quantize(st[1].x, ax[1], &mut rng)];
+        let meas = [
+            quantize(st[0].x, ax[0], &mut rng),
+            quantize(st[1].x, ax[1], &mut rng),
+        ];
         let w_meas = if i == 0 {
             w
         } else {
@@ -559,8 +579,16 @@ fn run(machine: &Machine, grid: &mut Grid, depth_mm: f64, traj: &Trajectory, see
             x_ref_mm: s.x_mm,
             y_ref_mm: s.y_mm,
             z_ref_mm: s.z_mm,
-            x_mm: if ax[0].encoder_resolution_mm > 0.0 { meas[0] } else { s.x_mm },
-            y_mm: if ax[1].encoder_resolution_mm > 0.0 { meas[1] } else { s.y_mm },
+            x_mm: if ax[0].encoder_resolution_mm > 0.0 {
+                meas[0]
+            } else {
+                s.x_mm
+            },
+            y_mm: if ax[1].encoder_resolution_mm > 0.0 {
+                meas[1]
+            } else {
+                s.y_mm
+            },
             z_mm: s.z_mm,
             spindle_torque_nm: torque_meas,
             spindle_rpm: w_meas * 60.0,
@@ -584,7 +612,8 @@ fn run(machine: &Machine, grid: &mut Grid, depth_mm: f64, traj: &Trajectory, see
         let e = w_ref - w_meas;
         let alpha_ref = (w_ref - w_ref_prev) / TS_S;
         w_ref_prev = w_ref;
-        let unclamped = sp.kvp_a_per_rev_s * e + sp.kvi_a_per_rev * (integ + e * TS_S)
+        let unclamped = sp.kvp_a_per_rev_s * e
+            + sp.kvi_a_per_rev * (integ + e * TS_S)
             + sp.kaf_a_per_rev_s2 * alpha_ref;
         current = unclamped.clamp(-sp.max_current_a, sp.max_current_a);
         if current == unclamped {
@@ -699,6 +728,10 @@ mod tests {
             k.step(&mut st, 0.0, 0.0, 10.0, 1e-5);
         }
         let expect = 10.0 / m.axes.x.stiffness_n_per_mm;
-        assert!((st.x - expect).abs() < 0.05 * expect, "{} vs {expect}", st.x);
+        assert!(
+            (st.x - expect).abs() < 0.05 * expect,
+            "{} vs {expect}",
+            st.x
+        );
     }
 }

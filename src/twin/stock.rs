@@ -115,7 +115,9 @@ impl Grid {
 
     /// Sets (material) or clears the cells whose centre is within `r_mm` of `c`.
     pub fn disk(&mut self, c: [f64; 2], r_mm: f64, value: bool) {
-        let j0 = ((c[1] - r_mm - self.y0_mm) / self.cell_mm - 0.5).ceil().max(0.0);
+        let j0 = ((c[1] - r_mm - self.y0_mm) / self.cell_mm - 0.5)
+            .ceil()
+            .max(0.0);
         let j1 = ((c[1] + r_mm - self.y0_mm) / self.cell_mm - 0.5).floor();
         if j1 < j0 || j1 < 0.0 || j0 >= self.ny as f64 {
             return;

@@ -10,3 +10,4 @@ mod rewrite;
 mod roundtrip;
 mod rs274;
 mod samples;
+mod twin;

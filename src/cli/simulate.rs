@@ -1,0 +1,146 @@
+//! `feedopt simulate`: run the digital twin on a trajectory file, or on every pass of a
+//! program at a share of the kinematic limits or at its programmed feeds.
+
+use super::{Loaded, io, print_diagnostics};
+use anyhow::{Context, Result, bail};
+use feedopt::geom::passes::{self, PassSettings};
+use feedopt::traj::{TrajError, Trajectory};
+use feedopt::twin::{self, Machine, SimError, Workpiece};
+use std::path::Path;
+use std::process::ExitCode;
+
+pub struct Args<'a> {
+    pub machine: &'a Path,
+    pub program: &'a Path,
+    pub trajectory: Option<&'a Path>,
+    pub feed_percent: Option<f64>,
+    pub programmed: bool,
+    pub out: &'a Path,
+    pub seed: u64,
+    pub summary_json: bool,
+    pub pass_ids: &'a [usize],
+}
+
+/// The 1-based file line of the `sample`-th data row (after the header, skipping blank and
+/// `#` lines, as `Trajectory::from_csv` does).
+fn file_line(text: &str, sample: usize) -> usize {
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| {
+            let l = l.trim();
+            !l.is_empty() && !l.starts_with('#')
+        })
+        .nth(sample + 1)
+        .map_or(0, |(i, _)| i + 1)
+}
+
+pub fn run(args: &Args) -> Result<ExitCode> {
+    let (mname, mbytes) = io::read_input(args.machine)?;
+    let mtext = String::from_utf8(mbytes).with_context(|| format!("{mname} is not UTF-8"))?;
+    let machine = Machine::from_json(&mtext).with_context(|| format!("cannot use {mname}"))?;
+    let l = Loaded::read(args.program)?;
+    print_diagnostics(&l);
+    if l.has_errors() {
+        return Ok(ExitCode::from(1));
+    }
+    let analysis = match passes::analyze(&l.interp.segments, &PassSettings::default()) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("{}: error: {e}", l.name);
+            return Ok(ExitCode::from(1));
+        }
+    };
+    let work = Workpiece {
+        segments: &l.interp.segments,
+        analysis: &analysis,
+    };
+    if let Some(tpath) = args.trajectory {
+        let (tname, tbytes) = io::read_input(tpath)?;
+        let ttext = String::from_utf8(tbytes).with_context(|| format!("{tname} is not UTF-8"))?;
+        let traj = Trajectory::from_csv(&ttext).map_err(|e| match e {
+            TrajError::Row { row, message } => anyhow::anyhow!("{tname}:{row}: {message}"),
+            e => anyhow::anyhow!("{tname}: {e}"),
+        })?;
+        let name_err = |e: SimError| match e {
+            SimError::Sample { sample, message } => {
+                anyhow::anyhow!("{tname}:{}: {message}", file_line(&ttext, sample))
+            }
+            e => anyhow::anyhow!("{tname}: {e}"),
+        };
+        let id = twin::identify_pass(&work, &machine, &traj).map_err(name_err)?;
+        let log = twin::simulate(&machine, &work, id, &traj, args.seed).map_err(name_err)?;
+        io::write_atomically(args.out, log.to_csv().as_bytes())?;
+        if args.summary_json {
+            println!("{}", summary(&log, &analysis.passes[id], &machine));
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let fraction = match (args.feed_percent, args.programmed) {
+        (Some(k), false) => {
+            if !(k.is_finite() && k > 0.0 && k <= 100.0) {
+                bail!("--feed-percent must be in (0, 100], got {k}");
+            }
+            Some(k / 100.0)
+        }
+        (None, true) => None,
+        _ => bail!("give --trajectory, --feed-percent K or --programmed"),
+    };
+    for &id in args.pass_ids {
+        if id >= analysis.passes.len() {
+            bail!(
+                "--pass {id}: the program has passes 0 to {}",
+                analysis.passes.len().saturating_sub(1)
+            );
+        }
+    }
+    // Every log is computed before the first is written, so a failure leaves no partial set.
+    let mut outputs = Vec::new();
+    for pass in &analysis.passes {
+        if !args.pass_ids.is_empty() && !args.pass_ids.contains(&pass.id) {
+            continue;
+        }
+        let limits = match fraction {
+            Some(f) => machine.limits.scaled_kinematics(f),
+            None => {
+                let mut lim = machine.limits;
+                lim.feed_mm_s = (pass.feed_mm_min / 60.0).min(lim.feed_mm_s);
+                if !(lim.feed_mm_s > 0.0) {
+                    bail!("pass {}: the program gives it no feed", pass.id);
+                }
+                lim
+            }
+        };
+        let rpm = l.interp.segments[pass.segments.start].spindle_rpm.abs();
+        let traj = feedopt::traj::along_path(&pass.path, pass.z_mm, rpm, &limits, twin::TS_S)
+            .with_context(|| format!("pass {}", pass.id))?;
+        let log = twin::simulate(&machine, &work, pass.id, &traj, args.seed)
+            .with_context(|| format!("pass {}", pass.id))?;
+        let s = summary(&log, pass, &machine);
+        outputs.push((pass.id, log.to_csv(), s));
+    }
+    std::fs::create_dir_all(args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    for (id, csv, s) in &outputs {
+        io::write_atomically(&args.out.join(format!("pass_{id}.csv")), csv.as_bytes())?;
+        if args.summary_json {
+            println!("{s}");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn summary(log: &twin::Log, pass: &passes::Pass, machine: &Machine) -> serde_json::Value {
+    let m = twin::measure(log, pass);
+    serde_json::json!({
+        "pass": pass.id,
+        "level": pass.level,
+        "class": pass.class,
+        "duration_s": log.rows.last().map_or(0.0, |r| r.t_s) - log.rows.first().map_or(0.0, |r| r.t_s),
+        "max_contour_error_um": m.max_contour_error_um,
+        "max_contour_error_at_mm": m.max_contour_error_at_mm,
+        "contour_error_limit_um": machine.limits.contour_error_um(pass.class),
+        "max_torque_nm": m.max_torque_nm,
+        "max_torque_at_mm": m.max_torque_at_mm,
+        "torque_limit_nm": machine.limits.torque_nm,
+    })
+}

@@ -1,0 +1,308 @@
+//! The digital twin against the realism list of issue 4, and its refusal of bad input.
+
+use feedopt::geom::passes::{self, Analysis, PassClass, PassSettings};
+use feedopt::interp::Segment;
+use feedopt::traj::Trajectory;
+use feedopt::twin::{self, Log, Machine, Workpiece};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn machine() -> Machine {
+    Machine::from_json(&std::fs::read_to_string(root().join("samples/nomad3.json")).unwrap())
+        .unwrap()
+}
+
+fn load(part: &str) -> (Vec<Segment>, Analysis) {
+    let text = std::fs::read(root().join(format!("samples/{part}.nc"))).unwrap();
+    let it = feedopt::interp::interpret(&feedopt::syntax::parse(&text), &Default::default());
+    let an = passes::analyze(&it.segments, &PassSettings::default()).unwrap();
+    (it.segments, an)
+}
+
+/// Runs pass `id` at `percent` % of the kinematic limits; returns the log and its measure.
+fn run(
+    m: &Machine,
+    segs: &[Segment],
+    an: &Analysis,
+    id: usize,
+    percent: f64,
+) -> (Log, twin::PassMeasure) {
+    let p = &an.passes[id];
+    let lim = m.limits.scaled_kinematics(percent / 100.0);
+    let traj = feedopt::traj::along_path(&p.path, p.z_mm, 10_000.0, &lim, twin::TS_S).unwrap();
+    let work = Workpiece {
+        segments: segs,
+        analysis: an,
+    };
+    let log = twin::simulate(m, &work, id, &traj, 7).unwrap();
+    let meas = twin::measure(&log, p);
+    (log, meas)
+}
+
+#[test]
+fn twin_at_40_percent_is_safe_on_level_one() {
+    let m = machine();
+    for part in ["airfoil", "tensile"] {
+        let (segs, an) = load(part);
+        for &id in &an.levels[0].passes {
+            let (_, meas) = run(&m, &segs, &an, id, 40.0);
+            let class = an.passes[id].class;
+            assert!(
+                meas.max_contour_error_um < m.limits.contour_error_um(class),
+                "{part} pass {id} ({class}): {} µm",
+                meas.max_contour_error_um
+            );
+            assert!(
+                meas.max_torque_nm < m.limits.torque_nm,
+                "{part} pass {id}: {} N·m",
+                meas.max_torque_nm
+            );
+        }
+    }
+}
+
+#[test]
+fn twin_at_full_limits_both_constraints_bind() {
+    let m = machine();
+    let mut parts_over_torque = 0;
+    for part in ["airfoil", "tensile", "gear"] {
+        let (segs, an) = load(part);
+        let level = &an.levels[0].passes;
+        let rough = level
+            .iter()
+            .filter(|&&id| an.passes[id].class == PassClass::Roughing);
+        let over = rough
+            .take(2)
+            .map(|&id| run(&m, &segs, &an, id, 100.0).1.max_torque_nm)
+            .any(|t| t > m.limits.torque_nm);
+        parts_over_torque += usize::from(over);
+        if part != "gear" {
+            let fin = *level
+                .iter()
+                .find(|&&id| an.passes[id].class == PassClass::Finishing)
+                .unwrap();
+            let e = run(&m, &segs, &an, fin, 100.0).1.max_contour_error_um;
+            assert!(e > 15.0, "{part} finishing pass {fin}: {e} µm");
+        }
+    }
+    assert!(
+        parts_over_torque >= 2,
+        "{parts_over_torque} parts exceed T_max"
+    );
+}
+
+#[test]
+fn twin_contour_error_spikes_at_axis_reversals() {
+    let m = machine();
+    let (segs, an) = load("rounded_rectangle");
+    let id = an.levels[0].passes[1];
+    let p = &an.passes[id];
+    let (log, _) = run(&m, &segs, &an, id, 100.0);
+    // Error and the path direction at each logged point; a reversal of x or y is where the
+    // tangent's component changes sign.
+    let mut near = 0.0f64;
+    let mut far = Vec::new();
+    let n = 400;
+    let rev: Vec<f64> = (0..n)
+        .filter_map(|k| {
+            let (s0, s1) = (k as f64 / n as f64, (k + 1) as f64 / n as f64);
+            let (a, b) = (
+                p.path.at(s0 * p.path.length()).t,
+                p.path.at(s1 * p.path.length()).t,
+            );
+            (a[0] * b[0] < 0.0 || a[1] * b[1] < 0.0).then_some(s0 * p.path.length())
+        })
+        .collect();
+    assert!(rev.len() >= 4, "{rev:?}");
+    for r in &log.rows {
+        let (d, s) = p.path.closest([r.x_mm, r.y_mm]);
+        let d_rev = rev
+            .iter()
+            .map(|&q| (q - s).abs())
+            .fold(f64::INFINITY, f64::min);
+        if d_rev < 1.0 {
+            near = near.max(d);
+        } else if d_rev > 3.0 {
+            far.push(d);
+        }
+    }
+    far.sort_by(f64::total_cmp);
+    let typical = far[far.len() / 2];
+    assert!(
+        near > 2.0 * typical && near * 1000.0 > 5.0,
+        "near {near} typical {typical}"
+    );
+}
+
+#[test]
+fn twin_roughing_torque_rises_with_feed_per_tooth() {
+    let m = machine();
+    let (segs, an) = load("tensile");
+    let mean_cut = |pct: f64| {
+        let (log, _) = run(&m, &segs, &an, 1, pct);
+        let rows = &log.rows[log.rows.len() / 3..2 * log.rows.len() / 3];
+        rows.iter().map(|r| r.spindle_torque_nm).sum::<f64>() / rows.len() as f64
+    };
+    let (t20, t40, t80) = (mean_cut(20.0), mean_cut(40.0), mean_cut(80.0));
+    assert!(t20 < t40 && t40 < t80, "{t20} {t40} {t80}");
+    // The cutting part (above the no-load drag) grows nearly in proportion to the feed per
+    // tooth; the edge forces, which do not, keep the ratio below 2.
+    let drag = m.spindle.drag_nm + m.spindle.drag_nm_per_krpm * 10.0;
+    let ratio = (t80 - drag) / (t40 - drag);
+    assert!((1.25..2.5).contains(&ratio), "{ratio}");
+}
+
+#[test]
+fn twin_same_seed_same_log() {
+    let m = machine();
+    let (segs, an) = load("rounded_rectangle");
+    let p = &an.passes[0];
+    let lim = m.limits.scaled_kinematics(0.4);
+    let traj = feedopt::traj::along_path(&p.path, p.z_mm, 10_000.0, &lim, twin::TS_S).unwrap();
+    let work = Workpiece {
+        segments: &segs,
+        analysis: &an,
+    };
+    let a = twin::simulate(&m, &work, 0, &traj, 3).unwrap();
+    let b = twin::simulate(&m, &work, 0, &traj, 3).unwrap();
+    let c = twin::simulate(&m, &work, 0, &traj, 4).unwrap();
+    assert_eq!(a.to_csv(), b.to_csv());
+    assert_ne!(a.to_csv(), c.to_csv());
+    assert_eq!(twin::identify_pass(&work, &m, &traj), Ok(0));
+}
+
+fn feedopt(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_feedopt"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .unwrap()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("feedopt-twin-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A good trajectory for pass 1 of the rounded rectangle, as CSV text.
+fn good_csv() -> String {
+    let m = machine();
+    let (_, an) = load("rounded_rectangle");
+    let p = &an.passes[1];
+    let lim = m.limits.scaled_kinematics(0.4);
+    feedopt::traj::along_path(&p.path, p.z_mm, 10_000.0, &lim, twin::TS_S)
+        .unwrap()
+        .to_csv()
+}
+
+#[test]
+fn twin_cli_runs_a_trajectory_and_a_program() {
+    let d = tmp("ok");
+    let traj = d.join("t.csv");
+    std::fs::write(&traj, good_csv()).unwrap();
+    let log = d.join("log.csv");
+    let o = feedopt(&[
+        "simulate",
+        "--machine",
+        "samples/nomad3.json",
+        "--program",
+        "samples/rounded_rectangle.nc",
+        "--trajectory",
+        traj.to_str().unwrap(),
+        "--out",
+        log.to_str().unwrap(),
+        "--summary-json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.starts_with(Log::HEADER));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["pass"], 1);
+    assert!(v["max_contour_error_um"].as_f64().unwrap() > 0.0);
+    let o = feedopt(&[
+        "simulate",
+        "--machine",
+        "samples/stiff_fast.json",
+        "--program",
+        "samples/rounded_rectangle.nc",
+        "--programmed",
+        "--out",
+        d.join("all").to_str().unwrap(),
+        "--pass",
+        "0",
+        "--pass",
+        "3",
+        "--summary-json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(d.join("all/pass_0.csv").exists() && d.join("all/pass_3.csv").exists());
+    assert!(!d.join("all/pass_1.csv").exists());
+    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 2);
+}
+
+#[test]
+fn twin_cli_refuses_bad_trajectories_naming_the_line() {
+    let good = good_csv();
+    let lines: Vec<&str> = good.lines().collect();
+    let edit = |row: usize, f: &dyn Fn(&str) -> String| {
+        let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+        l[row] = f(lines[row]);
+        l.join("\n") + "\n"
+    };
+    let set_field = |line: &str, k: usize, v: &str| {
+        let mut f: Vec<String> = line.split(',').map(String::from).collect();
+        f[k] = v.into();
+        f.join(",")
+    };
+    let cases: Vec<(String, &str)> = vec![
+        (edit(50, &|l| set_field(l, 0, "0.0001")), ".csv:51: time"),
+        (edit(60, &|l| set_field(l, 1, "NaN")), ".csv:61: `NaN`"),
+        (
+            lines[..100]
+                .iter()
+                .chain(&lines[102..])
+                .map(|s| format!("{s}\n"))
+                .collect(),
+            ".csv:101: a gap",
+        ),
+        (edit(70, &|l| set_field(l, 2, "40")), "jumps"),
+        (
+            {
+                let t = Trajectory::from_csv(&good).unwrap();
+                let mut t2 = t.clone();
+                for s in &mut t2.samples {
+                    s.x_mm += 5.0;
+                }
+                t2.to_csv()
+            },
+            "far from every pass",
+        ),
+    ];
+    let d = tmp("bad");
+    for (k, (csv, want)) in cases.iter().enumerate() {
+        let traj = d.join(format!("t{k}.csv"));
+        std::fs::write(&traj, csv).unwrap();
+        let log = d.join(format!("log{k}.csv"));
+        let o = feedopt(&[
+            "simulate",
+            "--machine",
+            "samples/nomad3.json",
+            "--program",
+            "samples/rounded_rectangle.nc",
+            "--trajectory",
+            traj.to_str().unwrap(),
+            "--out",
+            log.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{want}: {err}");
+        assert!(err.contains(want), "want {want}: {err}");
+        assert!(!log.exists(), "{want}: a log was written");
+    }
+}
