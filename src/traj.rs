@@ -379,6 +379,13 @@ impl SCurve {
     }
 }
 
+/// Most samples [`along_path`] makes (28 hours at 1 kHz).
+pub const MAX_SAMPLES: usize = 100_000_000;
+
+fn too_long(samples: f64) -> bool {
+    samples.is_nan() || samples > MAX_SAMPLES as f64
+}
+
 /// The conservative reference for one pass: rest to rest along `path` from its start to its
 /// end, sampled every `ts_s`, at height `z_mm` and spindle speed `spindle_rpm`, holding the
 /// path-level feed, acceleration and jerk `limits`. Extra columns: `s` (progress 0..1) and
@@ -410,6 +417,12 @@ pub fn along_path(
         Some(p) => p,
         None => {
             let curve = SCurve::new(length, f, a, j)?;
+            if too_long(curve.duration_s() / ts_s) {
+                return Err(SCurveError(format!(
+                    "the profile would take {:.0} s, more than {MAX_SAMPLES} samples",
+                    curve.duration_s()
+                )));
+            }
             let n = (curve.duration_s() / ts_s).ceil() as usize + 1;
             (0..n).map(|k| curve.at(k as f64 * ts_s).0).collect()
         }
@@ -457,7 +470,8 @@ fn capped_progress(
     if length <= 0.0 {
         return Ok(None);
     }
-    let ds = 0.02f64.min(length / 4.0);
+    // Fine enough for the curves of a part, coarse enough to bound memory on huge paths.
+    let ds = 0.02f64.min(length / 4.0).max(length / 2e6);
     let m = (length / ds).ceil() as usize;
     let ds = length / m as f64;
     let mut cap = vec![f; m + 1];
@@ -545,6 +559,11 @@ fn capped_progress(
         t[i] = t[i - 1] + ds / vm;
     }
     let total = t[m];
+    if too_long(total / ts_s) {
+        return Err(SCurveError(format!(
+            "the profile would take {total:.0} s, more than {MAX_SAMPLES} samples"
+        )));
+    }
     let n = (total / ts_s).ceil() as usize + 1;
     let mut raw = Vec::with_capacity(n);
     let mut seg = 0;

@@ -104,7 +104,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
             None => {
                 let mut lim = machine.limits;
                 lim.feed_mm_s = (pass.feed_mm_min / 60.0).min(lim.feed_mm_s);
-                if !(lim.feed_mm_s > 0.0) {
+                if lim.feed_mm_s.is_nan() || lim.feed_mm_s <= 0.0 {
                     bail!("pass {}: the program gives it no feed", pass.id);
                 }
                 lim

@@ -296,7 +296,7 @@ pub fn stock_before(
         an.levels[pass.level - 1].z_mm
     };
     let depth = top - level.z_mm;
-    if !(depth > 0.0) {
+    if depth.is_nan() || depth <= 0.0 {
         return Err(SimError::Program(format!(
             "level z = {} mm is not below the stock top or the level above ({top} mm)",
             level.z_mm
@@ -381,7 +381,7 @@ pub fn stock_before(
         }
     }
     // The pass's own lead-in is cut before its contour begins.
-    for s in &work.segments[pass.lead_in.clone()] {
+    for s in work.segments.get(pass.lead_in.clone()).unwrap_or(&[]) {
         segment_points(s, step, &mut pts);
         for w in pts.windows(2) {
             if w[1][2] <= level.z_mm + tol {
