@@ -45,6 +45,29 @@
 //! cutting move of the program before the pass (geometry only, in program order), minus the
 //! tool's disk at each step of the simulation itself.
 //!
+//! # Calibration (samples/nomad3.json)
+//!
+//! The paper fixes the controller (K_i, K_vp, K_vi, K_af, K_t), the encoder, the tool and the
+//! material; the rest is chosen so the rig's regime appears on the sample parts.
+//!
+//! - Axis mass 20 kg (mostly stepper rotor inertia reflected through the screw) and stiffness
+//!   700 N/mm give a 30 Hz axis mode, the range of hobby-class stepper axes. Coulomb friction
+//!   2.5 N (static 3.5 N) then gives a reversal glitch of about 2F_c/k ≈ 7 µm, and the cutting
+//!   force (10–30 N in roughing) deflects the axis by 15–40 µm until the integral loop
+//!   (τ = 20 ms) takes it back.
+//! - Cutting coefficients K_tc = 2700 N/mm², K_rc = 1080 N/mm², K_te = K_re = 2 N/mm, with
+//!   0.02 N·m of spindle drag at 10 000 rev/min. Handbook K_tc for acetal at 0.1 mm chips is a
+//!   few hundred N/mm²; at the chips here (0.02–0.045 mm) the size effect of the edge radius
+//!   raises it, and the paper's T_max = 0.075 N·m, which binds on its roughing passes at
+//!   15 mm/s with 0.6 mm radial and 1.5 mm axial depth, implies an effective coefficient of
+//!   this order. The edge terms are small so that torque grows nearly in proportion to the
+//!   feed per tooth.
+//! - Result (level 1, seed 1, `feedopt simulate --feed-percent K --summary-json`): at 40 %,
+//!   airfoil and tensile stay below 15 µm / 30 µm / 45 µm by class and below 0.057 N·m; at
+//!   100 %, roughing reaches 0.075 (airfoil), 0.084 (tensile) and 0.14 N·m (gear), finishing
+//!   17–19 µm (airfoil), 27–36 µm (tensile). The gear's tooth gaps, where the tool cannot fit
+//!   the root fillets and cuts on both flanks, exceed T_max already at 40 %.
+//!
 //! # Units
 //! mm, s, N, N·m, A, rev/min in names; µm only in reports.
 
@@ -447,9 +470,17 @@ impl AxisK {
     #[inline]
     fn step(&self, st: &mut AxisState, cmd: f64, cmd_v: f64, force_n: f64, dt: f64) {
         let v = st.v;
-        let fr = (self.fc + (self.fs - self.fc) * (-(v / self.vs) * (v / self.vs)).exp())
-            * (v / self.veps).tanh()
-            + self.b * v;
+        // Beyond 6 Stribeck velocities the peak has decayed below 1e-15, and beyond 20
+        // smoothing velocities tanh is ±1 to machine precision: skip the transcendental calls.
+        let x = v / self.vs;
+        let stribeck = if x.abs() < 6.0 {
+            (self.fs - self.fc) * (-x * x).exp()
+        } else {
+            0.0
+        };
+        let y = v / self.veps;
+        let sign = if y.abs() < 20.0 { y.tanh() } else { y.signum() };
+        let fr = (self.fc + stribeck) * sign + self.b * v;
         let acc = self.wn2 * (cmd - st.x) + self.c * (cmd_v - v) - fr + self.force_gain * force_n;
         st.v += acc * dt;
         st.x += st.v * dt;
@@ -561,6 +592,16 @@ fn run(machine: &Machine, grid: &mut Grid, depth_mm: f64, traj: &Trajectory, see
         }
     };
     let mut theta_prev = theta;
+    let probe_dirs: [(f64, f64); PROBE_BINS] = std::array::from_fn(|b| {
+        let psi = -0.5 * PI + (b as f64 + 0.5) * PI / PROBE_BINS as f64;
+        (psi.cos(), psi.sin())
+    });
+    let flute_rot: Vec<(f64, f64)> = (0..flutes)
+        .map(|fl| {
+            let a = fl as f64 * TAU / flutes as f64;
+            (a.cos(), a.sin())
+        })
+        .collect();
     for (i, s) in traj.samples.iter().enumerate() {
         // Measure.
         let meas = [
@@ -627,11 +668,13 @@ fn run(machine: &Machine, grid: &mut Grid, depth_mm: f64, traj: &Trajectory, see
             feed_dir = [step[0] / step_len, step[1] / step_len];
         }
         prev_pos = pos;
-        let feed_angle = feed_dir[1].atan2(feed_dir[0]);
-        for (b, e) in engaged.iter_mut().enumerate() {
-            let psi = -0.5 * PI + (b as f64 + 0.5) * PI / PROBE_BINS as f64;
-            let (sn, cs) = (feed_angle + psi).sin_cos();
-            *e = grid.material([pos[0] + probe_r * cs, pos[1] + probe_r * sn]);
+        for (e, &(cs, sn)) in engaged.iter_mut().zip(&probe_dirs) {
+            // The probe direction rotated from the feed frame into the plane.
+            let (dx, dy) = (
+                feed_dir[0] * cs - feed_dir[1] * sn,
+                feed_dir[1] * cs + feed_dir[0] * sn,
+            );
+            *e = grid.material([pos[0] + probe_r * dx, pos[1] + probe_r * dy]);
         }
         let any_engaged = engaged.iter().any(|&e| e);
         let feed_mm_s = step_len / TS_S;
@@ -645,15 +688,16 @@ fn run(machine: &Machine, grid: &mut Grid, depth_mm: f64, traj: &Trajectory, see
             let (mut fx, mut fy, mut tq) = (0.0, 0.0, 0.0);
             if any_engaged && w > 1e-6 {
                 let ft = feed_mm_s / (w * flutes as f64);
-                for fl in 0..flutes {
-                    let th = -theta + fl as f64 * TAU / flutes as f64;
-                    let (sn, cs) = th.sin_cos();
-                    // Angle from the feed direction to the contact, as the probe bins count it.
-                    let psi = (feed_dir[0] * sn - feed_dir[1] * cs)
-                        .atan2(feed_dir[0] * cs + feed_dir[1] * sn);
-                    if psi.abs() >= 0.5 * PI {
+                let (s0, c0) = (-theta).sin_cos();
+                for &(rc, rs) in &flute_rot {
+                    let (sn, cs) = (s0 * rc + c0 * rs, c0 * rc - s0 * rs);
+                    // Angle from the feed direction to the contact, as the probe bins count it;
+                    // the rear half never cuts.
+                    let along = feed_dir[0] * cs + feed_dir[1] * sn;
+                    if along <= 0.0 {
                         continue;
                     }
+                    let psi = (feed_dir[0] * sn - feed_dir[1] * cs).atan2(along);
                     let bin = (((psi + 0.5 * PI) / PI) * PROBE_BINS as f64) as usize;
                     if !engaged[bin.min(PROBE_BINS - 1)] {
                         continue;
