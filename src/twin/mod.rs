@@ -541,11 +541,17 @@ pub fn simulate(
             }
         }
     }
-    Ok(run(machine, &mut grid, depth_mm, traj, seed))
+    run(machine, &mut grid, depth_mm, traj, seed)
 }
 
 /// The time loop, on a checked trajectory.
-fn run(machine: &Machine, grid: &mut Grid, depth_mm: f64, traj: &Trajectory, seed: u64) -> Log {
+fn run(
+    machine: &Machine,
+    grid: &mut Grid,
+    depth_mm: f64,
+    traj: &Trajectory,
+    seed: u64,
+) -> Result<Log, SimError> {
     let mut rng = Rng::new(seed);
     let ax = [&machine.axes.x, &machine.axes.y];
     let k = [AxisK::new(ax[0]), AxisK::new(ax[1])];
@@ -677,6 +683,12 @@ fn run(machine: &Machine, grid: &mut Grid, depth_mm: f64, traj: &Trajectory, see
             *e = grid.material([pos[0] + probe_r * dx, pos[1] + probe_r * dy]);
         }
         let any_engaged = engaged.iter().any(|&e| e);
+        if any_engaged && s.spindle_rpm.abs() < 1.0 && step_len > 1e-6 {
+            return Err(SimError::Sample {
+                sample: i,
+                message: "the tool feeds into the stock with the spindle stopped".into(),
+            });
+        }
         let feed_mm_s = step_len / TS_S;
         let cmd_v = [
             (st[0].cmd - st[0].cmd_prev) / TS_S,
@@ -722,7 +734,7 @@ fn run(machine: &Machine, grid: &mut Grid, depth_mm: f64, traj: &Trajectory, see
         }
         grid.disk([st[0].x, st[1].x], r_tool, false);
     }
-    log
+    Ok(log)
 }
 
 #[cfg(test)]

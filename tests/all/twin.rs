@@ -274,6 +274,16 @@ fn twin_cli_refuses_bad_trajectories_naming_the_line() {
         (edit(70, &|l| set_field(l, 2, "40")), "jumps"),
         (
             {
+                let mut t = Trajectory::from_csv(&good).unwrap();
+                for s in &mut t.samples {
+                    s.spindle_rpm = 0.0;
+                }
+                t.to_csv()
+            },
+            "spindle stopped",
+        ),
+        (
+            {
                 let t = Trajectory::from_csv(&good).unwrap();
                 let mut t2 = t.clone();
                 for s in &mut t2.samples {
@@ -305,4 +315,27 @@ fn twin_cli_refuses_bad_trajectories_naming_the_line() {
         assert!(err.contains(want), "want {want}: {err}");
         assert!(!log.exists(), "{want}: a log was written");
     }
+}
+
+#[test]
+fn twin_stock_loses_what_each_pass_cuts() {
+    let m = machine();
+    let (segs, an) = load("rounded_rectangle");
+    let work = Workpiece {
+        segments: &segs,
+        analysis: &an,
+    };
+    let cell2 = m.stock.cell_mm * m.stock.cell_mm;
+    let area = |id: usize| twin::stock_before(&work, &m, id).unwrap().0.count() as f64 * cell2;
+    let (a0, a1) = (area(0), area(1));
+    // The first pass of the family cuts `first_cut_mm` along its length.
+    let expect = m.stock.first_cut_mm * an.passes[0].path.length();
+    let removed = a0 - a1;
+    assert!(
+        (removed - expect).abs() < 0.3 * expect,
+        "removed {removed} mm², expected {expect}"
+    );
+    // The second level starts from the full blank again.
+    let id2 = an.levels[1].passes[0];
+    assert!((area(id2) - a0).abs() < 0.05 * a0, "{} vs {a0}", area(id2));
 }
