@@ -111,9 +111,9 @@ enum Command {
     /// --feed-percent K % of the machine's kinematic limits, or at the program's own feeds
     /// (--programmed, capped by the limits), and writes DIR/pass_<id>.csv.
     ///
-    /// The log's header is `t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,
-    /// spindle_rpm`: reference and encoder positions, torque from the measured spindle
-    /// current. --summary-json prints per pass one JSON object with the maximum contour error
+    /// The log's columns are t_s, x_ref_mm, y_ref_mm, z_ref_mm (the reference), x_mm, y_mm
+    /// (the encoders), z_mm (as commanded), spindle_torque_nm (from the measured spindle
+    /// current) and spindle_rpm, one row per millisecond (the README has the format). --summary-json prints per pass one JSON object with the maximum contour error
     /// (µm, logged x, y against the pass path) and torque next to the pass's limits. A bad
     /// trajectory (time not increasing by 1 ms, gaps, NaN, a jump the axes cannot make, far
     /// from every pass, off the stock) is an error naming the file line; no log is written.
