@@ -339,3 +339,35 @@ fn twin_stock_loses_what_each_pass_cuts() {
     let id2 = an.levels[1].passes[0];
     assert!((area(id2) - a0).abs() < 0.05 * a0, "{} vs {a0}", area(id2));
 }
+
+#[test]
+fn twin_conservative_profile_holds_its_limits() {
+    let m = machine();
+    for part in ["gear", "tensile"] {
+        let (_, an) = load(part);
+        let p = &an.passes[4];
+        let lim = m.limits.scaled_kinematics(0.4);
+        let traj = feedopt::traj::along_path(&p.path, p.z_mm, 10_000.0, &lim, twin::TS_S).unwrap();
+        let s: Vec<f64> = traj
+            .column("s")
+            .unwrap()
+            .iter()
+            .map(|u| u * p.path.length())
+            .collect();
+        let ts = twin::TS_S;
+        assert_eq!(s[0], 0.0);
+        assert!((s[s.len() - 1] - p.path.length()).abs() < 1e-9);
+        let v: Vec<f64> = s.windows(2).map(|w| (w[1] - w[0]) / ts).collect();
+        let a: Vec<f64> = v.windows(2).map(|w| (w[1] - w[0]) / ts).collect();
+        let j: Vec<f64> = a.windows(2).map(|w| (w[1] - w[0]) / ts).collect();
+        let max = |x: &[f64]| x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(v.iter().all(|&v| v >= -1e-9), "{part}: progress goes back");
+        assert!(max(&v) <= lim.feed_mm_s * 1.001, "{part}: feed {}", max(&v));
+        assert!(max(&a) <= lim.acc_mm_s2 * 1.05, "{part}: acc {}", max(&a));
+        assert!(max(&j) <= lim.jerk_mm_s3 * 1.05, "{part}: jerk {}", max(&j));
+        assert!(
+            v[0].abs() < 0.01 && v[v.len() - 1].abs() < 0.01,
+            "{part}: not rest to rest"
+        );
+    }
+}
