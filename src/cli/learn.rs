@@ -4,13 +4,12 @@
 use super::{Loaded, io, print_diagnostics};
 use anyhow::{Context, Result, anyhow, bail};
 use feedopt::geom::Job;
-use feedopt::geom::features::tool_diameter_from_comments;
+use feedopt::geom::features::tool_diameter_of_program;
 use feedopt::geom::passes::{self, Analysis};
 use feedopt::learn::store::FitReport;
 use feedopt::learn::{
     ColumnMapping, Geometry, LearnSettings, Log, PassPredictor, Predictor, Store, Strategy,
 };
-use feedopt::syntax;
 use std::io::Write;
 use std::path::Path;
 use std::process::ExitCode;
@@ -60,21 +59,10 @@ fn load(part: &Part) -> Result<std::result::Result<(Analysis, Job, f64), ExitCod
     };
     let an = passes::analyze(&l.interp.segments, &job.passes)
         .with_context(|| format!("cannot find the passes of {}", l.name))?;
-    let comments: Vec<String> = l
-        .program
-        .items()
-        .iter()
-        .filter(|i| matches!(i.kind, syntax::ItemKind::ParenComment { .. }))
-        .map(|i| String::from_utf8_lossy(l.program.text(i.span)).into_owned())
-        .collect();
-    // A tool comment is in program units; an inch program says G20 somewhere.
-    let inch = String::from_utf8_lossy(l.program.source())
-        .to_ascii_uppercase()
-        .contains("G20");
     let d = part
         .tool_diameter_mm
         .or(job.features.tool_diameter_mm)
-        .or_else(|| tool_diameter_from_comments(&comments, if inch { 25.4 } else { 1.0 }))
+        .or_else(|| tool_diameter_of_program(&l.program))
         .ok_or_else(|| anyhow!("{}", feedopt::geom::features::FeatureError::NoToolDiameter))?;
     if !(d.is_finite() && d > 0.0) {
         bail!("--tool-diameter must be a positive number of mm, got {d}");

@@ -94,6 +94,21 @@ pub struct FeatureModel {
     engagement: Vec<Vec<(f64, f64)>>,
 }
 
+/// The tool diameter a program's comments give, mm. A comment is in program units; an inch
+/// program says G20 somewhere.
+pub fn tool_diameter_of_program(program: &crate::syntax::Program) -> Option<f64> {
+    let comments: Vec<String> = program
+        .items()
+        .iter()
+        .filter(|i| matches!(i.kind, crate::syntax::ItemKind::ParenComment { .. }))
+        .map(|i| String::from_utf8_lossy(program.text(i.span)).into_owned())
+        .collect();
+    let inch = String::from_utf8_lossy(program.source())
+        .to_ascii_uppercase()
+        .contains("G20");
+    tool_diameter_from_comments(&comments, if inch { 25.4 } else { 1.0 })
+}
+
 /// The tool diameter written in a program's comments, in mm (`units_mm` per program unit).
 pub fn tool_diameter_from_comments(comments: &[String], units_mm: f64) -> Option<f64> {
     for c in comments {
