@@ -7,6 +7,7 @@ pub mod diag;
 pub mod geom;
 pub mod interp;
 pub mod learn;
+pub mod optim;
 pub mod limits;
 pub mod post;
 pub mod samples;

@@ -5,6 +5,7 @@ mod common;
 mod corpus;
 mod grammar;
 mod interp_props;
+mod optimize;
 mod passes;
 mod rewrite;
 mod roundtrip;

@@ -1,0 +1,482 @@
+//! The feedrate optimizer (paper Sec. 3): the fastest progress s(t) along a pass under
+//! kinematic limits and the learned models' credible bounds.
+//!
+//! # Problem (Eq. 19)
+//!
+//! For each window of N_w samples (T_s = 1 ms) after the committed part,
+//!
+//! ```text
+//! max Σ_k s(k)   s.t.  s non-decreasing,  0 ≤ D[s]/T_s ≤ F_max,
+//!                      |D²[x_d(s)]|/T_s², |D²[y_d(s)]|/T_s², |D²[s]|/T_s² ≤ A_max,
+//!                      |D³[x_d(s)]|/T_s³, |D³[y_d(s)]|/T_s³, |D³[s]|/T_s³ ≤ J_max,
+//!                      ε̂_j + 3σ_ε,j ≤ E_max(class),  τ̂_j + 3σ_τ,j ≤ T_max   at the points s*_j
+//! ```
+//!
+//! with s(t) a uniform B-spline (Eq. 22, [`bspline`]), the constraints linearized about an
+//! equilibrium and solved as a sequence of LPs ([`slp`]), the first N_w/2 samples committed
+//! and the window slid. The first equilibrium of a window is the previous window's solution
+//! (warm start; the paper's backup profile when [`OptimSettings::warm_start`] is off and for
+//! the first window); the SLP stops when rms(s_opt − s_eq) ≤ 10⁻⁶ (s normalized), after 20
+//! iterations, or on infeasibility, when the backup ([`backup`]) is committed instead.
+//! The contour ends when the window's last sample passes (1 − 10⁻⁶) L; the remaining control
+//! points are set to L, so the trajectory starts and ends at rest and ends exactly at L.
+//!
+//! # Units
+//!
+//! Inside the optimizer s is arc length in **mm** (`s_mm`), not the paper's normalized
+//! progress; the two tolerances that the paper states for normalized s (SLP rms and end) are
+//! applied to s / L. Time in s, feed mm/s, acceleration mm/s², jerk mm/s³, contour error µm,
+//! torque N·m.
+//!
+//! # Oracle mode
+//!
+//! [`optimize_pass`] takes any [`Predictor`]. The "oracle" yardstick is a `Predictor` whose
+//! bands are the twin's measured response (σ = 0) at the pass's points, interpolated between
+//! runs at several feeds; it is built by the campaign code from twin logs and passed here like
+//! a learned model. Nothing in this module knows the twin.
+
+pub mod backup;
+pub mod bspline;
+pub mod check;
+mod reference;
+pub mod slp;
+
+pub use check::{Check, Ratios, Violation};
+pub use slp::WindowStatus;
+
+use crate::geom::passes::PassClass;
+use crate::geom::path::Path;
+use crate::learn::Predictor;
+use crate::limits::{LimitError, Limits};
+use crate::traj::{TrajSample, Trajectory};
+use backup::{BackupLimits, State};
+use bspline::Basis;
+use check::{CheckInput, Scales};
+use reference::Reference;
+use serde::Serialize;
+use std::time::Instant;
+
+/// Optimizer settings; the defaults are the paper's (Sec. 4.2).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimSettings {
+    /// Sampling time T_s, s. Default 0.001.
+    pub ts_s: f64,
+    /// Samples per control-point interval (100 Hz control points at 1 kHz). Default 10.
+    pub cp_interval_samples: usize,
+    /// Degree of the B-spline. Default 4 (order 5, the paper's "fifth order").
+    pub degree: usize,
+    /// Window N_w, samples. Default 200.
+    pub window_samples: usize,
+    /// Samples committed per window. Default 100 (N_w / 2).
+    pub commit_samples: usize,
+    /// SLP stop: rms(s_opt − s_eq) with s normalized. Default 1e-6.
+    pub rms_tol: f64,
+    /// SLP iteration limit. Default 20.
+    pub max_slp_iterations: usize,
+    /// End of contour: the last point passes 1 − this (s normalized). Default 1e-6.
+    pub end_tol: f64,
+    /// Cutoff of the backup fit (Eq. 32), Hz. Default 10.
+    pub backup_cutoff_hz: f64,
+    /// Start each window's SLP from the previous window's solution. Default true.
+    pub warm_start: bool,
+    /// Give the LP only rows that can bind, adding violated ones and re-solving. Default true.
+    pub row_generation: bool,
+    /// Rows at or above this share of their limit at the equilibrium are given to the LP
+    /// from the start. Default 0.5.
+    pub row_threshold: f64,
+    /// Damp the SLP with a trust region that shrinks when steps stop shrinking. Default true.
+    pub trust_region: bool,
+    /// An iterate is exactly feasible when no exact ratio exceeds 1 + this. Default 1e-3.
+    pub accept_tol: f64,
+    /// Give up when the trajectory is longer than this many times the pass at the
+    /// conservative feed (plus 10 s). Default 50.
+    pub max_duration_factor: f64,
+}
+
+impl Default for OptimSettings {
+    fn default() -> Self {
+        OptimSettings {
+            ts_s: 1e-3,
+            cp_interval_samples: 10,
+            degree: 4,
+            window_samples: 200,
+            commit_samples: 100,
+            rms_tol: 1e-6,
+            max_slp_iterations: 20,
+            end_tol: 1e-6,
+            backup_cutoff_hz: 10.0,
+            warm_start: true,
+            row_generation: true,
+            row_threshold: 0.5,
+            trust_region: true,
+            accept_tol: 1e-3,
+            max_duration_factor: 50.0,
+        }
+    }
+}
+
+impl OptimSettings {
+    /// Checks the settings, naming the first bad one.
+    pub fn validate(&self) -> Result<(), OptimError> {
+        let bad = |m: &str| Err(OptimError::Settings(m.to_string()));
+        let pos = [
+            ("ts_s", self.ts_s),
+            ("rms_tol", self.rms_tol),
+            ("end_tol", self.end_tol),
+            ("backup_cutoff_hz", self.backup_cutoff_hz),
+            ("accept_tol", self.accept_tol),
+            ("max_duration_factor", self.max_duration_factor),
+        ];
+        for (name, v) in pos {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(&format!("`{name}` must be a positive finite number, got {v}"));
+            }
+        }
+        if !(1..=7).contains(&self.degree) {
+            return bad(&format!("`degree` must be 1..=7, got {}", self.degree));
+        }
+        let nc = self.cp_interval_samples;
+        if nc == 0 || self.commit_samples == 0 || self.commit_samples % nc != 0 {
+            return bad("`commit_samples` must be a positive multiple of `cp_interval_samples`");
+        }
+        if self.window_samples % nc != 0
+            || self.window_samples < self.commit_samples
+            || self.window_samples > 60_000
+        {
+            return bad(
+                "`window_samples` must be a multiple of `cp_interval_samples`, at least `commit_samples` and at most 60000",
+            );
+        }
+        if self.max_slp_iterations == 0 {
+            return bad("`max_slp_iterations` must be at least 1");
+        }
+        if !(self.row_threshold.is_finite() && self.row_threshold <= 1.0) {
+            return bad("`row_threshold` must be a finite number at most 1");
+        }
+        Ok(())
+    }
+}
+
+/// Malformed input to the optimizer (outcomes such as infeasible windows are data in
+/// [`PassResult`], not errors).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OptimError {
+    #[error("invalid optimizer settings: {0}")]
+    Settings(String),
+    #[error(transparent)]
+    Limits(#[from] LimitError),
+    #[error("the pass has no length")]
+    EmptyPath,
+    #[error("invalid model: {0}")]
+    Predictor(String),
+    #[error("no progress: the trajectory passed {t_s:.1} s at s = {s_mm:.3} of {length_mm:.3} mm")]
+    NoProgress { t_s: f64, s_mm: f64, length_mm: f64 },
+}
+
+/// One window of the optimization.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WindowRecord {
+    pub index: usize,
+    /// Time of the window's first sample, s.
+    pub t_start_s: f64,
+    /// Progress there, mm.
+    pub s_start_mm: f64,
+    pub iterations: usize,
+    pub status: WindowStatus,
+    pub backup_used: bool,
+    /// LPs solved (SLP iterations × row-generation rounds).
+    pub lp_solves: usize,
+    /// Largest LP, rows.
+    pub lp_rows_max: usize,
+    pub lp_time_s: f64,
+}
+
+/// One 1 kHz sample of an optimized pass.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PassSample {
+    pub t_s: f64,
+    /// Progress, mm of arc length.
+    pub s_mm: f64,
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub z_mm: f64,
+    pub feed_mm_s: f64,
+    /// Credible bound at the nearest constraint point for this feed (NaN without a model).
+    pub contour_error_bound_um: f64,
+    pub torque_bound_nm: f64,
+}
+
+/// An optimized pass.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PassResult {
+    pub samples: Vec<PassSample>,
+    pub windows: Vec<WindowRecord>,
+    /// Time of the last sample, s.
+    pub cycle_time_s: f64,
+    /// Wall time of the optimization, s.
+    pub compute_time_s: f64,
+    /// Of which in the LP solver, s.
+    pub lp_time_s: f64,
+    pub check: Check,
+}
+
+impl PassResult {
+    /// SLP iterations over all windows.
+    pub fn slp_iterations(&self) -> usize {
+        self.windows.iter().map(|w| w.iterations).sum()
+    }
+
+    /// Windows that used the backup.
+    pub fn backups(&self) -> usize {
+        self.windows.iter().filter(|w| w.backup_used).count()
+    }
+
+    /// The result as a reference trajectory at a constant spindle speed, with extra columns
+    /// `s_mm`, `feed_mm_s` and, when a model was used, `contour_error_bound_um` and
+    /// `torque_bound_nm`.
+    pub fn to_trajectory(&self, spindle_rpm: f64) -> Trajectory {
+        let samples = self
+            .samples
+            .iter()
+            .map(|p| TrajSample {
+                t_s: p.t_s,
+                x_mm: p.x_mm,
+                y_mm: p.y_mm,
+                z_mm: p.z_mm,
+                spindle_rpm,
+            })
+            .collect();
+        let col = |f: fn(&PassSample) -> f64| self.samples.iter().map(f).collect::<Vec<f64>>();
+        let mut extra = vec![
+            ("s_mm".to_string(), col(|p| p.s_mm)),
+            ("feed_mm_s".to_string(), col(|p| p.feed_mm_s)),
+        ];
+        if self.samples.iter().all(|p| p.contour_error_bound_um.is_finite()) {
+            extra.push((
+                "contour_error_bound_um".to_string(),
+                col(|p| p.contour_error_bound_um),
+            ));
+            extra.push(("torque_bound_nm".to_string(), col(|p| p.torque_bound_nm)));
+        }
+        Trajectory { samples, extra }
+    }
+}
+
+/// Optimizes the feed along one pass at height `z_mm` of class `class` (which picks E_max).
+/// Without a predictor only the kinematic limits apply.
+pub fn optimize_pass(
+    path: &Path,
+    z_mm: f64,
+    class: PassClass,
+    limits: &Limits,
+    predictor: Option<&dyn Predictor>,
+    settings: &OptimSettings,
+) -> Result<PassResult, OptimError> {
+    let t_start = Instant::now();
+    settings.validate()?;
+    limits.validate()?;
+    let reference = Reference::new(path);
+    let length = reference.length_mm();
+    if !(length.is_finite() && length > 1e-9) {
+        return Err(OptimError::EmptyPath);
+    }
+    if let Some(p) = predictor {
+        let pts = p.points_s_mm();
+        if pts.iter().any(|s| !s.is_finite()) || pts.windows(2).any(|w| w[1] < w[0]) {
+            return Err(OptimError::Predictor(
+                "constraint points must be finite and ascending".into(),
+            ));
+        }
+    }
+    let set = settings;
+    let (nc, d, nw) = (set.cp_interval_samples, set.degree, set.window_samples);
+    let basis = Basis::new(d, nc, set.ts_s);
+    let model = predictor.map(|p| (p, limits.contour_error_um(class), limits.torque_nm));
+    let ctx = slp::Ctx {
+        basis: &basis,
+        reference: &reference,
+        scales: Scales {
+            inv_feed: 1.0 / limits.feed_mm_s,
+            inv_acc: 1.0 / limits.acc_mm_s2,
+            inv_jerk: 1.0 / limits.jerk_mm_s3,
+            ts: set.ts_s,
+        },
+        model,
+        length_mm: length,
+        settings: set,
+        trust0_mm: limits.feed_mm_s * nw as f64 * set.ts_s,
+    };
+    let con = limits.scaled_kinematics(limits.conservative_fraction);
+    let blim = BackupLimits {
+        feed_mm_s: con.feed_mm_s,
+        acc_mm_s2: con.acc_mm_s2,
+        jerk_mm_s3: con.jerk_mm_s3,
+        feed_max_mm_s: limits.feed_mm_s,
+    };
+    let omega_c = 2.0 * std::f64::consts::PI * set.backup_cutoff_hz;
+    let max_t = set.max_duration_factor * length / con.feed_mm_s + 10.0;
+    let n_vars = nw / nc;
+    let n_commit = set.commit_samples / nc;
+    // The spline starts at rest at s = 0: the points before the first window are 0.
+    let mut cps = vec![0.0; d];
+    let mut k0 = 0usize;
+    let mut windows = Vec::new();
+    let mut tail: Vec<f64> = Vec::new();
+    let mut lp_time = 0.0;
+    loop {
+        let first_var = k0 / nc + d;
+        let backup_fit = |cps: &mut Vec<f64>| {
+            let state = State {
+                s_mm: basis.eval(cps, 0, k0),
+                feed_mm_s: basis.eval(cps, 1, k0),
+                acc_mm_s2: basis.eval(cps, 2, k0),
+            };
+            let prof = backup::profile(state, length, &blim);
+            backup::fit(&basis, cps, first_var, n_vars, &prof, k0, k0 + nw + nc * d, omega_c);
+            cps[first_var..].to_vec()
+        };
+        let init = if set.warm_start && !tail.is_empty() {
+            let mut v = tail.clone();
+            let last = *v.last().unwrap_or(&0.0);
+            let prev = if v.len() >= 2 { v[v.len() - 2] } else { last };
+            let inc = (last - prev).clamp(0.0, limits.feed_mm_s * nc as f64 * set.ts_s);
+            while v.len() < n_vars {
+                let next = (v.last().copied().unwrap_or(last) + inc).min(length);
+                v.push(next);
+            }
+            v.truncate(n_vars);
+            v
+        } else {
+            backup_fit(&mut cps)
+        };
+        let out = slp::solve_window(&ctx, &mut cps, k0, first_var, init);
+        lp_time += out.stats.time_s;
+        let backup_used = out.vars.is_none();
+        match &out.vars {
+            Some(v) => {
+                cps.truncate(first_var);
+                cps.extend_from_slice(v);
+            }
+            None => {
+                cps.truncate(first_var);
+                backup_fit(&mut cps);
+            }
+        }
+        windows.push(WindowRecord {
+            index: windows.len(),
+            t_start_s: k0 as f64 * set.ts_s,
+            s_start_mm: basis.eval(&cps, 0, k0),
+            iterations: out.iterations,
+            status: out.status,
+            backup_used,
+            lp_solves: out.stats.solves,
+            lp_rows_max: out.stats.rows_max,
+            lp_time_s: out.stats.time_s,
+        });
+        let s_last = basis.eval(&cps, 0, k0 + nw);
+        if s_last >= (1.0 - set.end_tol) * length {
+            // End of contour: the rest of the points at L, so the spline comes to rest there.
+            cps.extend(std::iter::repeat_n(length, d));
+            break;
+        }
+        tail = cps[first_var + n_commit..].to_vec();
+        cps.truncate(first_var + n_commit);
+        k0 += set.commit_samples;
+        if k0 as f64 * set.ts_s > max_t {
+            return Err(OptimError::NoProgress {
+                t_s: k0 as f64 * set.ts_s,
+                s_mm: basis.eval(&cps, 0, k0),
+                length_mm: length,
+            });
+        }
+    }
+    // Sample up to the first instant all weights fall on the final points.
+    let k_end = (cps.len() - d) * nc;
+    let mut s: Vec<f64> = Vec::with_capacity(k_end + 1);
+    let mut prev = 0.0f64;
+    for k in 0..=k_end {
+        let v = basis.eval(&cps, 0, k).clamp(prev, length);
+        s.push(v);
+        prev = v;
+    }
+    // The end: the first sample within a step too small to matter even to the jerk limit
+    // (a step δ in one sample is a jerk of δ / T_s³), snapped to L; the rest, at rest there,
+    // is dropped.
+    let snap = (1e-9 * length).min(0.01 * limits.jerk_mm_s3 * set.ts_s.powi(3));
+    let k_stop = s.iter().position(|&v| length - v <= snap).unwrap_or(s.len() - 1);
+    s.truncate(k_stop + 1);
+    if let Some(l) = s.last_mut() {
+        *l = length;
+    }
+    let ts = set.ts_s;
+    let n = s.len();
+    let mut x = Vec::with_capacity(n);
+    let mut y = Vec::with_capacity(n);
+    for &si in &s {
+        let (p, _) = reference.at(si);
+        x.push(p[0]);
+        y.push(p[1]);
+    }
+    let feed: Vec<f64> = (0..n)
+        .map(|k| {
+            if k == 0 || k + 1 == n {
+                0.0
+            } else {
+                (s[k + 1] - s[k - 1]) / (2.0 * ts)
+            }
+        })
+        .collect();
+    let samples = (0..n)
+        .map(|k| {
+            let (e, t) = match predictor {
+                Some(p) => nearest_bounds(p, s[k], feed[k]),
+                None => (f64::NAN, f64::NAN),
+            };
+            PassSample {
+                t_s: k as f64 * ts,
+                s_mm: s[k],
+                x_mm: x[k],
+                y_mm: y[k],
+                z_mm,
+                feed_mm_s: feed[k],
+                contour_error_bound_um: e,
+                torque_bound_nm: t,
+            }
+        })
+        .collect();
+    let check = check::check(&CheckInput {
+        s_mm: &s,
+        x_mm: &x,
+        y_mm: &y,
+        length_mm: length,
+        scales: ctx.scales,
+        model,
+        tolerance: set.accept_tol,
+    });
+    Ok(PassResult {
+        samples,
+        windows,
+        cycle_time_s: (n.saturating_sub(1)) as f64 * ts,
+        compute_time_s: t_start.elapsed().as_secs_f64(),
+        lp_time_s: lp_time,
+        check,
+    })
+}
+
+/// The bounds of the constraint point nearest to `s_mm` at `feed_mm_s`.
+fn nearest_bounds(p: &dyn Predictor, s_mm: f64, feed_mm_s: f64) -> (f64, f64) {
+    let pts = p.points_s_mm();
+    if pts.is_empty() {
+        return (0.0, 0.0);
+    }
+    let i = pts.partition_point(|&v| v < s_mm);
+    let j = if i == 0 {
+        0
+    } else if i >= pts.len() || (s_mm - pts[i - 1]) <= (pts[i] - s_mm) {
+        (i - 1).min(pts.len() - 1)
+    } else {
+        i
+    };
+    let pr = p.predict(j, feed_mm_s.max(0.0));
+    (pr.contour_error_um.bound(), pr.torque_nm.bound())
+}

@@ -1,0 +1,511 @@
+//! One window of the sequential linear program (Eq. 19–24) and its LP on clarabel.
+//!
+//! Variables are the changes δp of the window's current control points from the equilibrium
+//! p_eq; every sample of s is `s_k = s_eq,k + Σ_j B_{r,j} δp_{i+j}` (Eq. 22, banded). The
+//! nonlinear terms are linearized **per sample by first-order Taylor inside the finite
+//! differences**: `x_d(s_k) ≈ x_d(s_eq,k) + x_d′(s_eq,k)(s_k − s_eq,k)` (the same for y), so
+//! each row of Eq. 19 is linear in δp with its value at the equilibrium computed exactly. At a
+//! converged point (δp = 0) the linear rows are the exact ones, which is what the check
+//! verifies. Path rows (feed, path acceleration and jerk) are linear already: s is arc length
+//! in mm, so the D[s] terms are in mm/s, mm/s², mm/s³ (the paper's L factor is built in).
+//!
+//! Model rows (Eq. 24): the feed at a constraint point s*_j is the linear interpolation, with
+//! weights from the equilibrium, of the central-difference feeds of the two equilibrium
+//! samples around it; the credible bound is linearized in that feed about its equilibrium
+//! value, `b(v) ≈ b(v_eq) + b′(v_eq)(v − v_eq) ≤ E_max` (or T_max).
+//!
+//! Monotone progress is imposed on the control points (non-decreasing points give a
+//! non-decreasing spline, a slightly stronger condition than Eq. 19's per-sample one), which
+//! also makes 0 ≤ feed; the last point is at most L, so s never passes the end.
+//!
+//! Rows are scaled by their limits (a row is `value / limit ≤ 1`). Only rows that can bind are
+//! given to the solver: those at ≥ [`OptimSettings::row_threshold`] of their limit at the
+//! equilibrium; after each solve every candidate row is evaluated at the solution and the
+//! violated ones are added and the LP solved again, so the result is the optimum of the full
+//! linearized problem. A box trust region |δp| ≤ Δ, shrunk when steps stop shrinking, damps the
+//! SLP.
+
+use super::OptimSettings;
+use super::bspline::Basis;
+use super::check::{Scales, feed_at, kinematic_ratios};
+use super::reference::Reference;
+use crate::learn::Predictor;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use std::time::Instant;
+
+/// How one window ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WindowStatus {
+    /// rms(s_opt − s_eq) / L ≤ tolerance.
+    Converged,
+    /// The SLP iteration limit; the best exactly feasible iterate is used.
+    IterationLimit,
+    /// An LP was infeasible: backup.
+    Infeasible,
+    /// The solver failed (iteration limit, numerics) or the model gave a non-finite value:
+    /// backup.
+    SolverFailure,
+    /// No iterate met the exact constraints: backup.
+    ExactCheckFailed,
+}
+
+/// Everything a window solve needs that does not change between windows.
+pub(crate) struct Ctx<'a> {
+    pub basis: &'a Basis,
+    pub reference: &'a Reference,
+    pub scales: Scales,
+    /// Predictor, E_max (µm), T_max (N·m).
+    pub model: Option<(&'a dyn Predictor, f64, f64)>,
+    pub length_mm: f64,
+    pub settings: &'a OptimSettings,
+    /// Initial trust-region half-width, mm.
+    pub trust0_mm: f64,
+}
+
+/// The equilibrium (or a candidate) sampled over the window: local index `l` is sample
+/// `k0 − 3 + l`, for `l` in `0..nw + 5`.
+pub(crate) struct Samples {
+    pub s: Vec<f64>,
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    tx: Vec<f64>,
+    ty: Vec<f64>,
+}
+
+pub(crate) fn sample(ctx: &Ctx, cps: &[f64], k0: usize, nw: usize) -> Samples {
+    let n = nw + 5;
+    let mut out = Samples {
+        s: Vec::with_capacity(n),
+        x: Vec::with_capacity(n),
+        y: Vec::with_capacity(n),
+        tx: Vec::with_capacity(n),
+        ty: Vec::with_capacity(n),
+    };
+    for l in 0..n {
+        let k = k0 as isize - 3 + l as isize;
+        let s = if k < 0 {
+            0.0
+        } else {
+            ctx.basis.eval(cps, 0, k as usize).clamp(0.0, ctx.length_mm)
+        };
+        let (p, t) = ctx.reference.at(s);
+        out.s.push(s);
+        out.x.push(p[0]);
+        out.y.push(p[1]);
+        out.tx.push(t[0]);
+        out.ty.push(t[1]);
+    }
+    out
+}
+
+/// A linearized row: `constant + Σ c_i q_i(δ) ≤ 1`, with `q` = s, x or y at local samples.
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    q: u8,
+    n: u8,
+    l: [u16; 4],
+    c: [f64; 4],
+    constant: f64,
+}
+
+impl Row {
+    fn value(&self, eq: &Samples, ds: &[f64]) -> f64 {
+        let mut v = self.constant;
+        for i in 0..self.n as usize {
+            let l = self.l[i] as usize;
+            let (q, g) = match self.q {
+                0 => (eq.s[l], 1.0),
+                1 => (eq.x[l], eq.tx[l]),
+                _ => (eq.y[l], eq.ty[l]),
+            };
+            v += self.c[i] * (q + g * ds[l]);
+        }
+        v
+    }
+}
+
+fn kinematic_rows(ctx: &Ctx, nw: usize, rows: &mut Vec<Row>) {
+    let sc = &ctx.scales;
+    let (f, a, j) = (
+        sc.inv_feed / sc.ts,
+        sc.inv_acc / (sc.ts * sc.ts),
+        sc.inv_jerk / (sc.ts * sc.ts * sc.ts),
+    );
+    for lm in 4..=nw + 3 {
+        let l = |k: usize| (lm - k) as u16;
+        rows.push(Row {
+            q: 0,
+            n: 2,
+            l: [l(0), l(1), 0, 0],
+            c: [f, -f, 0.0, 0.0],
+            constant: 0.0,
+        });
+        for q in 0..3u8 {
+            for sign in [1.0, -1.0] {
+                rows.push(Row {
+                    q,
+                    n: 3,
+                    l: [l(0), l(1), l(2), 0],
+                    c: [sign * a, -2.0 * sign * a, sign * a, 0.0],
+                    constant: 0.0,
+                });
+                rows.push(Row {
+                    q,
+                    n: 4,
+                    l: [l(0), l(1), l(2), l(3)],
+                    c: [sign * j, -3.0 * sign * j, 3.0 * sign * j, -sign * j],
+                    constant: 0.0,
+                });
+            }
+        }
+    }
+}
+
+/// Model rows for the constraint points the equilibrium passes in the window; `Err` when the
+/// model gives a non-finite value.
+fn model_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) -> Result<(), ()> {
+    let Some((pred, e_max, t_max)) = ctx.model else {
+        return Ok(());
+    };
+    let ts = ctx.scales.ts;
+    let (lo, hi) = (eq.s[3], eq.s[nw + 3]);
+    let pts = pred.points_s_mm();
+    let first = pts.partition_point(|&p| p <= lo);
+    for (j, &sj) in pts.iter().enumerate().skip(first) {
+        if sj > hi {
+            break;
+        }
+        // eq.s[lm] ≤ sj < eq.s[lm + 1], lm in 3..=nw + 2.
+        let lm = (eq.s[3..=nw + 3].partition_point(|&v| v <= sj) + 2).clamp(3, nw + 2);
+        let span = eq.s[lm + 1] - eq.s[lm];
+        let w = if span > 1e-15 {
+            ((eq.s[lm + 1] - sj) / span).clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
+        let h = 1.0 / (2.0 * ts);
+        let l = [(lm - 1) as u16, lm as u16, (lm + 1) as u16, (lm + 2) as u16];
+        let c = [-w * h, -(1.0 - w) * h, w * h, (1.0 - w) * h];
+        let v_eq: f64 = (0..4).map(|i| c[i] * eq.s[l[i] as usize]).sum();
+        let p = pred.predict(j, v_eq.max(0.0));
+        for (band, limit) in [(p.contour_error_um, e_max), (p.torque_nm, t_max)] {
+            let (b, db) = (band.bound(), band.d_bound_d_feed());
+            if !(b.is_finite() && db.is_finite()) {
+                return Err(());
+            }
+            rows.push(Row {
+                q: 0,
+                n: 4,
+                l,
+                c: c.map(|ci| ci * db / limit),
+                constant: (b - db * v_eq) / limit,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Per local sample, the variables it depends on: (variable, weight) pairs.
+fn dependence(ctx: &Ctx, k0: usize, nw: usize, first_var: usize, n_vars: usize) -> Vec<Vec<(usize, f64)>> {
+    (0..nw + 5)
+        .map(|l| {
+            let k = k0 as isize - 3 + l as isize;
+            if k < 0 {
+                return Vec::new();
+            }
+            let (i0, w) = ctx.basis.row(0, k as usize);
+            let mut dep: Vec<(usize, f64)> = Vec::with_capacity(w.len());
+            for (j, &b) in w.iter().enumerate() {
+                let idx = i0 + j;
+                if idx < first_var || b == 0.0 {
+                    continue;
+                }
+                // Points past the window repeat its last one.
+                let v = (idx - first_var).min(n_vars - 1);
+                match dep.iter_mut().find(|d| d.0 == v) {
+                    Some(d) => d.1 += b,
+                    None => dep.push((v, b)),
+                }
+            }
+            dep
+        })
+        .collect()
+}
+
+/// Outcome of one LP.
+enum Lp {
+    Solved(Vec<f64>),
+    Infeasible,
+    Failed,
+}
+
+#[derive(Default)]
+pub(crate) struct LpStats {
+    pub solves: usize,
+    pub rows_max: usize,
+    pub time_s: f64,
+}
+
+/// Solves `max c·δ` s.t. `A δ ≤ b` (dense rows over `n` variables) with clarabel.
+fn solve_lp(n: usize, obj: &[f64], a_rows: &[Vec<f64>], b: &[f64], stats: &mut LpStats) -> Lp {
+    let t0 = Instant::now();
+    let m = a_rows.len();
+    let mut colptr = Vec::with_capacity(n + 1);
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    colptr.push(0);
+    for col in 0..n {
+        for (r, row) in a_rows.iter().enumerate() {
+            if row[col] != 0.0 {
+                rowval.push(r);
+                nzval.push(row[col]);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    let a = CscMatrix::new(m, n, colptr, rowval, nzval);
+    let p = CscMatrix::<f64>::zeros((n, n));
+    let q: Vec<f64> = obj.iter().map(|c| -c).collect();
+    let settings = match DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(100)
+        .presolve_enable(false)
+        .build()
+    {
+        Ok(s) => s,
+        Err(_) => return Lp::Failed,
+    };
+    let cones = [SupportedConeT::NonnegativeConeT(m)];
+    let out = match DefaultSolver::new(&p, &q, &a, b, &cones, settings) {
+        Ok(mut solver) => {
+            solver.solve();
+            match solver.solution.status {
+                SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                    Lp::Solved(solver.solution.x.clone())
+                }
+                SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                    Lp::Infeasible
+                }
+                _ => Lp::Failed,
+            }
+        }
+        Err(_) => Lp::Failed,
+    };
+    stats.solves += 1;
+    stats.rows_max = stats.rows_max.max(m);
+    stats.time_s += t0.elapsed().as_secs_f64();
+    out
+}
+
+/// One window's result: the control points to use (or `None` for the backup).
+pub(crate) struct WindowOutcome {
+    pub vars: Option<Vec<f64>>,
+    pub status: WindowStatus,
+    pub iterations: usize,
+    pub stats: LpStats,
+}
+
+/// The exact maximum ratio of a candidate over the window's new samples and the points it
+/// passes, and its progress Σ s.
+pub(crate) fn exact(ctx: &Ctx, cps: &[f64], k0: usize, nw: usize) -> (f64, f64) {
+    let sm = sample(ctx, cps, k0, nw);
+    let mut worst = 0.0f64;
+    for lm in 4..=nw + 3 {
+        for r in kinematic_ratios(&sm.s, &sm.x, &sm.y, lm, &ctx.scales) {
+            worst = if r.is_nan() { f64::INFINITY } else { worst.max(r) };
+        }
+    }
+    if let Some((pred, e_max, t_max)) = ctx.model {
+        let (lo, hi) = (sm.s[3], sm.s[nw + 3]);
+        for (j, &sj) in pred.points_s_mm().iter().enumerate() {
+            if sj <= lo || sj > hi {
+                continue;
+            }
+            let p = pred.predict(j, feed_at(&sm.s, ctx.scales.ts, sj).max(0.0));
+            for r in [p.contour_error_um.bound() / e_max, p.torque_nm.bound() / t_max] {
+                worst = if r.is_nan() { f64::INFINITY } else { worst.max(r) };
+            }
+        }
+    }
+    (worst, sm.s[4..=nw + 3].iter().sum())
+}
+
+/// Runs the SLP on the window starting after sample `k0`, whose variables are control points
+/// `first_var..first_var + n_vars` of `cps`, starting from the equilibrium `init` for them.
+pub(crate) fn solve_window(
+    ctx: &Ctx,
+    cps: &mut Vec<f64>,
+    k0: usize,
+    first_var: usize,
+    init: Vec<f64>,
+) -> WindowOutcome {
+    let set = ctx.settings;
+    let nw = set.window_samples;
+    let n = init.len();
+    let mut stats = LpStats::default();
+    cps.truncate(first_var);
+    cps.extend_from_slice(&init);
+    let dep = dependence(ctx, k0, nw, first_var, n);
+    // Objective: Σ over the window's new samples of s.
+    let mut obj = vec![0.0; n];
+    for d in &dep[4..=nw + 3] {
+        for &(v, w) in d {
+            obj[v] += w / nw as f64;
+        }
+    }
+    let mut trust = ctx.trust0_mm;
+    let mut prev_step = f64::INFINITY;
+    // The best exactly feasible point seen: (progress, vars).
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    let consider = |cps: &[f64], best: &mut Option<(f64, Vec<f64>)>| {
+        let (ratio, progress) = exact(ctx, cps, k0, nw);
+        if ratio <= 1.0 + set.accept_tol && best.as_ref().is_none_or(|b| progress > b.0) {
+            *best = Some((progress, cps[first_var..].to_vec()));
+        }
+    };
+    consider(cps, &mut best);
+    let mut rows = Vec::with_capacity(13 * nw + 16);
+    let mut status = WindowStatus::IterationLimit;
+    let mut iterations = 0;
+    let mut ds = vec![0.0; nw + 5];
+    while iterations < set.max_slp_iterations {
+        iterations += 1;
+        let eq = sample(ctx, cps, k0, nw);
+        rows.clear();
+        kinematic_rows(ctx, nw, &mut rows);
+        if model_rows(ctx, &eq, nw, &mut rows).is_err() {
+            status = WindowStatus::SolverFailure;
+            break;
+        }
+        let n_kin = 13 * nw;
+        // Fixed rows: monotone points, the end, the trust region.
+        let mut a_rows: Vec<Vec<f64>> = Vec::with_capacity(3 * n + 64);
+        let mut b: Vec<f64> = Vec::with_capacity(3 * n + 64);
+        for i in 0..n {
+            let mut r = vec![0.0; n];
+            r[i] = -1.0;
+            let prev = if i == 0 {
+                cps.get(first_var.wrapping_sub(1)).copied().unwrap_or(0.0)
+            } else {
+                r[i - 1] = 1.0;
+                cps[first_var + i - 1]
+            };
+            a_rows.push(r);
+            b.push((cps[first_var + i] - prev).max(0.0));
+            let mut up = vec![0.0; n];
+            up[i] = 1.0;
+            a_rows.push(up.clone());
+            b.push(trust);
+            up[i] = -1.0;
+            a_rows.push(up);
+            b.push(trust);
+        }
+        let mut end = vec![0.0; n];
+        end[n - 1] = 1.0;
+        a_rows.push(end);
+        b.push((ctx.length_mm - cps[first_var + n - 1]).max(0.0));
+        ds.iter_mut().for_each(|v| *v = 0.0);
+        let mut active: Vec<bool> = rows
+            .iter()
+            .enumerate()
+            .map(|(i, r)| !set.row_generation || i >= n_kin || r.value(&eq, &ds) >= set.row_threshold)
+            .collect();
+        let add_row = |r: &Row, a_rows: &mut Vec<Vec<f64>>, b: &mut Vec<f64>| {
+            let mut coef = vec![0.0; n];
+            let mut rhs = 1.0 - r.constant;
+            for i in 0..r.n as usize {
+                let l = r.l[i] as usize;
+                let (q, g) = match r.q {
+                    0 => (eq.s[l], 1.0),
+                    1 => (eq.x[l], eq.tx[l]),
+                    _ => (eq.y[l], eq.ty[l]),
+                };
+                rhs -= r.c[i] * q;
+                for &(v, w) in &dep[l] {
+                    coef[v] += r.c[i] * g * w;
+                }
+            }
+            a_rows.push(coef);
+            b.push(rhs);
+        };
+        for (r, _) in rows.iter().zip(&active).filter(|(_, a)| **a) {
+            add_row(r, &mut a_rows, &mut b);
+        }
+        let mut outcome;
+        let mut rounds = 0;
+        loop {
+            outcome = solve_lp(n, &obj, &a_rows, &b, &mut stats);
+            let Lp::Solved(delta) = &outcome else { break };
+            for (l, d) in dep.iter().enumerate() {
+                ds[l] = d.iter().map(|&(v, w)| w * delta[v]).sum();
+            }
+            let mut added = 0;
+            for (i, r) in rows.iter().enumerate() {
+                if !active[i] && r.value(&eq, &ds) > 1.0 + 1e-9 {
+                    active[i] = true;
+                    add_row(r, &mut a_rows, &mut b);
+                    added += 1;
+                }
+            }
+            rounds += 1;
+            if added == 0 || rounds > 30 {
+                break;
+            }
+        }
+        let delta = match outcome {
+            Lp::Solved(d) => d,
+            Lp::Infeasible => {
+                status = WindowStatus::Infeasible;
+                break;
+            }
+            Lp::Failed => {
+                status = WindowStatus::SolverFailure;
+                break;
+            }
+        };
+        // Step, kept monotone and within the end (the LP guarantees both up to its tolerance).
+        let mut prev_cp = cps.get(first_var.wrapping_sub(1)).copied().unwrap_or(0.0);
+        for i in 0..n {
+            let v = (cps[first_var + i] + delta[i]).max(prev_cp).min(ctx.length_mm);
+            cps[first_var + i] = v;
+            prev_cp = v;
+        }
+        let rms = (ds[4..=nw + 3].iter().map(|d| d * d).sum::<f64>() / nw as f64).sqrt();
+        consider(cps, &mut best);
+        if rms / ctx.length_mm <= set.rms_tol {
+            status = WindowStatus::Converged;
+            break;
+        }
+        let step = delta.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+        if set.trust_region && iterations >= 3 && step > 0.5 * prev_step {
+            trust = 0.5 * step;
+        }
+        prev_step = step;
+    }
+    let vars = match status {
+        WindowStatus::Converged | WindowStatus::IterationLimit => {
+            let (ratio, _) = exact(ctx, cps, k0, nw);
+            if ratio <= 1.0 + set.accept_tol {
+                Some(cps[first_var..].to_vec())
+            } else {
+                best.map(|b| b.1)
+            }
+        }
+        _ => None,
+    };
+    let status = if vars.is_none() && matches!(status, WindowStatus::Converged | WindowStatus::IterationLimit) {
+        WindowStatus::ExactCheckFailed
+    } else {
+        status
+    };
+    WindowOutcome {
+        vars,
+        status,
+        iterations,
+        stats,
+    }
+}
