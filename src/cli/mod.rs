@@ -4,6 +4,7 @@
 //! itself failed (unreadable file, bad option value).
 
 mod io;
+mod optimize;
 mod passes;
 
 use anyhow::{Context, Result, bail};
@@ -88,6 +89,51 @@ enum Command {
         #[arg(long)]
         lenient: bool,
     },
+    /// Optimize the feed along passes: a dense 1 kHz trajectory and a JSON report.
+    ///
+    /// Finds the passes (as `passes` does) and, for each chosen one, the fastest progress
+    /// under the kinematic limits (and, once models are given, the predicted contour-error and
+    /// torque bounds), by the paper's windowed sequential LP. Limits come from the machine
+    /// file's `limits` section (the paper's Eq. 33–35 where it has none), then the flags.
+    /// The trajectory CSV has `t_s, x_mm, y_mm, z_mm, spindle_rpm, s_mm, feed_mm_s, pass_id`;
+    /// with `--pass all` the passes follow one another with time continuing, each starting at
+    /// rest at its own first point (the links between them are not in the file). Progress on
+    /// standard error, one line per pass.
+    Optimize {
+        /// G-code file (`-` for standard input).
+        #[arg(long, value_name = "PART.nc")]
+        program: PathBuf,
+        /// A pass id (see `feedopt passes`) or `all`.
+        #[arg(long, value_name = "ID|all", value_parser = optimize::parse_pass_sel)]
+        pass: optimize::PassSel,
+        /// Machine file (JSON); its `limits` section is read.
+        #[arg(long, value_name = "MACHINE.json")]
+        machine: Option<PathBuf>,
+        /// Output trajectory (CSV), written atomically.
+        #[arg(long, value_name = "OUT.csv")]
+        trajectory: PathBuf,
+        /// Output report (JSON), written atomically.
+        #[arg(long, value_name = "OUT.json")]
+        report: Option<PathBuf>,
+        /// Feed limit V_max, mm/s.
+        #[arg(long, value_name = "MM_S")]
+        feed_max_mm_s: Option<f64>,
+        /// Acceleration limit A_max, mm/s².
+        #[arg(long, value_name = "MM_S2")]
+        acc_max_mm_s2: Option<f64>,
+        /// Jerk limit J_max, mm/s³.
+        #[arg(long, value_name = "MM_S3")]
+        jerk_max_mm_s3: Option<f64>,
+        /// Spindle torque limit T_max, N·m.
+        #[arg(long, value_name = "NM")]
+        torque_max_nm: Option<f64>,
+        /// Share of the kinematic limits the backup profile uses (0 < f ≤ 1).
+        #[arg(long, value_name = "F")]
+        conservative_fraction: Option<f64>,
+        /// Read feed moves without a feed rate and arcs whose end radius is off, with a warning.
+        #[arg(long)]
+        lenient: bool,
+    },
     /// Write one of the three sample parts (like the paper's Fig. 9) as G-code.
     ///
     /// `airfoil` (NACA profile), `tensile` (dog-bone test specimen) or `gear` (spur gear):
@@ -159,6 +205,33 @@ pub fn run() -> Result<ExitCode> {
             svg_level,
             job: job.as_deref(),
             classes: &classes,
+        }),
+        Command::Optimize {
+            program,
+            pass,
+            machine,
+            trajectory,
+            report,
+            feed_max_mm_s,
+            acc_max_mm_s2,
+            jerk_max_mm_s3,
+            torque_max_nm,
+            conservative_fraction,
+            lenient,
+        } => optimize::run(&optimize::Args {
+            program: &program,
+            pass,
+            machine: machine.as_deref(),
+            trajectory: &trajectory,
+            report: report.as_deref(),
+            limits: optimize::LimitFlags {
+                feed_max_mm_s,
+                acc_max_mm_s2,
+                jerk_max_mm_s3,
+                torque_max_nm,
+                conservative_fraction,
+            },
+            lenient,
         }),
         Command::Rewrite {
             file,

@@ -319,7 +319,11 @@ pub fn fit(
         // Fall back to holding the last fixed point (at rest).
         vec![cps.get(first_var.wrapping_sub(1)).copied().unwrap_or(0.0); n]
     });
-    let mut prev = if first_var > 0 { cps[first_var - 1] } else { f64::NEG_INFINITY };
+    let mut prev = if first_var > 0 {
+        cps[first_var - 1]
+    } else {
+        f64::NEG_INFINITY
+    };
     for (p, v) in x.into_iter().enumerate() {
         let v = if v.is_finite() { v } else { prev.max(0.0) };
         let v = v.max(prev).min(profile.end_mm);
@@ -472,7 +476,16 @@ mod tests {
         let p = profile(State::default(), 100.0, &lim());
         let stats = |hz: f64| {
             let mut cps = vec![0.0; 4];
-            fit(&basis, &mut cps, 4, 20, &p, 0, 240, 2.0 * std::f64::consts::PI * hz);
+            fit(
+                &basis,
+                &mut cps,
+                4,
+                20,
+                &p,
+                0,
+                240,
+                2.0 * std::f64::consts::PI * hz,
+            );
             // Largest position error, rms jerk error.
             let (mut pos, mut jerk) = (0.0f64, 0.0f64);
             for k in 1..=200 {
@@ -485,7 +498,13 @@ mod tests {
         let (pos_lo, jerk_lo) = stats(1.0);
         let (pos_mid, jerk_mid) = stats(10.0);
         let (pos_hi, jerk_hi) = stats(100.0);
-        assert!(pos_hi < pos_mid && pos_mid < pos_lo, "{pos_lo} {pos_mid} {pos_hi}");
-        assert!(jerk_lo < jerk_mid && jerk_mid < jerk_hi, "{jerk_lo} {jerk_mid} {jerk_hi}");
+        assert!(
+            pos_hi < pos_mid && pos_mid < pos_lo,
+            "{pos_lo} {pos_mid} {pos_hi}"
+        );
+        assert!(
+            jerk_lo < jerk_mid && jerk_mid < jerk_hi,
+            "{jerk_lo} {jerk_mid} {jerk_hi}"
+        );
     }
 }

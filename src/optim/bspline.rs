@@ -83,7 +83,11 @@ impl Basis {
     pub fn last_cp(&self, k: usize) -> usize {
         let (i, r) = (k / self.samples_per_interval, k % self.samples_per_interval);
         // At phase 0 the weight of the last point is N(0) = 0.
-        if r == 0 { i + self.degree - 1 } else { i + self.degree }
+        if r == 0 {
+            i + self.degree - 1
+        } else {
+            i + self.degree
+        }
     }
 }
 

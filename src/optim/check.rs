@@ -185,29 +185,34 @@ pub(crate) fn check(inp: &CheckInput) -> Check {
     let mut max = Ratios::default();
     let mut violations: Vec<Violation> = Vec::new();
     let mut open: [Option<usize>; 9] = [None; 9];
-    let mut push = |c: usize, ratio: f64, k: usize, open: &mut [Option<usize>; 9], max: &mut Ratios| {
-        max.set_max(c, ratio);
-        let t = k as f64 * ts;
-        let bad = ratio.is_nan() || ratio > 1.0 + inp.tolerance;
-        match (bad, open[c]) {
-            (true, Some(i)) => {
-                let v = &mut violations[i];
-                v.t_end_s = t;
-                v.max_ratio = v.max_ratio.max(ratio);
+    let mut push =
+        |c: usize, ratio: f64, k: usize, open: &mut [Option<usize>; 9], max: &mut Ratios| {
+            max.set_max(c, ratio);
+            let t = k as f64 * ts;
+            let bad = ratio.is_nan() || ratio > 1.0 + inp.tolerance;
+            match (bad, open[c]) {
+                (true, Some(i)) => {
+                    let v = &mut violations[i];
+                    v.t_end_s = t;
+                    v.max_ratio = v.max_ratio.max(ratio);
+                }
+                (true, None) => {
+                    open[c] = Some(violations.len());
+                    violations.push(Violation {
+                        constraint: Ratios::NAMES[c],
+                        t_start_s: t,
+                        t_end_s: t,
+                        s_mm: inp
+                            .s_mm
+                            .get(k.min(n.saturating_sub(1)))
+                            .copied()
+                            .unwrap_or(0.0),
+                        max_ratio: if ratio.is_nan() { f64::INFINITY } else { ratio },
+                    });
+                }
+                (false, _) => open[c] = None,
             }
-            (true, None) => {
-                open[c] = Some(violations.len());
-                violations.push(Violation {
-                    constraint: Ratios::NAMES[c],
-                    t_start_s: t,
-                    t_end_s: t,
-                    s_mm: inp.s_mm.get(k.min(n.saturating_sub(1))).copied().unwrap_or(0.0),
-                    max_ratio: if ratio.is_nan() { f64::INFINITY } else { ratio },
-                });
-            }
-            (false, _) => open[c] = None,
-        }
-    };
+        };
     for m in 3..s.len() {
         let r = kinematic_ratios(&s, &x, &y, m, &inp.scales);
         // Local index m is sample m − 3; the acceleration is centred one sample earlier.
@@ -222,7 +227,13 @@ pub(crate) fn check(inp: &CheckInput) -> Check {
             let feed = feed_at(inp.s_mm, ts, sj);
             let p = pred.predict(j, feed);
             let k = inp.s_mm.partition_point(|&v| v < sj);
-            push(7, p.contour_error_um.bound() / e_max, k, &mut open_m, &mut max);
+            push(
+                7,
+                p.contour_error_um.bound() / e_max,
+                k,
+                &mut open_m,
+                &mut max,
+            );
             push(8, p.torque_nm.bound() / t_max, k, &mut open_m, &mut max);
         }
     }

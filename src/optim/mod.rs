@@ -88,6 +88,12 @@ pub struct OptimSettings {
     pub trust_region: bool,
     /// An iterate is exactly feasible when no exact ratio exceeds 1 + this. Default 1e-3.
     pub accept_tol: f64,
+    /// Line–line vertices turning less than this are rounded in the reference
+    /// (`reference` module doc), degrees. Default 15, the path's corner angle.
+    pub corner_deg: f64,
+    /// Longest chord of a smooth run the reference follows by its smoothed tangent, mm.
+    /// Default 1.0, the path's fine-chord length.
+    pub fine_chord_mm: f64,
     /// Give up when the trajectory is longer than this many times the pass at the
     /// conservative feed (plus 10 s). Default 50.
     pub max_duration_factor: f64,
@@ -111,6 +117,8 @@ impl Default for OptimSettings {
             trust_region: true,
             accept_tol: 1e-3,
             max_duration_factor: 50.0,
+            corner_deg: 15.0,
+            fine_chord_mm: 1.0,
         }
     }
 }
@@ -126,10 +134,14 @@ impl OptimSettings {
             ("backup_cutoff_hz", self.backup_cutoff_hz),
             ("accept_tol", self.accept_tol),
             ("max_duration_factor", self.max_duration_factor),
+            ("corner_deg", self.corner_deg),
+            ("fine_chord_mm", self.fine_chord_mm),
         ];
         for (name, v) in pos {
             if !(v.is_finite() && v > 0.0) {
-                return bad(&format!("`{name}` must be a positive finite number, got {v}"));
+                return bad(&format!(
+                    "`{name}` must be a positive finite number, got {v}"
+                ));
             }
         }
         if !(1..=7).contains(&self.degree) {
@@ -251,7 +263,11 @@ impl PassResult {
             ("s_mm".to_string(), col(|p| p.s_mm)),
             ("feed_mm_s".to_string(), col(|p| p.feed_mm_s)),
         ];
-        if self.samples.iter().all(|p| p.contour_error_bound_um.is_finite()) {
+        if self
+            .samples
+            .iter()
+            .all(|p| p.contour_error_bound_um.is_finite())
+        {
             extra.push((
                 "contour_error_bound_um".to_string(),
                 col(|p| p.contour_error_bound_um),
@@ -275,7 +291,7 @@ pub fn optimize_pass(
     let t_start = Instant::now();
     settings.validate()?;
     limits.validate()?;
-    let reference = Reference::new(path);
+    let reference = Reference::new(path, settings.corner_deg, settings.fine_chord_mm);
     let length = reference.length_mm();
     if !(length.is_finite() && length > 1e-9) {
         return Err(OptimError::EmptyPath);
@@ -332,7 +348,16 @@ pub fn optimize_pass(
                 acc_mm_s2: basis.eval(cps, 2, k0),
             };
             let prof = backup::profile(state, length, &blim);
-            backup::fit(&basis, cps, first_var, n_vars, &prof, k0, k0 + nw + nc * d, omega_c);
+            backup::fit(
+                &basis,
+                cps,
+                first_var,
+                n_vars,
+                &prof,
+                k0,
+                k0 + nw + nc * d,
+                omega_c,
+            );
             cps[first_var..].to_vec()
         };
         let init = if set.warm_start && !tail.is_empty() {
@@ -403,7 +428,10 @@ pub fn optimize_pass(
     // (a step δ in one sample is a jerk of δ / T_s³), snapped to L; the rest, at rest there,
     // is dropped.
     let snap = (1e-9 * length).min(0.01 * limits.jerk_mm_s3 * set.ts_s.powi(3));
-    let k_stop = s.iter().position(|&v| length - v <= snap).unwrap_or(s.len() - 1);
+    let k_stop = s
+        .iter()
+        .position(|&v| length - v <= snap)
+        .unwrap_or(s.len() - 1);
     s.truncate(k_stop + 1);
     if let Some(l) = s.last_mut() {
         *l = length;

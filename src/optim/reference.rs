@@ -1,29 +1,117 @@
-//! The reference x_d(s), y_d(s) the optimizer differentiates: the programmed lines and arcs
-//! exactly, with the tangent of the piece itself (not the smoothed tangent of fine G1 runs that
-//! learning uses). The linearization needs dx/ds of the positions the drive is actually sent,
-//! and on a chord that is the chord's direction.
+//! The reference x_d(s), y_d(s) the optimizer differentiates and the trajectory follows.
+//!
+//! It is the programmed lines and arcs, with two changes where the program approximates a
+//! curve by chords. Sampled at 1 kHz, a kink of θ at feed v is a jerk of v θ / T_s² (75 m/s³
+//! for θ = 0.3° at 15 mm/s, three times the limit), so chords taken literally would cap the
+//! feed for no physical reason:
+//!
+//! - a *smooth run* of fine chords (as `geom::path` defines it: at least three lines no longer
+//!   than the fine-chord length, turning less than the corner angle) becomes the curve whose
+//!   tangent is the path's smoothed tangent — chord angles interpolated between chord
+//!   midpoints, the curve learning already uses — integrated from the run's first point,
+//!   tabulated every 5 µm and interpolated by cubic Hermite polynomials; it stays within about
+//!   c²κ/8 of the chords (1 µm for 0.13 mm chords at 2 mm radius) and ends on the run's last
+//!   point;
+//! - any other vertex between two lines at a small turn is rounded by a tangent arc whose
+//!   tangent length is at most half of either line and small enough that the arc stays within
+//!   [`VERTEX_TOLERANCE_MM`] of the vertex.
+//!
+//! Corners sharper than the corner angle stay corners (the optimizer slows down for them), and
+//! the first and last point of the pass stay where they are.
+//!
+//! The tangent is the piece's own (not the smoothed tangent learning uses), since the
+//! linearization needs dx/ds of the positions actually sent to the drive.
 
-use crate::geom::path::{Path, Piece};
+use crate::geom::path::{Path, Piece, turn};
+
+/// The largest distance between a rounded vertex and its arc, mm.
+pub const VERTEX_TOLERANCE_MM: f64 = 0.002;
+
+/// A smooth run of fine chords, tabulated: positions and tangents every `h` mm from `s0`,
+/// interpolated by cubic Hermite polynomials.
+#[derive(Debug, Clone)]
+struct Table {
+    h: f64,
+    p: Vec<[f64; 2]>,
+    t: Vec<[f64; 2]>,
+}
+
+#[derive(Debug, Clone)]
+enum Seg {
+    Exact(Piece),
+    Table(Table),
+}
 
 #[derive(Debug, Clone)]
 pub struct Reference {
-    pieces: Vec<Piece>,
+    segs: Vec<Seg>,
     cum: Vec<f64>,
     length_mm: f64,
 }
 
+/// Node spacing of a tabulated run, mm.
+const TABLE_STEP_MM: f64 = 0.005;
+
 impl Reference {
-    pub fn new(path: &Path) -> Reference {
-        let pieces = path.pieces().to_vec();
-        let mut cum = Vec::with_capacity(pieces.len() + 1);
+    /// The reference of `path`: smooth runs of chords no longer than `fine_chord_mm` turning
+    /// less than `corner_deg` become the curve of the path's smoothed tangent, other small
+    /// line–line turns are rounded.
+    pub fn new(path: &Path, corner_deg: f64, fine_chord_mm: f64) -> Reference {
+        let corner = corner_deg.to_radians();
+        let src = path.pieces();
+        let mut cum_src = Vec::with_capacity(src.len() + 1);
+        let mut acc = 0.0;
+        for p in src {
+            cum_src.push(acc);
+            acc += p.length();
+        }
+        cum_src.push(acc);
+        let fine = |p: &Piece| matches!(p, Piece::Line(_)) && p.length() <= fine_chord_mm;
+        let angle = |p: &Piece| {
+            let d = p.end();
+            let a = p.start();
+            (d[1] - a[1]).atan2(d[0] - a[0])
+        };
+        let mut segs = Vec::new();
+        let mut pending: Vec<Piece> = Vec::new();
+        let mut i = 0;
+        while i < src.len() {
+            let mut j = i;
+            if fine(&src[i]) {
+                while j + 1 < src.len()
+                    && fine(&src[j + 1])
+                    && turn(angle(&src[j]), angle(&src[j + 1])).abs() < corner
+                {
+                    j += 1;
+                }
+            }
+            if j >= i + 2 {
+                segs.extend(round_vertices(&pending, corner).into_iter().map(Seg::Exact));
+                pending.clear();
+                segs.push(Seg::Table(tabulate(
+                    path,
+                    cum_src[i],
+                    cum_src[j + 1],
+                    src[j].end(),
+                )));
+            } else {
+                pending.extend_from_slice(&src[i..=j]);
+            }
+            i = j + 1;
+        }
+        segs.extend(round_vertices(&pending, corner).into_iter().map(Seg::Exact));
+        let mut cum = Vec::with_capacity(segs.len() + 1);
         let mut s = 0.0;
-        for p in &pieces {
+        for g in &segs {
             cum.push(s);
-            s += p.length();
+            s += match g {
+                Seg::Exact(p) => p.length(),
+                Seg::Table(t) => t.h * (t.p.len() - 1) as f64,
+            };
         }
         cum.push(s);
         Reference {
-            pieces,
+            segs,
             cum,
             length_mm: s,
         }
@@ -34,18 +122,18 @@ impl Reference {
         self.length_mm
     }
 
-    /// Position (mm) and unit tangent dx/ds at arc length `s_mm`, clamped to [0, L].
+    /// Position (mm) and tangent dx/ds at arc length `s_mm`, clamped to [0, L].
     pub fn at(&self, s_mm: f64) -> ([f64; 2], [f64; 2]) {
-        if self.pieces.is_empty() {
+        if self.segs.is_empty() {
             return ([0.0; 2], [1.0, 0.0]);
         }
         let s = s_mm.clamp(0.0, self.length_mm);
-        let i = self.cum[..self.pieces.len()]
+        let i = self.cum[..self.segs.len()]
             .partition_point(|&c| c <= s)
             .saturating_sub(1);
         let u = s - self.cum[i];
-        match &self.pieces[i] {
-            Piece::Line(l) => {
+        match &self.segs[i] {
+            Seg::Exact(Piece::Line(l)) => {
                 let v = l.to_vector();
                 let len = v.length();
                 let t = if len > 0.0 {
@@ -55,7 +143,7 @@ impl Reference {
                 };
                 ([l.from.x + t[0] * u, l.from.y + t[1] * u], t)
             }
-            Piece::Arc(a) => {
+            Seg::Exact(Piece::Arc(a)) => {
                 let r = a.radii.x;
                 let sweep = a.sweep_angle.radians;
                 let phi = a.start_angle.radians + sweep.signum() * u / r;
@@ -66,6 +154,156 @@ impl Reference {
                     [-sg * sn, sg * cs],
                 )
             }
+            Seg::Table(t) => {
+                let n = t.p.len() - 1;
+                let k = ((u / t.h) as usize).min(n - 1);
+                let x = ((u - k as f64 * t.h) / t.h).clamp(0.0, 1.0);
+                let (h00, h10, h01, h11) = (
+                    2.0 * x * x * x - 3.0 * x * x + 1.0,
+                    x * x * x - 2.0 * x * x + x,
+                    -2.0 * x * x * x + 3.0 * x * x,
+                    x * x * x - x * x,
+                );
+                let (d00, d10, d01, d11) = (
+                    6.0 * x * x - 6.0 * x,
+                    3.0 * x * x - 4.0 * x + 1.0,
+                    -6.0 * x * x + 6.0 * x,
+                    3.0 * x * x - 2.0 * x,
+                );
+                let (p0, p1, t0, t1) = (t.p[k], t.p[k + 1], t.t[k], t.t[k + 1]);
+                let mut p = [0.0; 2];
+                let mut d = [0.0; 2];
+                for c in 0..2 {
+                    p[c] = h00 * p0[c] + h10 * t.h * t0[c] + h01 * p1[c] + h11 * t.h * t1[c];
+                    d[c] = (d00 * p0[c] + d01 * p1[c]) / t.h + d10 * t0[c] + d11 * t1[c];
+                }
+                (p, d)
+            }
         }
+    }
+}
+
+/// The run of chords over [a, b] as the curve whose tangent is the path's smoothed tangent
+/// (chord angles interpolated between chord midpoints), integrated by Simpson's rule from the
+/// run's first point; the small drift at the end is spread linearly along the run so the run
+/// still ends on its last chord's end point.
+fn tabulate(path: &Path, a: f64, b: f64, end: [f64; 2]) -> Table {
+    let n = (((b - a) / TABLE_STEP_MM).ceil() as usize).max(1);
+    let h = (b - a) / n as f64;
+    let tan = |s: f64| path.at(s).t;
+    let mut p = Vec::with_capacity(n + 1);
+    let mut t = Vec::with_capacity(n + 1);
+    let mut cur = path.position(a);
+    p.push(cur);
+    t.push(tan(a));
+    for k in 0..n {
+        let s0 = a + k as f64 * h;
+        let (t0, tm, t1) = (tan(s0), tan(s0 + 0.5 * h), tan(s0 + h));
+        for c in 0..2 {
+            cur[c] += h * (t0[c] + 4.0 * tm[c] + t1[c]) / 6.0;
+        }
+        p.push(cur);
+        t.push(t1);
+    }
+    let e = [end[0] - cur[0], end[1] - cur[1]];
+    let len = b - a;
+    for (k, (pk, tk)) in p.iter_mut().zip(t.iter_mut()).enumerate() {
+        let f = k as f64 / n as f64;
+        for c in 0..2 {
+            pk[c] += e[c] * f;
+            tk[c] += e[c] / len;
+        }
+    }
+    Table { h, p, t }
+}
+
+/// Rounds the small-turn vertices between consecutive lines (see the module doc).
+fn round_vertices(pieces: &[Piece], corner_rad: f64) -> Vec<Piece> {
+    let dir = |p: &Piece| match p {
+        Piece::Line(l) => {
+            let v = l.to_vector();
+            let len = v.length();
+            (len > 0.0).then(|| ([v.x / len, v.y / len], len))
+        }
+        Piece::Arc(_) => None,
+    };
+    // Tangent length and turn at each junction i (between pieces i and i + 1).
+    let mut fillet = vec![(0.0, 0.0); pieces.len()];
+    for i in 0..pieces.len().saturating_sub(1) {
+        let (Some((da, la)), Some((db, lb))) = (dir(&pieces[i]), dir(&pieces[i + 1])) else {
+            continue;
+        };
+        let th = turn(da[1].atan2(da[0]), db[1].atan2(db[0]));
+        if th.abs() < 1e-9 || th.abs() >= corner_rad {
+            continue;
+        }
+        // Distance vertex–arc = R (sec(θ/2) − 1) = h tan(θ/4) ≤ tolerance.
+        let h_tol = VERTEX_TOLERANCE_MM / (th.abs() / 4.0).tan();
+        let h = (0.5 * la).min(0.5 * lb).min(h_tol);
+        fillet[i] = (h, th);
+    }
+    let mut out = Vec::with_capacity(pieces.len() * 2);
+    for (i, p) in pieces.iter().enumerate() {
+        match (p, dir(p)) {
+            (Piece::Line(l), Some((d, len))) => {
+                let h0 = if i > 0 { fillet[i - 1].0 } else { 0.0 };
+                let h1 = fillet[i].0;
+                let a = [l.from.x + d[0] * h0, l.from.y + d[1] * h0];
+                let b = [l.from.x + d[0] * (len - h1), l.from.y + d[1] * (len - h1)];
+                if len - h0 - h1 > 1e-12 {
+                    out.push(Piece::line(a, b));
+                }
+                let (h, th) = fillet[i];
+                if h > 0.0 {
+                    let r = h / (th.abs() / 2.0).tan();
+                    let sg = th.signum();
+                    let center = [b[0] - sg * r * d[1], b[1] + sg * r * d[0]];
+                    let start = (b[1] - center[1]).atan2(b[0] - center[0]);
+                    out.push(Piece::arc(center, r, start, th));
+                }
+            }
+            _ => out.push(*p),
+        }
+    }
+    out.retain(|p| p.length() > 1e-12);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::path::PathSettings;
+
+    #[test]
+    fn rounded_chords_stay_near_the_vertices_and_are_tangent() {
+        // A polygon of 0.5 mm chords approximating a circle of radius 10 mm.
+        let n = 40;
+        let pts: Vec<[f64; 2]> = (0..=n)
+            .map(|k| {
+                let a = k as f64 * 0.05;
+                [10.0 * a.cos(), 10.0 * a.sin()]
+            })
+            .collect();
+        let pieces: Vec<Piece> = pts.windows(2).map(|w| Piece::line(w[0], w[1])).collect();
+        let path = Path::new(pieces, PathSettings::default());
+        let r = Reference::new(&path, 15.0, 0.2);
+        assert!(r.length_mm() < path.length() && r.length_mm() > path.length() - 0.01);
+        let mut prev_t = r.at(0.0).1;
+        let mut max_dev = 0.0f64;
+        let steps = 20_000;
+        for k in 1..=steps {
+            let s = r.length_mm() * k as f64 / steps as f64;
+            let (p, t) = r.at(s);
+            let (d, _) = path.closest(p);
+            max_dev = max_dev.max(d);
+            // Tangent continuity: the direction turns little between close samples.
+            let dt = ((t[0] - prev_t[0]).powi(2) + (t[1] - prev_t[1]).powi(2)).sqrt();
+            assert!(dt < 0.01, "tangent jumps by {dt} at {s}");
+            prev_t = t;
+        }
+        assert!(max_dev <= VERTEX_TOLERANCE_MM + 1e-9, "{max_dev}");
+        assert_eq!(r.at(0.0).0, pts[0]);
+        let end = r.at(r.length_mm()).0;
+        assert!((end[0] - pts[n][0]).abs() < 1e-9 && (end[1] - pts[n][1]).abs() < 1e-9);
     }
 }

@@ -36,6 +36,10 @@ use clarabel::solver::{
 };
 use std::time::Instant;
 
+/// Price of the elastic slack per unit of relative violation, against progress normalized to
+/// about one per mm of the window's mean.
+const SLACK_PRICE: f64 = 1e4;
+
 /// How one window ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -44,7 +48,8 @@ pub enum WindowStatus {
     Converged,
     /// The SLP iteration limit; the best exactly feasible iterate is used.
     IterationLimit,
-    /// An LP was infeasible: backup.
+    /// The linearized problem could not be met (the slack stayed above the tolerance): the
+    /// best exactly feasible iterate, or the backup when there is none.
     Infeasible,
     /// The solver failed (iteration limit, numerics) or the model gave a non-finite value:
     /// backup.
@@ -210,7 +215,13 @@ fn model_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) -> Result
 }
 
 /// Per local sample, the variables it depends on: (variable, weight) pairs.
-fn dependence(ctx: &Ctx, k0: usize, nw: usize, first_var: usize, n_vars: usize) -> Vec<Vec<(usize, f64)>> {
+fn dependence(
+    ctx: &Ctx,
+    k0: usize,
+    nw: usize,
+    first_var: usize,
+    n_vars: usize,
+) -> Vec<Vec<(usize, f64)>> {
     (0..nw + 5)
         .map(|l| {
             let k = k0 as isize - 3 + l as isize;
@@ -314,9 +325,14 @@ pub(crate) struct WindowOutcome {
 pub(crate) fn exact(ctx: &Ctx, cps: &[f64], k0: usize, nw: usize) -> (f64, f64) {
     let sm = sample(ctx, cps, k0, nw);
     let mut worst = 0.0f64;
-    for lm in 4..=nw + 3 {
+    // The first control interval is fixed by the committed past (see `solve_window`).
+    for lm in 3 + ctx.basis.samples_per_interval..=nw + 3 {
         for r in kinematic_ratios(&sm.s, &sm.x, &sm.y, lm, &ctx.scales) {
-            worst = if r.is_nan() { f64::INFINITY } else { worst.max(r) };
+            worst = if r.is_nan() {
+                f64::INFINITY
+            } else {
+                worst.max(r)
+            };
         }
     }
     if let Some((pred, e_max, t_max)) = ctx.model {
@@ -326,8 +342,15 @@ pub(crate) fn exact(ctx: &Ctx, cps: &[f64], k0: usize, nw: usize) -> (f64, f64) 
                 continue;
             }
             let p = pred.predict(j, feed_at(&sm.s, ctx.scales.ts, sj).max(0.0));
-            for r in [p.contour_error_um.bound() / e_max, p.torque_nm.bound() / t_max] {
-                worst = if r.is_nan() { f64::INFINITY } else { worst.max(r) };
+            for r in [
+                p.contour_error_um.bound() / e_max,
+                p.torque_nm.bound() / t_max,
+            ] {
+                worst = if r.is_nan() {
+                    f64::INFINITY
+                } else {
+                    worst.max(r)
+                };
             }
         }
     }
@@ -346,17 +369,25 @@ pub(crate) fn solve_window(
     let set = ctx.settings;
     let nw = set.window_samples;
     let n = init.len();
+    // Variables: the n point changes and one elastic slack σ ≥ 0 shared by every kinematic
+    // and model row (`row ≤ 1 + σ`), priced at SLACK_PRICE, so that an LP whose linearization
+    // cannot be met exactly (a row fixed by the committed past, a model over its limit) still
+    // returns the least violating step; σ above the acceptance tolerance at the end is
+    // infeasibility.
+    let nv = n + 1;
     let mut stats = LpStats::default();
     cps.truncate(first_var);
     cps.extend_from_slice(&init);
     let dep = dependence(ctx, k0, nw, first_var, n);
     // Objective: Σ over the window's new samples of s.
-    let mut obj = vec![0.0; n];
+    let mut obj = vec![0.0; nv];
     for d in &dep[4..=nw + 3] {
         for &(v, w) in d {
             obj[v] += w / nw as f64;
         }
     }
+    obj[n] = -SLACK_PRICE;
+    let mut sigma = 0.0;
     let mut trust = ctx.trust0_mm;
     let mut prev_step = f64::INFINITY;
     // The best exactly feasible point seen: (progress, vars).
@@ -385,8 +416,12 @@ pub(crate) fn solve_window(
         // Fixed rows: monotone points, the end, the trust region.
         let mut a_rows: Vec<Vec<f64>> = Vec::with_capacity(3 * n + 64);
         let mut b: Vec<f64> = Vec::with_capacity(3 * n + 64);
+        let mut slack = vec![0.0; nv];
+        slack[n] = -1.0;
+        a_rows.push(slack);
+        b.push(0.0);
         for i in 0..n {
-            let mut r = vec![0.0; n];
+            let mut r = vec![0.0; nv];
             r[i] = -1.0;
             let prev = if i == 0 {
                 cps.get(first_var.wrapping_sub(1)).copied().unwrap_or(0.0)
@@ -396,7 +431,7 @@ pub(crate) fn solve_window(
             };
             a_rows.push(r);
             b.push((cps[first_var + i] - prev).max(0.0));
-            let mut up = vec![0.0; n];
+            let mut up = vec![0.0; nv];
             up[i] = 1.0;
             a_rows.push(up.clone());
             b.push(trust);
@@ -404,7 +439,7 @@ pub(crate) fn solve_window(
             a_rows.push(up);
             b.push(trust);
         }
-        let mut end = vec![0.0; n];
+        let mut end = vec![0.0; nv];
         end[n - 1] = 1.0;
         a_rows.push(end);
         b.push((ctx.length_mm - cps[first_var + n - 1]).max(0.0));
@@ -412,10 +447,13 @@ pub(crate) fn solve_window(
         let mut active: Vec<bool> = rows
             .iter()
             .enumerate()
-            .map(|(i, r)| !set.row_generation || i >= n_kin || r.value(&eq, &ds) >= set.row_threshold)
+            .map(|(i, r)| {
+                !set.row_generation || i >= n_kin || r.value(&eq, &ds) >= set.row_threshold
+            })
             .collect();
         let add_row = |r: &Row, a_rows: &mut Vec<Vec<f64>>, b: &mut Vec<f64>| {
-            let mut coef = vec![0.0; n];
+            let mut coef = vec![0.0; nv];
+            coef[n] = -1.0;
             let mut rhs = 1.0 - r.constant;
             for i in 0..r.n as usize {
                 let l = r.l[i] as usize;
@@ -432,20 +470,33 @@ pub(crate) fn solve_window(
             a_rows.push(coef);
             b.push(rhs);
         };
+        // Rows of the window's first control interval are all but fixed by the committed
+        // past (the first variable's weight there is at most N(1) = 1/24): what is already
+        // over the limit there cannot be repaired, so those rows may keep their value.
+        let nc = ctx.basis.samples_per_interval;
+        for (i, r) in rows.iter_mut().enumerate() {
+            if i < n_kin && (r.l[0] as usize) < 3 + nc {
+                let v = r.value(&eq, &ds);
+                if v > 1.0 {
+                    r.constant -= v - 1.0;
+                }
+            }
+        }
         for (r, _) in rows.iter().zip(&active).filter(|(_, a)| **a) {
             add_row(r, &mut a_rows, &mut b);
         }
         let mut outcome;
         let mut rounds = 0;
         loop {
-            outcome = solve_lp(n, &obj, &a_rows, &b, &mut stats);
+            outcome = solve_lp(nv, &obj, &a_rows, &b, &mut stats);
             let Lp::Solved(delta) = &outcome else { break };
             for (l, d) in dep.iter().enumerate() {
                 ds[l] = d.iter().map(|&(v, w)| w * delta[v]).sum();
             }
+            let bound = 1.0 + delta[n].max(0.0) + 1e-9;
             let mut added = 0;
             for (i, r) in rows.iter().enumerate() {
-                if !active[i] && r.value(&eq, &ds) > 1.0 + 1e-9 {
+                if !active[i] && r.value(&eq, &ds) > bound {
                     active[i] = true;
                     add_row(r, &mut a_rows, &mut b);
                     added += 1;
@@ -470,19 +521,54 @@ pub(crate) fn solve_window(
         // Step, kept monotone and within the end (the LP guarantees both up to its tolerance).
         let mut prev_cp = cps.get(first_var.wrapping_sub(1)).copied().unwrap_or(0.0);
         for i in 0..n {
-            let v = (cps[first_var + i] + delta[i]).max(prev_cp).min(ctx.length_mm);
+            let v = (cps[first_var + i] + delta[i])
+                .max(prev_cp)
+                .min(ctx.length_mm);
             cps[first_var + i] = v;
             prev_cp = v;
         }
+        sigma = delta[n].max(0.0);
         let rms = (ds[4..=nw + 3].iter().map(|d| d * d).sum::<f64>() / nw as f64).sqrt();
         consider(cps, &mut best);
         if rms / ctx.length_mm <= set.rms_tol {
             status = WindowStatus::Converged;
             break;
         }
-        let step = delta.iter().fold(0.0f64, |m, d| m.max(d.abs()));
-        if set.trust_region && iterations >= 3 && step > 0.5 * prev_step {
-            trust = 0.5 * step;
+        if std::env::var_os("FEEDOPT_DEBUG").is_some() && sigma > 0.1 {
+            let mut worst = (0.0, 0usize);
+            for (i, r) in rows.iter().enumerate() {
+                let v = r.value(&eq, &ds);
+                if v > worst.0 {
+                    worst = (v, i);
+                }
+            }
+            let r = rows[worst.1];
+            eprintln!(
+                "k0={k0} it={iterations} sigma={sigma:.3} worst row {} (kin {}) q={} n={} lm={} value={:.3} eq_value={:.3} s={:.4}",
+                worst.1,
+                worst.1 < n_kin,
+                r.q,
+                r.n,
+                r.l[0],
+                worst.0,
+                r.value(&eq, &vec![0.0; nw + 5]),
+                eq.s[r.l[0] as usize]
+            );
+        }
+        if iterations >= 2 && sigma > 0.5 {
+            // Far from any feasible point: no use iterating.
+            status = WindowStatus::Infeasible;
+            break;
+        }
+        let step = delta[..n].iter().fold(0.0f64, |m, d| m.max(d.abs()));
+        if set.trust_region {
+            if sigma > set.accept_tol {
+                // Still violating: give the next step room to repair.
+                trust = (2.0 * trust).min(ctx.trust0_mm);
+            } else if iterations >= 3 && step > 0.9 * prev_step {
+                // Steps that stop shrinking are an oscillation between two vertices.
+                trust = (0.5 * step).max(1e-3 * ctx.trust0_mm);
+            }
         }
         prev_step = step;
     }
@@ -495,12 +581,22 @@ pub(crate) fn solve_window(
                 best.map(|b| b.1)
             }
         }
+        // Infeasible: the best exactly feasible iterate (often the warm start, the previous
+        // window's plan) beats the backup, which knows only the path limits; the backup when
+        // there is none.
+        WindowStatus::Infeasible => best.map(|b| b.1),
         _ => None,
     };
-    let status = if vars.is_none() && matches!(status, WindowStatus::Converged | WindowStatus::IterationLimit) {
-        WindowStatus::ExactCheckFailed
-    } else {
-        status
+    let status = match (&vars, status) {
+        (None, WindowStatus::Converged | WindowStatus::IterationLimit)
+            if sigma > set.accept_tol =>
+        {
+            WindowStatus::Infeasible
+        }
+        (None, WindowStatus::Converged | WindowStatus::IterationLimit) => {
+            WindowStatus::ExactCheckFailed
+        }
+        (_, st) => st,
     };
     WindowOutcome {
         vars,

@@ -7,26 +7,33 @@ use feedopt::limits::Limits;
 use feedopt::optim::{self, OptimSettings, PassResult};
 
 fn line(length_mm: f64) -> Path {
-    Path::new(vec![Piece::line([0.0, 0.0], [length_mm, 0.0])], PathSettings::default())
-}
-
-fn circle(radius_mm: f64) -> Path {
     Path::new(
-        vec![Piece::arc([0.0, 0.0], radius_mm, 0.0, std::f64::consts::TAU)],
+        vec![Piece::line([0.0, 0.0], [length_mm, 0.0])],
         PathSettings::default(),
     )
 }
 
 fn run(path: &Path, pred: Option<&dyn Predictor>, class: PassClass) -> PassResult {
-    optim::optimize_pass(path, -1.5, class, &Limits::default(), pred, &OptimSettings::default())
-        .expect("optimizes")
+    optim::optimize_pass(
+        path,
+        -1.5,
+        class,
+        &Limits::default(),
+        pred,
+        &OptimSettings::default(),
+    )
+    .expect("optimizes")
 }
 
 /// Every exact constraint within 1 %, monotone, exact end, at rest at both ends.
 fn assert_valid(r: &PassResult, what: &str) {
     let c = &r.check;
     assert!(c.monotone, "{what}: not monotone");
-    assert!(c.end_error_mm == 0.0, "{what}: end off by {} mm", c.end_error_mm);
+    assert!(
+        c.end_error_mm == 0.0,
+        "{what}: end off by {} mm",
+        c.end_error_mm
+    );
     assert!(
         c.max_ratio.max() <= 1.01,
         "{what}: {:?} {:?}",
@@ -35,7 +42,10 @@ fn assert_valid(r: &PassResult, what: &str) {
     );
     let first = r.samples.first().unwrap();
     let last = r.samples.last().unwrap();
-    assert!(first.s_mm == 0.0 && first.feed_mm_s == 0.0 && last.feed_mm_s == 0.0, "{what}");
+    assert!(
+        first.s_mm == 0.0 && first.feed_mm_s == 0.0 && last.feed_mm_s == 0.0,
+        "{what}"
+    );
 }
 
 /// Analytic time-optimal rest-to-rest time of a jerk-limited profile over `d` mm that reaches
@@ -59,12 +69,230 @@ fn straight_line_is_time_optimal() {
 }
 
 #[test]
-fn debug_dump() {
-    let r = run(&line(60.0), None, PassClass::Roughing);
-    for w in &r.windows {
-        eprintln!("w{} t={:.2} s={:.3} it={} {:?} lp={} rows={}", w.index, w.t_start_s, w.s_start_mm, w.iterations, w.status, w.lp_solves, w.lp_rows_max);
+fn circle_settles_where_axis_acceleration_binds() {
+    // R = 0.4 mm: v²/R ≤ 500 mm/s² gives 14.14 mm/s, under the feed limit and under the
+    // jerk bound v³/R² ≤ 25 000 mm/s³ (15.9 mm/s).
+    let r_mm = 0.4;
+    let path = Path::new(
+        vec![Piece::arc(
+            [0.0, 0.0],
+            r_mm,
+            0.0,
+            5.0 * std::f64::consts::TAU,
+        )],
+        PathSettings::default(),
+    );
+    let r = run(&path, None, PassClass::Roughing);
+    assert_valid(&r, "circle");
+    let l = Limits::default();
+    let v_acc = (l.acc_mm_s2 * r_mm).sqrt();
+    let mid: Vec<f64> = r
+        .samples
+        .iter()
+        .filter(|p| p.s_mm > 3.0 && p.s_mm < path.length() - 3.0)
+        .map(|p| p.feed_mm_s)
+        .collect();
+    let (lo, hi) = mid
+        .iter()
+        .fold((f64::MAX, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+    assert!(
+        hi <= v_acc * 1.01 && lo >= v_acc * 0.97,
+        "{lo}..{hi} vs {v_acc}"
+    );
+}
+
+fn sample_passes(name: &str) -> Vec<feedopt::geom::passes::Pass> {
+    let text = std::fs::read(format!("{}/samples/{name}.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let program = feedopt::syntax::parse(&text);
+    let interp = feedopt::interp::interpret(&program, &Default::default());
+    passes::analyze(&interp.segments, &Default::default())
+        .unwrap()
+        .passes
+}
+
+/// One pass of each class of the first level of each part (the full set runs in the
+/// benchmark and the CLI; debug builds are slow).
+#[test]
+fn sample_passes_meet_the_exact_constraints() {
+    for name in ["airfoil", "tensile", "gear"] {
+        let passes = sample_passes(name);
+        for id in [5] {
+            let p = &passes[id];
+            let r = run(&p.path, None, p.class);
+            eprintln!(
+                "{name} pass {id}: {:.1} mm, cycle {:.2} s, {} windows, {} iterations, {} backups, max ratio {:.4}",
+                p.path.length(),
+                r.cycle_time_s,
+                r.windows.len(),
+                r.slp_iterations(),
+                r.backups(),
+                r.check.max_ratio.max()
+            );
+            assert_valid(&r, &format!("{name} pass {id}"));
+        }
     }
-    for p in r.samples.iter().step_by(20) {
-        eprintln!("{:.3} {:.4} {:.3}", p.t_s, p.s_mm, p.feed_mm_s);
+}
+
+/// A synthetic model: constraint points every `step_mm`; inside [zone_from, zone_to] the
+/// contour-error mean grows as `gain · feed²` (σ = 0.1 mean), elsewhere it is 1 µm; torque is
+/// always small. `stuck` puts the bound over E_max at any feed inside the zone.
+struct Synthetic {
+    points: Vec<f64>,
+    zone: (f64, f64),
+    gain: f64,
+    stuck: bool,
+}
+
+impl Synthetic {
+    fn new(length_mm: f64, zone: (f64, f64), gain: f64, stuck: bool) -> Synthetic {
+        let n = (length_mm / 0.5) as usize;
+        Synthetic {
+            points: (0..=n).map(|k| k as f64 * length_mm / n as f64).collect(),
+            zone,
+            gain,
+            stuck,
+        }
     }
+}
+
+impl Predictor for Synthetic {
+    fn points_s_mm(&self) -> &[f64] {
+        &self.points
+    }
+
+    fn predict(&self, point: usize, feed_mm_s: f64) -> PointPrediction {
+        let s = self.points[point];
+        let inside = s >= self.zone.0 && s <= self.zone.1;
+        let error = if !inside {
+            Band {
+                mean: 1.0,
+                sigma: 0.0,
+                d_mean_d_feed: 0.0,
+                d_sigma_d_feed: 0.0,
+            }
+        } else if self.stuck {
+            Band {
+                mean: 100.0,
+                sigma: 0.0,
+                d_mean_d_feed: 0.0,
+                d_sigma_d_feed: 0.0,
+            }
+        } else {
+            let m = self.gain * feed_mm_s * feed_mm_s;
+            let dm = 2.0 * self.gain * feed_mm_s;
+            Band {
+                mean: m,
+                sigma: 0.1 * m,
+                d_mean_d_feed: dm,
+                d_sigma_d_feed: 0.1 * dm,
+            }
+        };
+        PointPrediction {
+            contour_error_um: error,
+            torque_nm: Band {
+                mean: 0.01,
+                sigma: 0.001,
+                d_mean_d_feed: 0.0,
+                d_sigma_d_feed: 0.0,
+            },
+        }
+    }
+}
+
+#[test]
+fn feed_drops_where_the_model_says_the_error_would_exceed_its_limit() {
+    // Roughing: E_max = 45 µm; bound = 1.3 · 0.3 v² ≤ 45 gives v ≤ 10.75 mm/s in the zone.
+    let path = line(40.0);
+    let model = Synthetic::new(40.0, (15.0, 25.0), 0.3, false);
+    let r = run(&path, Some(&model), PassClass::Roughing);
+    assert_valid(&r, "model");
+    let v_zone = (45.0f64 / (1.3 * 0.3)).sqrt();
+    let in_zone = r
+        .samples
+        .iter()
+        .filter(|p| p.s_mm >= 15.0 && p.s_mm <= 25.0);
+    let max_in = in_zone.map(|p| p.feed_mm_s).fold(0.0, f64::max);
+    assert!(
+        max_in <= v_zone * 1.01 && max_in >= v_zone * 0.95,
+        "{max_in} vs {v_zone}"
+    );
+    let max_before = r
+        .samples
+        .iter()
+        .filter(|p| p.s_mm < 12.0)
+        .map(|p| p.feed_mm_s)
+        .fold(0.0, f64::max);
+    assert!(max_before > 14.9, "{max_before}");
+    assert!(r.check.max_ratio.contour_error <= 1.01 && r.check.max_ratio.contour_error > 0.95);
+    let t = r.to_trajectory(10_000.0);
+    assert!(t.column("contour_error_bound_um").is_some());
+}
+
+#[test]
+fn infeasible_model_falls_back_to_the_backup() {
+    let path = line(20.0);
+    let model = Synthetic::new(20.0, (8.0, 12.0), 0.0, true);
+    let r = run(&path, Some(&model), PassClass::Roughing);
+    assert!(r.backups() > 0);
+    assert!(
+        r.windows
+            .iter()
+            .any(|w| w.status == optim::WindowStatus::Infeasible)
+    );
+    let c = &r.check;
+    assert!(c.monotone && c.end_error_mm == 0.0);
+    assert!(
+        c.max_ratio.feed <= 1.01 && c.max_ratio.acc_path <= 1.01,
+        "{:?}",
+        c.max_ratio
+    );
+    // The model's bound is over its limit there whatever the feed: reported, not hidden.
+    assert!(c.violations.iter().any(|v| v.constraint == "contour_error"));
+}
+
+#[test]
+fn bad_inputs_are_errors_not_panics() {
+    let empty = Path::new(Vec::new(), PathSettings::default());
+    let e = optim::optimize_pass(
+        &empty,
+        0.0,
+        PassClass::Other,
+        &Limits::default(),
+        None,
+        &OptimSettings::default(),
+    );
+    assert!(matches!(e, Err(optim::OptimError::EmptyPath)));
+    let bad = Limits {
+        acc_mm_s2: f64::NAN,
+        ..Limits::default()
+    };
+    assert!(
+        optim::optimize_pass(
+            &line(1.0),
+            0.0,
+            PassClass::Other,
+            &bad,
+            None,
+            &OptimSettings::default()
+        )
+        .is_err()
+    );
+    let s = OptimSettings {
+        commit_samples: 7,
+        ..OptimSettings::default()
+    };
+    assert!(
+        optim::optimize_pass(
+            &line(1.0),
+            0.0,
+            PassClass::Other,
+            &Limits::default(),
+            None,
+            &s
+        )
+        .is_err()
+    );
+    // A tiny pass still starts and ends at rest, exactly at its end.
+    let r = run(&line(0.01), None, PassClass::Other);
+    assert_valid(&r, "tiny");
 }

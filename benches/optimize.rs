@@ -1,0 +1,128 @@
+//! Optimizer throughput: machining seconds optimized per compute second (the real-time
+//! factor), single thread, on passes of the three sample parts, with and without a model.
+//!
+//! Criterion's throughput is in "elements": one element is one millisecond of machining, so
+//! `Kelem/s` is the real-time factor. Before measuring, one run per case prints the factor,
+//! SLP iterations per window, the LP's share of the time and the cycle times.
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use feedopt::geom::passes::{self, Pass};
+use feedopt::learn::{Band, PointPrediction, Predictor};
+use feedopt::limits::Limits;
+use feedopt::optim::{self, OptimSettings};
+
+fn passes_of(name: &str) -> Vec<Pass> {
+    let text = std::fs::read(format!("{}/samples/{name}.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let program = feedopt::syntax::parse(&text);
+    let interp = feedopt::interp::interpret(&program, &Default::default());
+    passes::analyze(&interp.segments, &Default::default())
+        .unwrap()
+        .passes
+}
+
+/// A model like the twin's regime: contour error grows with feed² and curvature, so that it
+/// binds on the tight curves of finishing passes; torque stays under its limit.
+struct Model {
+    points: Vec<f64>,
+    curvature: Vec<f64>,
+}
+
+impl Model {
+    fn new(pass: &Pass) -> Model {
+        let l = pass.path.length();
+        let points: Vec<f64> = (0..=100).map(|k| l * k as f64 / 100.0).collect();
+        let curvature = points
+            .iter()
+            .map(|&s| pass.path.curvature(s).abs())
+            .collect();
+        Model { points, curvature }
+    }
+}
+
+impl Predictor for Model {
+    fn points_s_mm(&self) -> &[f64] {
+        &self.points
+    }
+    fn predict(&self, j: usize, v: f64) -> PointPrediction {
+        let g = 0.05 * (1.0 + 20.0 * self.curvature[j]);
+        let m = g * v * v;
+        PointPrediction {
+            contour_error_um: Band {
+                mean: m,
+                sigma: 0.1 * m + 0.5,
+                d_mean_d_feed: 2.0 * g * v,
+                d_sigma_d_feed: 0.2 * g * v,
+            },
+            torque_nm: Band {
+                mean: 0.02 + 0.002 * v,
+                sigma: 0.002,
+                d_mean_d_feed: 0.002,
+                d_sigma_d_feed: 0.0,
+            },
+        }
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let limits = Limits::default();
+    let settings = OptimSettings::default();
+    let mut cases = Vec::new();
+    for name in ["airfoil", "tensile", "gear"] {
+        let ps = passes_of(name);
+        // One roughing and one finishing pass per part.
+        for id in [0, 5] {
+            cases.push((format!("{name}/{id}"), ps[id].clone()));
+        }
+    }
+    for with_model in [false, true] {
+        let label = if with_model { "model" } else { "kinematic" };
+        let mut machining_ms = 0.0;
+        let (mut compute, mut lp, mut iters, mut windows) = (0.0, 0.0, 0usize, 0usize);
+        for (name, p) in &cases {
+            let m = Model::new(p);
+            let pred: Option<&dyn Predictor> = if with_model { Some(&m) } else { None };
+            let r =
+                optim::optimize_pass(&p.path, p.z_mm, p.class, &limits, pred, &settings).unwrap();
+            machining_ms += r.cycle_time_s * 1000.0;
+            compute += r.compute_time_s;
+            lp += r.lp_time_s;
+            iters += r.slp_iterations();
+            windows += r.windows.len();
+            eprintln!(
+                "{label} {name}: cycle {:.3} s, compute {:.3} s ({:.0}x real time), {} windows, {:.2} iterations/window, {} backups, max ratio {:.4}",
+                r.cycle_time_s,
+                r.compute_time_s,
+                r.cycle_time_s / r.compute_time_s,
+                r.windows.len(),
+                r.slp_iterations() as f64 / r.windows.len() as f64,
+                r.backups(),
+                r.check.max_ratio.max()
+            );
+        }
+        eprintln!(
+            "{label}: {:.0}x real time, {:.2} SLP iterations/window, LP {:.0} % of compute",
+            machining_ms / 1000.0 / compute,
+            iters as f64 / windows as f64,
+            100.0 * lp / compute
+        );
+        let mut g = c.benchmark_group(format!("optimize_{label}"));
+        g.sample_size(10);
+        g.throughput(Throughput::Elements(machining_ms as u64));
+        g.bench_function("six_sample_passes", |b| {
+            b.iter(|| {
+                for (_, p) in &cases {
+                    let m = Model::new(p);
+                    let pred: Option<&dyn Predictor> = if with_model { Some(&m) } else { None };
+                    std::hint::black_box(
+                        optim::optimize_pass(&p.path, p.z_mm, p.class, &limits, pred, &settings)
+                            .unwrap(),
+                    );
+                }
+            })
+        });
+        g.finish();
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,235 @@
+//! `feedopt optimize`: the fastest feed along the passes of a program, as a dense trajectory
+//! and a JSON report.
+
+use super::{Loaded, io, print_diagnostics};
+use anyhow::{Context, Result, bail};
+use feedopt::geom::passes::{self, Analysis, Pass};
+use feedopt::learn::Predictor;
+use feedopt::limits::Limits;
+use feedopt::optim::{self, OptimSettings, PassResult};
+use feedopt::traj::Trajectory;
+use std::path::Path;
+use std::process::ExitCode;
+
+/// Which passes to optimize.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PassSel {
+    All,
+    One(usize),
+}
+
+pub fn parse_pass_sel(s: &str) -> Result<PassSel, String> {
+    if s == "all" {
+        return Ok(PassSel::All);
+    }
+    s.parse()
+        .map(PassSel::One)
+        .map_err(|_| format!("expected a pass id or `all`, got `{s}`"))
+}
+
+/// Limits given on the command line, each replacing the machine file's.
+#[derive(Debug, Clone, Default)]
+pub struct LimitFlags {
+    pub feed_max_mm_s: Option<f64>,
+    pub acc_max_mm_s2: Option<f64>,
+    pub jerk_max_mm_s3: Option<f64>,
+    pub torque_max_nm: Option<f64>,
+    pub conservative_fraction: Option<f64>,
+}
+
+pub struct Args<'a> {
+    pub program: &'a Path,
+    pub pass: PassSel,
+    pub machine: Option<&'a Path>,
+    pub trajectory: &'a Path,
+    pub report: Option<&'a Path>,
+    pub limits: LimitFlags,
+    pub lenient: bool,
+}
+
+/// The limits: the machine file's `limits` section (the paper's defaults where it has none),
+/// then the flags.
+fn limits(args: &Args) -> Result<Limits> {
+    let mut l = match args.machine {
+        Some(path) => {
+            let (name, bytes) = io::read_input(path)?;
+            let v: serde_json::Value = serde_json::from_slice(&bytes)
+                .with_context(|| format!("cannot read machine file {name}"))?;
+            Limits::from_machine_json(&v)
+                .map_err(|e| anyhow::anyhow!("machine file {name}: {e}"))?
+        }
+        None => Limits::default(),
+    };
+    let f = &args.limits;
+    if let Some(v) = f.feed_max_mm_s {
+        l.feed_mm_s = v;
+    }
+    if let Some(v) = f.acc_max_mm_s2 {
+        l.acc_mm_s2 = v;
+    }
+    if let Some(v) = f.jerk_max_mm_s3 {
+        l.jerk_mm_s3 = v;
+    }
+    if let Some(v) = f.torque_max_nm {
+        l.torque_nm = v;
+    }
+    if let Some(v) = f.conservative_fraction {
+        l.conservative_fraction = v;
+    }
+    l.validate()?;
+    Ok(l)
+}
+
+/// The model of a pass. Without `--model` there is none and only the kinematic limits apply;
+/// when the learning store exists this is the one place that loads it (one call per pass).
+fn predictor_for(_analysis: &Analysis, _pass: &Pass) -> Option<Box<dyn Predictor>> {
+    None
+}
+
+pub fn run(args: &Args) -> Result<ExitCode> {
+    let limits = limits(args)?;
+    let settings = feedopt::interp::Settings {
+        lenient: args.lenient,
+        ..Default::default()
+    };
+    let l = Loaded::read_with(args.program, &settings)?;
+    print_diagnostics(&l);
+    if l.has_errors() {
+        return Ok(ExitCode::from(1));
+    }
+    let analysis = match passes::analyze(&l.interp.segments, &Default::default()) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("{}: error: {e}", l.name);
+            return Ok(ExitCode::from(1));
+        }
+    };
+    let ids: Vec<usize> = match args.pass {
+        PassSel::All => (0..analysis.passes.len()).collect(),
+        PassSel::One(id) if id < analysis.passes.len() => vec![id],
+        PassSel::One(id) => bail!(
+            "--pass {id} does not exist: the program has {} passes (0..{})",
+            analysis.passes.len(),
+            analysis.passes.len() - 1
+        ),
+    };
+    let opt = OptimSettings::default();
+    let mut traj = Trajectory::default();
+    let mut pass_col = Vec::new();
+    let mut reports = Vec::new();
+    let mut t_offset = 0.0;
+    let mut violations = 0usize;
+    for &id in &ids {
+        let pass = &analysis.passes[id];
+        let model = predictor_for(&analysis, pass);
+        let result = optim::optimize_pass(
+            &pass.path,
+            pass.z_mm,
+            pass.class,
+            &limits,
+            model.as_deref(),
+            &opt,
+        )
+        .with_context(|| format!("pass {id}"))?;
+        let rpm = l
+            .interp
+            .segments
+            .get(pass.segments.start)
+            .map_or(0.0, |s| s.spindle_rpm.abs());
+        eprintln!(
+            "pass {id} ({}, {:.1} mm): cycle {:.3} s, computed in {:.3} s, {} windows, {} SLP iterations, {} backups, max ratio {:.3}",
+            pass.class,
+            pass.path.length(),
+            result.cycle_time_s,
+            result.compute_time_s,
+            result.windows.len(),
+            result.slp_iterations(),
+            result.backups(),
+            result.check.max_ratio.max()
+        );
+        violations += result.check.violations.len();
+        append(
+            &mut traj,
+            &mut pass_col,
+            &result.to_trajectory(rpm),
+            id,
+            t_offset,
+        );
+        t_offset = traj.samples.last().map_or(0.0, |s| s.t_s) + opt.ts_s;
+        reports.push(report_json(pass, &result));
+    }
+    traj.extra.push(("pass_id".to_string(), pass_col));
+    io::write_atomically(args.trajectory, traj.to_csv().as_bytes())?;
+    if let Some(path) = args.report {
+        let v = serde_json::json!({
+            "program": l.name,
+            "limits": limits,
+            "passes": reports,
+        });
+        let mut text = serde_json::to_string_pretty(&v)?;
+        text.push('\n');
+        io::write_atomically(path, text.as_bytes())?;
+    }
+    if violations > 0 {
+        eprintln!(
+            "warning: {violations} constraint violation{} (see the report)",
+            if violations == 1 { "" } else { "s" }
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Appends one pass's trajectory, its time shifted by `t_offset`, keeping the extra columns
+/// both have.
+fn append(out: &mut Trajectory, pass_col: &mut Vec<f64>, t: &Trajectory, id: usize, t_offset: f64) {
+    if out.samples.is_empty() {
+        out.extra = t
+            .extra
+            .iter()
+            .map(|(n, _)| (n.clone(), Vec::new()))
+            .collect();
+    }
+    out.extra.retain(|(n, _)| t.column(n).is_some());
+    for s in &t.samples {
+        let mut s = *s;
+        s.t_s += t_offset;
+        out.samples.push(s);
+    }
+    for (name, values) in &mut out.extra {
+        if let Some(v) = t.column(name) {
+            values.extend_from_slice(v);
+        }
+    }
+    // Columns dropped above were missing in this pass; keep the lengths equal.
+    let n = out.samples.len();
+    out.extra.retain(|(_, v)| v.len() == n);
+    pass_col.extend(std::iter::repeat_n(id as f64, t.samples.len()));
+}
+
+fn report_json(pass: &Pass, r: &PassResult) -> serde_json::Value {
+    let mut status = serde_json::Map::new();
+    for w in &r.windows {
+        let key = serde_json::to_value(w.status)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default();
+        let e = status.entry(key).or_insert(serde_json::json!(0));
+        *e = serde_json::json!(e.as_u64().unwrap_or(0) + 1);
+    }
+    serde_json::json!({
+        "id": pass.id,
+        "class": pass.class,
+        "length_mm": pass.path.length(),
+        "cycle_time_s": r.cycle_time_s,
+        "compute_time_s": r.compute_time_s,
+        "lp_time_s": r.lp_time_s,
+        "windows": r.windows.len(),
+        "window_status": status,
+        "slp_iterations": r.slp_iterations(),
+        "backups": r.backups(),
+        "max_ratio": r.check.max_ratio,
+        "violations": r.check.violations,
+        "monotone": r.check.monotone,
+        "end_error_mm": r.check.end_error_mm,
+    })
+}
