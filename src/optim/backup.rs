@@ -139,7 +139,7 @@ fn to_feed(start: State, target: f64, lim: &BackupLimits, exc: &mut Exceptions) 
         let j = (a0 * a0 / (2.0 * room)).max(jc);
         pieces.push((a0 / j, -j));
         exc.overspeed = true;
-    } else if a0 < 0.0 && v0 - a0 * a0 / (2.0 * jc) < target.min(0.0).max(0.0) - 1e-12 {
+    } else if a0 < 0.0 && v0 - a0 * a0 / (2.0 * jc) < -1e-12 {
         let j = if v0 > 1e-9 {
             (a0 * a0 / (2.0 * v0)).max(jc)
         } else {
@@ -263,20 +263,29 @@ fn s_curve(distance: f64, lim: &BackupLimits) -> Vec<(f64, f64)> {
     up
 }
 
-/// Fits `profile`, started at sample `k0`, to control points `first_var..first_var + n_vars`
-/// of `cps` (those before are fixed; `cps` must hold at least `first_var` points), over
-/// samples `k0 + 1 ..= last_sample`. Writes the fitted points into `cps` (resizing it) and
-/// makes them non-decreasing and at most the profile's end.
-pub fn fit(
-    basis: &Basis,
-    cps: &mut Vec<f64>,
-    first_var: usize,
-    n_vars: usize,
-    profile: &Profile,
-    k0: usize,
-    last_sample: usize,
-    omega_c_rad_s: f64,
-) {
+/// Which control points a fit sets and over which samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FitWindow {
+    /// The first control point fitted (those before are fixed).
+    pub first_var: usize,
+    /// How many are fitted.
+    pub n_vars: usize,
+    /// The sample the profile starts at.
+    pub k0: usize,
+    /// The last sample fitted (from `k0 + 1`).
+    pub last_sample: usize,
+}
+
+/// Fits `profile` to the control points of `w` (`cps` must hold at least `w.first_var`
+/// points) over samples `w.k0 + 1 ..= w.last_sample`, writing them into `cps` (resized), made
+/// non-decreasing and at most the profile's end.
+pub fn fit(basis: &Basis, cps: &mut Vec<f64>, w: FitWindow, profile: &Profile, omega_c_rad_s: f64) {
+    let FitWindow {
+        first_var,
+        n_vars,
+        k0,
+        last_sample,
+    } = w;
     let n = n_vars;
     cps.resize(first_var + n, 0.0);
     let mut m = vec![0.0; n * n];
@@ -340,7 +349,7 @@ pub(crate) fn cholesky_solve(m: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f
         for k in 0..j {
             d -= m[j * n + k] * m[j * n + k];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return None;
         }
         let d = d.sqrt();
@@ -479,11 +488,13 @@ mod tests {
             fit(
                 &basis,
                 &mut cps,
-                4,
-                20,
+                FitWindow {
+                    first_var: 4,
+                    n_vars: 20,
+                    k0: 0,
+                    last_sample: 240,
+                },
                 &p,
-                0,
-                240,
                 2.0 * std::f64::consts::PI * hz,
             );
             // Largest position error, rms jerk error.

@@ -148,10 +148,10 @@ impl OptimSettings {
             return bad(&format!("`degree` must be 1..=7, got {}", self.degree));
         }
         let nc = self.cp_interval_samples;
-        if nc == 0 || self.commit_samples == 0 || self.commit_samples % nc != 0 {
+        if nc == 0 || self.commit_samples == 0 || !self.commit_samples.is_multiple_of(nc) {
             return bad("`commit_samples` must be a positive multiple of `cp_interval_samples`");
         }
-        if self.window_samples % nc != 0
+        if !self.window_samples.is_multiple_of(nc)
             || self.window_samples < self.commit_samples
             || self.window_samples > 60_000
         {
@@ -351,11 +351,13 @@ pub fn optimize_pass(
             backup::fit(
                 &basis,
                 cps,
-                first_var,
-                n_vars,
+                backup::FitWindow {
+                    first_var,
+                    n_vars,
+                    k0,
+                    last_sample: k0 + nw + nc * d,
+                },
                 &prof,
-                k0,
-                k0 + nw + nc * d,
                 omega_c,
             );
             cps[first_var..].to_vec()

@@ -534,27 +534,6 @@ pub(crate) fn solve_window(
             status = WindowStatus::Converged;
             break;
         }
-        if std::env::var_os("FEEDOPT_DEBUG").is_some() && sigma > 0.1 {
-            let mut worst = (0.0, 0usize);
-            for (i, r) in rows.iter().enumerate() {
-                let v = r.value(&eq, &ds);
-                if v > worst.0 {
-                    worst = (v, i);
-                }
-            }
-            let r = rows[worst.1];
-            eprintln!(
-                "k0={k0} it={iterations} sigma={sigma:.3} worst row {} (kin {}) q={} n={} lm={} value={:.3} eq_value={:.3} s={:.4}",
-                worst.1,
-                worst.1 < n_kin,
-                r.q,
-                r.n,
-                r.l[0],
-                worst.0,
-                r.value(&eq, &vec![0.0; nw + 5]),
-                eq.s[r.l[0] as usize]
-            );
-        }
         if iterations >= 2 && sigma > 0.5 {
             // Far from any feasible point: no use iterating.
             status = WindowStatus::Infeasible;

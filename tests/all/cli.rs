@@ -255,3 +255,69 @@ fn sample_regenerates_the_shipped_files() {
     }
     assert_eq!(feedopt(&["sample", "teapot"], None).status.code(), Some(2));
 }
+
+#[test]
+fn optimize_writes_a_trajectory_and_a_report() {
+    let d = tmp_dir("optimize");
+    // A stadium: two 5 mm lines joined by tangent half circles of radius 1 mm.
+    let program = b"G21 G90 G17\nS10000 M3\nG0 X0 Y0 Z1\nG1 Z-1 F100\nG1 X5 F300\nG3 X5 Y2 I0 J1\nG1 X0\nG3 X0 Y0 I0 J-1\nG0 Z5\nM2\n";
+    let traj = d.join("t.csv");
+    let report = d.join("r.json");
+    let machine = d.join("m.json");
+    std::fs::write(&machine, br#"{"limits": {"feed_mm_s": 10.0}}"#).unwrap();
+    let args = [
+        "optimize",
+        "--program",
+        "-",
+        "--pass",
+        "all",
+        "--machine",
+        machine.to_str().unwrap(),
+        "--trajectory",
+        traj.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+        "--acc-max-mm-s2",
+        "400",
+    ];
+    let out = feedopt(&args, Some(program));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("pass 0"),
+        "{}",
+        text(&out.stderr)
+    );
+    let t = feedopt::traj::Trajectory::from_csv(&std::fs::read_to_string(&traj).unwrap()).unwrap();
+    let feed = t.column("feed_mm_s").unwrap();
+    assert!(
+        feed.iter().all(|&f| f <= 10.0 * 1.001),
+        "the flag and file limits apply"
+    );
+    assert!(
+        t.samples
+            .iter()
+            .all(|s| s.spindle_rpm == 10000.0 && s.z_mm == -1.0)
+    );
+    assert!(t.column("pass_id").unwrap().iter().all(|&p| p == 0.0));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let p = &r["passes"][0];
+    for key in [
+        "id",
+        "cycle_time_s",
+        "compute_time_s",
+        "windows",
+        "slp_iterations",
+        "backups",
+    ] {
+        assert!(p.get(key).is_some(), "{key}");
+    }
+    assert!(p["max_ratio"]["acc_x"].as_f64().unwrap() <= 1.01);
+    assert_eq!(r["limits"]["acc_mm_s2"].as_f64(), Some(400.0));
+    // A pass that does not exist, and a bad limit, are command errors (exit 2).
+    let mut bad = args.to_vec();
+    bad[4] = "7";
+    assert_eq!(feedopt(&bad, Some(program)).status.code(), Some(2));
+    let mut bad = args.to_vec();
+    bad[12] = "-1";
+    assert_eq!(feedopt(&bad, Some(program)).status.code(), Some(2));
+}
