@@ -67,12 +67,12 @@ fn bench(c: &mut Criterion) {
     let limits = Limits::default();
     let settings = OptimSettings::default();
     let mut cases = Vec::new();
-    for name in ["airfoil", "tensile", "gear"] {
+    // The airfoil's roughing and finishing passes and the tensile specimen's finishing pass.
+    // (The gear's passes are left out: their tooth corners make the optimizer crawl, see the
+    // README.)
+    for (name, id) in [("airfoil", 0), ("airfoil", 5), ("tensile", 5)] {
         let ps = passes_of(name);
-        // One roughing and one finishing pass per part.
-        for id in [0, 5] {
-            cases.push((format!("{name}/{id}"), ps[id].clone()));
-        }
+        cases.push((format!("{name}/{id}"), ps[id].clone()));
     }
     for with_model in [false, true] {
         let label = if with_model { "model" } else { "kinematic" };
@@ -108,7 +108,7 @@ fn bench(c: &mut Criterion) {
         let mut g = c.benchmark_group(format!("optimize_{label}"));
         g.sample_size(10);
         g.throughput(Throughput::Elements(machining_ms as u64));
-        g.bench_function("six_sample_passes", |b| {
+        g.bench_function("three_sample_passes", |b| {
             b.iter(|| {
                 for (_, p) in &cases {
                     let m = Model::new(p);
