@@ -231,5 +231,6 @@ fn report_json(pass: &Pass, r: &PassResult) -> serde_json::Value {
         "violations": r.check.violations,
         "monotone": r.check.monotone,
         "end_error_mm": r.check.end_error_mm,
+        "window_records": r.windows,
     })
 }

@@ -320,12 +320,39 @@ pub(crate) struct WindowOutcome {
     pub stats: LpStats,
 }
 
-/// The exact maximum ratio of a candidate over the window's new samples and the points it
-/// passes, and its progress Σ s.
-pub(crate) fn exact(ctx: &Ctx, cps: &[f64], k0: usize, nw: usize) -> (f64, f64) {
-    let sm = sample(ctx, cps, k0, nw);
+/// The exact maximum kinematic ratio over the window's first control interval, which the
+/// committed past all but fixes (see `solve_window`).
+fn first_interval_ratio(ctx: &Ctx, sm: &Samples) -> f64 {
     let mut worst = 0.0f64;
-    // The first control interval is fixed by the committed past (see `solve_window`).
+    for lm in 4..3 + ctx.basis.samples_per_interval {
+        for r in kinematic_ratios(&sm.s, &sm.x, &sm.y, lm, &ctx.scales) {
+            worst = if r.is_nan() {
+                f64::INFINITY
+            } else {
+                worst.max(r)
+            };
+        }
+    }
+    worst
+}
+
+/// The exact maximum ratio of a candidate over the window's new samples and the points it
+/// passes, and its progress Σ s. Over the first control interval the candidate may keep the
+/// ratio `first_allowed` the window started with, but not exceed it.
+pub(crate) fn exact(
+    ctx: &Ctx,
+    cps: &[f64],
+    k0: usize,
+    nw: usize,
+    first_allowed: f64,
+) -> (f64, f64) {
+    let sm = sample(ctx, cps, k0, nw);
+    let first = first_interval_ratio(ctx, &sm);
+    let mut worst = if first > first_allowed.max(1.0) + 1e-9 {
+        first
+    } else {
+        first.min(1.0)
+    };
     for lm in 3 + ctx.basis.samples_per_interval..=nw + 3 {
         for r in kinematic_ratios(&sm.s, &sm.x, &sm.y, lm, &ctx.scales) {
             worst = if r.is_nan() {
@@ -378,6 +405,7 @@ pub(crate) fn solve_window(
     let mut stats = LpStats::default();
     cps.truncate(first_var);
     cps.extend_from_slice(&init);
+    let first_allowed = first_interval_ratio(ctx, &sample(ctx, cps, k0, nw)) + set.accept_tol;
     let dep = dependence(ctx, k0, nw, first_var, n);
     // Objective: Σ over the window's new samples of s.
     let mut obj = vec![0.0; nv];
@@ -393,7 +421,7 @@ pub(crate) fn solve_window(
     // The best exactly feasible point seen: (progress, vars).
     let mut best: Option<(f64, Vec<f64>)> = None;
     let consider = |cps: &[f64], best: &mut Option<(f64, Vec<f64>)>| {
-        let (ratio, progress) = exact(ctx, cps, k0, nw);
+        let (ratio, progress) = exact(ctx, cps, k0, nw, first_allowed);
         if ratio <= 1.0 + set.accept_tol && best.as_ref().is_none_or(|b| progress > b.0) {
             *best = Some((progress, cps[first_var..].to_vec()));
         }
@@ -553,7 +581,7 @@ pub(crate) fn solve_window(
     }
     let vars = match status {
         WindowStatus::Converged | WindowStatus::IterationLimit => {
-            let (ratio, _) = exact(ctx, cps, k0, nw);
+            let (ratio, _) = exact(ctx, cps, k0, nw, first_allowed);
             if ratio <= 1.0 + set.accept_tol {
                 Some(cps[first_var..].to_vec())
             } else {
