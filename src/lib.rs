@@ -10,6 +10,7 @@ pub mod geom;
 pub mod interp;
 pub mod learn;
 pub mod limits;
+pub mod optim;
 pub mod post;
 pub mod samples;
 pub mod syntax;

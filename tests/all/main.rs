@@ -7,6 +7,7 @@ mod diff;
 mod grammar;
 mod interp_props;
 mod learn;
+mod optimize;
 mod passes;
 mod repost;
 mod rewrite;
