@@ -1,5 +1,10 @@
-//! The paper's experiment on the twin (Sec. 4.2) and the outputs that go with it.
+//! The paper's experiment on the twin (Sec. 4.2): the protocol that says which pass runs at
+//! which feed, the loop that executes, measures and learns pass by pass, its report and its
+//! charts.
 
 pub mod plots;
 pub mod protocol;
 pub mod report;
+pub mod run;
+
+pub use protocol::{Mode, Strategy};

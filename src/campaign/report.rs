@@ -59,6 +59,8 @@ pub struct PassReport {
     pub compute_time_s: f64,
     #[serde(flatten)]
     pub prediction: Option<PredictionQuality>,
+    /// Why a pass the protocol meant to optimize ran on the conservative profile instead.
+    pub fallback: Option<String>,
     /// Files written for this pass, relative to the campaign directory.
     pub files: Vec<String>,
 }
@@ -239,6 +241,7 @@ mod tests {
             backups: 1,
             compute_time_s: 0.01,
             prediction: None,
+            fallback: None,
             files: vec![],
         }
     }

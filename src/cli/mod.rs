@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 the input has errors (diagnostics were printed), 2 the command
 //! itself failed (unreadable file, bad option value).
 
+mod campaign;
 mod diff;
 mod io;
 mod learn;
@@ -102,10 +103,30 @@ enum Command {
     /// with `--pass all` the passes follow one another with time continuing, each starting at
     /// rest at its own first point (the links between them are not in the file). Progress on
     /// standard error, one line per pass.
+    ///
+    /// With --model (a store made by `feedopt learn`), each pass that has a matching table is
+    /// constrained by the store's predicted contour error and torque bounds (mean + 3σ) too.
+    /// With --gcode, the program is re-posted: every optimized pass's blocks get the least
+    /// feed of the profile over the block (never above F_max), all else byte for byte. As a
+    /// filter, `feedopt optimize --pass all - < in.nc > out.nc` reads the program from
+    /// standard input and writes the re-posted program to standard output when neither
+    /// --trajectory nor --gcode is given.
     Optimize {
-        /// G-code file (`-` for standard input).
-        #[arg(long, value_name = "PART.nc")]
-        program: PathBuf,
+        /// G-code file (`-` for standard input); also accepted as the positional argument.
+        #[arg(long = "program", value_name = "PART.nc")]
+        program_flag: Option<PathBuf>,
+        /// G-code file (`-` for standard input), as an alternative to --program.
+        #[arg(value_name = "PROGRAM", conflicts_with = "program_flag")]
+        program_pos: Option<PathBuf>,
+        /// Model store (JSON, from `feedopt learn`) whose predictions constrain the feed.
+        #[arg(long, value_name = "MODEL.json")]
+        model: Option<PathBuf>,
+        /// Write the re-posted program (`-` for standard output), atomically.
+        #[arg(long, value_name = "OUT.nc")]
+        gcode: Option<PathBuf>,
+        /// Tool diameter for the model's features, mm (default: the program's tool comment).
+        #[arg(long, value_name = "MM")]
+        tool_diameter: Option<f64>,
         /// A pass id (see `feedopt passes`) or `all`.
         #[arg(long, value_name = "ID|all", value_parser = optimize::parse_pass_sel)]
         pass: optimize::PassSel,
@@ -114,7 +135,7 @@ enum Command {
         machine: Option<PathBuf>,
         /// Output trajectory (CSV), written atomically.
         #[arg(long, value_name = "OUT.csv")]
-        trajectory: PathBuf,
+        trajectory: Option<PathBuf>,
         /// Output report (JSON), written atomically.
         #[arg(long, value_name = "OUT.json")]
         report: Option<PathBuf>,
@@ -149,6 +170,71 @@ enum Command {
         /// Output file (default: standard output), written atomically.
         #[arg(short, long, value_name = "FILE")]
         output: Option<PathBuf>,
+    },
+    /// The paper's experiment on the digital twin, for one part and one strategy.
+    ///
+    /// The protocol of Sec. 4.2: level 1 at 40 % of the kinematic limits, the first pass of
+    /// level 2 at 45 % (level-to-level: all of level 2), every later pass optimized with the
+    /// strategy's model. Each pass is executed on the twin, its log learned before the next.
+    /// Writes DIR/pass_<id>/ (trajectory.csv, log.csv, model.json, feed.svg,
+    /// contour_error.svg, torque.svg), DIR/cycle_time.svg and DIR/report.json (per pass,
+    /// level and total: cycle time, measured maxima against the limits, violations, backups,
+    /// SLP iterations, compute time, and how well the model predicted each pass before it was
+    /// cut). Prints a table per pass; a progress bar on standard error while it runs.
+    Campaign {
+        /// The part program, G-code.
+        program: PathBuf,
+        /// Machine file of the twin (e.g. samples/nomad3.json); its `limits` apply.
+        #[arg(long, value_name = "MACHINE.json")]
+        machine: PathBuf,
+        /// pass-to-pass or level-to-level.
+        #[arg(long, value_parser = parse_strategy, default_value = "pass-to-pass")]
+        strategy: feedopt::learn::Strategy,
+        /// Output directory (created if absent).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Seed of the twin (pass id is added per pass).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Machine only the first N levels.
+        #[arg(long, value_name = "N")]
+        levels: Option<usize>,
+        /// Do not write the per-pass trajectory and log CSV files (about 100 bytes per ms).
+        #[arg(long)]
+        no_csv: bool,
+        /// Do not write SVG charts.
+        #[arg(long)]
+        no_plots: bool,
+        /// Print the report as JSON instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The README's main command: the campaign for the three sample parts under both
+    /// strategies, and the comparison table.
+    ///
+    /// Runs six campaigns (airfoil, tensile, gear × pass-to-pass, level-to-level) on the
+    /// built-in Nomad 3 twin in parallel, then prints total machining time per part and
+    /// strategy, the reduction of pass-to-pass against level-to-level (the paper: 16.4 %,
+    /// 13.1 %, 12.6 %) and against the all-conservative program, measured violations, and
+    /// compute time against machining time saved. Writes DIR/<part>_<strategy>/ (each a
+    /// campaign directory, without the large CSV files unless --keep-csv), DIR/summary.json,
+    /// DIR/total_time.svg and DIR/<part>_cycle_time.svg.
+    Demo {
+        /// Output directory.
+        #[arg(long, value_name = "DIR", default_value = "demo")]
+        out: PathBuf,
+        /// Machine file (default: samples/nomad3.json, built in).
+        #[arg(long, value_name = "MACHINE.json")]
+        machine: Option<PathBuf>,
+        /// Also write every pass's trajectory and log CSV.
+        #[arg(long)]
+        keep_csv: bool,
+        /// Campaigns run at once (default: the number of cores).
+        #[arg(long, value_name = "N")]
+        jobs: Option<usize>,
+        /// Machine only the first N levels of each part.
+        #[arg(long, value_name = "N")]
+        levels: Option<usize>,
     },
     /// Run the digital twin: a reference trajectory in, a measurement log out.
     ///
@@ -430,6 +516,40 @@ pub fn run() -> Result<ExitCode> {
             job: job.as_deref(),
             classes: &classes,
         }),
+        Command::Campaign {
+            program,
+            machine,
+            strategy,
+            out,
+            seed,
+            levels,
+            no_csv,
+            no_plots,
+            json,
+        } => campaign::campaign(&campaign::CampaignArgs {
+            program: &program,
+            machine: &machine,
+            strategy,
+            out: &out,
+            seed,
+            levels,
+            no_csv,
+            no_plots,
+            json,
+        }),
+        Command::Demo {
+            out,
+            machine,
+            keep_csv,
+            jobs,
+            levels,
+        } => campaign::demo(&campaign::DemoArgs {
+            out: &out,
+            machine: machine.as_deref(),
+            keep_csv,
+            jobs,
+            levels,
+        }),
         Command::Simulate {
             machine,
             program,
@@ -452,7 +572,11 @@ pub fn run() -> Result<ExitCode> {
             pass_ids: &pass_ids,
         }),
         Command::Optimize {
-            program,
+            program_flag,
+            program_pos,
+            model,
+            gcode,
+            tool_diameter,
             pass,
             machine,
             trajectory,
@@ -464,10 +588,15 @@ pub fn run() -> Result<ExitCode> {
             conservative_fraction,
             lenient,
         } => optimize::run(&optimize::Args {
-            program: &program,
+            program: &program_flag
+                .or(program_pos)
+                .context("give the program with --program or as the argument")?,
+            model: model.as_deref(),
+            gcode: gcode.as_deref(),
+            tool_diameter_mm: tool_diameter,
             pass,
             machine: machine.as_deref(),
-            trajectory: &trajectory,
+            trajectory: trajectory.as_deref(),
             report: report.as_deref(),
             limits: optimize::LimitFlags {
                 feed_max_mm_s,

@@ -4,9 +4,10 @@
 use super::{Loaded, io, print_diagnostics};
 use anyhow::{Context, Result, bail};
 use feedopt::geom::passes::{self, Analysis, Pass};
-use feedopt::learn::Predictor;
+use feedopt::learn::{Geometry, Predictor, Store};
 use feedopt::limits::Limits;
 use feedopt::optim::{self, OptimSettings, PassResult};
+use feedopt::post::{FeedChange, FeedProfile, ProfileSettings};
 use feedopt::traj::Trajectory;
 use std::path::Path;
 use std::process::ExitCode;
@@ -39,9 +40,12 @@ pub struct LimitFlags {
 
 pub struct Args<'a> {
     pub program: &'a Path,
+    pub model: Option<&'a Path>,
+    pub gcode: Option<&'a Path>,
+    pub tool_diameter_mm: Option<f64>,
     pub pass: PassSel,
     pub machine: Option<&'a Path>,
-    pub trajectory: &'a Path,
+    pub trajectory: Option<&'a Path>,
     pub report: Option<&'a Path>,
     pub limits: LimitFlags,
     pub lenient: bool,
@@ -80,10 +84,47 @@ fn limits(args: &Args) -> Result<Limits> {
     Ok(l)
 }
 
-/// The model of a pass. Without `--model` there is none and only the kinematic limits apply;
-/// when the learning store exists this is the one place that loads it (one call per pass).
-fn predictor_for(_analysis: &Analysis, _pass: &Pass) -> Option<Box<dyn Predictor>> {
-    None
+/// The model of a pass: the store's predictor where the pass has a matching table; without
+/// `--model`, or for a pass outside every iso-contour family, none (kinematic limits only).
+fn predictor_for(
+    model: Option<&(Store, Geometry)>,
+    pass: &Pass,
+) -> Result<Option<Box<dyn Predictor>>> {
+    let Some((store, geom)) = model else {
+        return Ok(None);
+    };
+    if geom.table_of(pass.id).is_none() {
+        eprintln!(
+            "note: pass {} has no matching table; only the kinematic limits apply",
+            pass.id
+        );
+        return Ok(None);
+    }
+    let p = store
+        .predictor(geom, pass.id)
+        .with_context(|| format!("model of pass {}", pass.id))?;
+    Ok(Some(Box::new(p)))
+}
+
+/// The store of `--model`, checked against this program's geometry.
+fn load_model<'a>(
+    path: &Path,
+    tool_diameter_mm: Option<f64>,
+    program: &feedopt::syntax::Program,
+    analysis: &'a Analysis,
+) -> Result<(Store, Geometry<'a>)> {
+    let d = tool_diameter_mm
+        .or_else(|| feedopt::geom::features::tool_diameter_of_program(program))
+        .context("the program's comments give no tool diameter, which the model's features need: give --tool-diameter")?;
+    if !(d.is_finite() && d > 0.0) {
+        bail!("--tool-diameter must be a positive number of mm, got {d}");
+    }
+    let geom = Geometry::new(analysis, &Default::default(), d)?;
+    let (name, bytes) = io::read_input(path)?;
+    let text = String::from_utf8(bytes).with_context(|| format!("{name} is not UTF-8"))?;
+    let store =
+        Store::from_json(&text, &geom).with_context(|| format!("cannot use model store {name}"))?;
+    Ok((store, geom))
 }
 
 pub fn run(args: &Args) -> Result<ExitCode> {
@@ -113,6 +154,23 @@ pub fn run(args: &Args) -> Result<ExitCode> {
             analysis.passes.len() - 1
         ),
     };
+    if args.trajectory.is_none() && args.gcode.is_none() && args.report.is_none() {
+        eprintln!(
+            "note: no --trajectory or --gcode: the re-posted program goes to standard output"
+        );
+    }
+    let model = match args.model {
+        Some(path) => Some(load_model(
+            path,
+            args.tool_diameter_mm,
+            &l.program,
+            &analysis,
+        )?),
+        None => None,
+    };
+    let to_stdout = args.trajectory.is_none() && args.gcode.is_none() && args.report.is_none();
+    let want_gcode = args.gcode.is_some() || to_stdout;
+    let mut changes: Vec<FeedChange> = Vec::new();
     let opt = OptimSettings::default();
     let mut traj = Trajectory::default();
     let mut pass_col = Vec::new();
@@ -121,13 +179,13 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let mut violations = 0usize;
     for &id in &ids {
         let pass = &analysis.passes[id];
-        let model = predictor_for(&analysis, pass);
+        let predictor = predictor_for(model.as_ref(), pass)?;
         let result = optim::optimize_pass(
             &pass.path,
             pass.z_mm,
             pass.class,
             &limits,
-            model.as_deref(),
+            predictor.as_deref(),
             &opt,
         )
         .with_context(|| format!("pass {id}"))?;
@@ -148,18 +206,40 @@ pub fn run(args: &Args) -> Result<ExitCode> {
             result.check.max_ratio.max()
         );
         violations += result.check.violations.len();
-        append(
-            &mut traj,
-            &mut pass_col,
-            &result.to_trajectory(rpm),
-            id,
-            t_offset,
-        );
+        let pass_traj = result.to_trajectory(rpm);
+        if want_gcode {
+            let profile = FeedProfile::from_trajectory(&pass_traj, pass.path.length())
+                .with_context(|| format!("feed profile of pass {id}"))?;
+            let settings = ProfileSettings {
+                max_feed_mm_s: limits.feed_mm_s,
+                ..Default::default()
+            };
+            changes.extend(
+                feedopt::post::feeds_from_profile(&l.interp.segments, pass, &profile, &settings)
+                    .with_context(|| format!("feeds of pass {id}"))?,
+            );
+        }
+        append(&mut traj, &mut pass_col, &pass_traj, id, t_offset);
         t_offset = traj.samples.last().map_or(0.0, |s| s.t_s) + opt.ts_s;
         reports.push(report_json(pass, &result));
     }
     traj.extra.push(("pass_id".to_string(), pass_col));
-    io::write_atomically(args.trajectory, traj.to_csv().as_bytes())?;
+    if let Some(path) = args.trajectory {
+        io::write_atomically(path, traj.to_csv().as_bytes())?;
+    }
+    if want_gcode {
+        let text = feedopt::post::rewrite_feeds(&l.program, &settings, &changes)
+            .with_context(|| format!("cannot re-post {}", l.name))?;
+        match args.gcode {
+            Some(p) if p.as_os_str() != "-" => io::write_atomically(p, &text)?,
+            _ => {
+                use std::io::Write;
+                let mut so = std::io::stdout().lock();
+                so.write_all(&text)?;
+                so.flush()?;
+            }
+        }
+    }
     if let Some(path) = args.report {
         let v = serde_json::json!({
             "program": l.name,

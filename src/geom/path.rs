@@ -400,6 +400,39 @@ impl Path {
         best
     }
 
+    /// The closest point to `q` among the pieces within `window_mm` of arc length around
+    /// `s_hint_mm` (wrapping around a closed path): (distance mm, arc length mm). For locating
+    /// samples whose reference progress is known, in time independent of the path's size.
+    pub fn closest_near(&self, q: [f64; 2], s_hint_mm: f64, window_mm: f64) -> (f64, f64) {
+        let l = self.length();
+        if self.pieces.is_empty() {
+            return (f64::INFINITY, 0.0);
+        }
+        let mut best = (f64::INFINITY, 0.0);
+        let mut scan = |lo: f64, hi: f64| {
+            let first = self.cum.partition_point(|&c| c < lo).saturating_sub(1);
+            for i in first..self.pieces.len() {
+                if self.cum[i] > hi {
+                    break;
+                }
+                let (d, u) = closest_on_piece(&self.pieces[i], q);
+                if d < best.0 {
+                    best = (d, self.cum[i] + u);
+                }
+            }
+        };
+        scan(s_hint_mm - window_mm, s_hint_mm + window_mm);
+        if self.is_closed(1e-6) {
+            if s_hint_mm - window_mm < 0.0 {
+                scan(l + s_hint_mm - window_mm, l);
+            }
+            if s_hint_mm + window_mm > l {
+                scan(0.0, s_hint_mm + window_mm - l);
+            }
+        }
+        best
+    }
+
     /// Tangent discontinuities between pieces: arc length and turn angle (radians) of every
     /// corner sharper than the settings' corner angle.
     pub fn corners(&self) -> Vec<(f64, f64)> {
@@ -483,6 +516,39 @@ fn closest_on_piece(p: &Piece, q: [f64; 2]) -> (f64, f64) {
 mod tests {
     use super::*;
     use std::f64::consts::{PI, TAU};
+
+    #[test]
+    fn closest_near_agrees_with_closest_and_wraps() {
+        // A closed 10 × 10 square of four lines, starting at the origin.
+        let c = [
+            [0.0, 0.0],
+            [10.0, 0.0],
+            [10.0, 10.0],
+            [0.0, 10.0],
+            [0.0, 0.0],
+        ];
+        let square = Path::new(
+            c.windows(2).map(|w| Piece::line(w[0], w[1])).collect(),
+            PathSettings::default(),
+        );
+        for (q, hint) in [
+            ([5.0, -0.1], 5.0),
+            ([10.1, 5.0], 15.0),
+            ([0.1, 0.5], 39.9),
+            ([0.5, 0.1], 0.2),
+        ] {
+            let (d, s) = square.closest(q);
+            let (dn, sn) = square.closest_near(q, hint, 2.0);
+            assert!((d - dn).abs() < 1e-12, "{q:?}: {d} vs {dn}");
+            let ds = (s - sn).abs();
+            assert!(
+                ds < 1e-9 || (ds - 40.0).abs() < 1e-9,
+                "{q:?}: s {s} vs {sn}"
+            );
+        }
+        // Far from the hint only the window is searched.
+        assert!(square.closest_near([5.0, 10.0], 5.0, 1.0).0 > 5.0);
+    }
 
     #[test]
     fn arc_curvature_is_one_over_r() {

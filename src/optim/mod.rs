@@ -97,6 +97,10 @@ pub struct OptimSettings {
     /// Give up when the trajectory is longer than this many times the pass at the
     /// conservative feed (plus 10 s). Default 50.
     pub max_duration_factor: f64,
+    /// Give up when the optimization has computed for longer than this, s (checked after
+    /// each window). Default: no limit. A caller that must finish in bounded time (the
+    /// campaign) sets it and falls back to the conservative profile.
+    pub max_compute_s: f64,
 }
 
 impl Default for OptimSettings {
@@ -117,6 +121,7 @@ impl Default for OptimSettings {
             trust_region: true,
             accept_tol: 1e-3,
             max_duration_factor: 50.0,
+            max_compute_s: f64::INFINITY,
             corner_deg: 15.0,
             fine_chord_mm: 1.0,
         }
@@ -162,6 +167,9 @@ impl OptimSettings {
         if self.max_slp_iterations == 0 {
             return bad("`max_slp_iterations` must be at least 1");
         }
+        if self.max_compute_s.is_nan() || self.max_compute_s <= 0.0 {
+            return bad("`max_compute_s` must be positive (infinite for no limit)");
+        }
         if !(self.row_threshold.is_finite() && self.row_threshold <= 1.0) {
             return bad("`row_threshold` must be a finite number at most 1");
         }
@@ -183,6 +191,12 @@ pub enum OptimError {
     Predictor(String),
     #[error("no progress: the trajectory passed {t_s:.1} s at s = {s_mm:.3} of {length_mm:.3} mm")]
     NoProgress { t_s: f64, s_mm: f64, length_mm: f64 },
+    #[error("compute budget of {budget_s:.1} s spent at s = {s_mm:.3} of {length_mm:.3} mm")]
+    ComputeBudget {
+        budget_s: f64,
+        s_mm: f64,
+        length_mm: f64,
+    },
 }
 
 /// One window of the optimization.
@@ -409,6 +423,13 @@ pub fn optimize_pass(
         tail = cps[first_var + n_commit..].to_vec();
         cps.truncate(first_var + n_commit);
         k0 += set.commit_samples;
+        if t_start.elapsed().as_secs_f64() > set.max_compute_s {
+            return Err(OptimError::ComputeBudget {
+                budget_s: set.max_compute_s,
+                s_mm: basis.eval(&cps, 0, k0),
+                length_mm: length,
+            });
+        }
         if k0 as f64 * set.ts_s > max_t {
             return Err(OptimError::NoProgress {
                 t_s: k0 as f64 * set.ts_s,

@@ -146,17 +146,24 @@ impl FeedProfile {
         Ok(FeedProfile { s_mm, feed_mm_s })
     }
 
-    /// The profile of an optimizer trajectory: its `s` column (normalized progress 0..1 along
-    /// the pass path) times the path length, and its `feed_mm_s` column.
+    /// The profile of a trajectory: its `s_mm` column (arc length along the pass path, as the
+    /// optimizer writes it) or else its `s` column (normalized progress 0..1) times the path
+    /// length, and its `feed_mm_s` column.
     pub fn from_trajectory(
         traj: &Trajectory,
         path_length_mm: f64,
     ) -> Result<FeedProfile, ProfileError> {
-        let s = traj.column("s").ok_or(ProfileError::MissingColumn("s"))?;
         let f = traj
             .column("feed_mm_s")
             .ok_or(ProfileError::MissingColumn("feed_mm_s"))?;
-        FeedProfile::new(s.iter().map(|v| v * path_length_mm).collect(), f.to_vec())
+        // The optimizer writes arc length (`s_mm`); the conservative generator normalized
+        // progress (`s`, 0..1).
+        let s_mm: Vec<f64> = match (traj.column("s_mm"), traj.column("s")) {
+            (Some(s), _) => s.to_vec(),
+            (None, Some(s)) => s.iter().map(|v| v * path_length_mm).collect(),
+            (None, None) => return Err(ProfileError::MissingColumn("s_mm or s")),
+        };
+        FeedProfile::new(s_mm, f.to_vec())
     }
 
     /// The samples: (arc length mm, feed mm/s).

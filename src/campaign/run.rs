@@ -1,0 +1,667 @@
+//! One campaign: every pass of a part, in machining order, planned by the protocol, executed
+//! on the twin, measured from its log and learned before the next pass.
+//!
+//! The loop keeps the invariant of the whole tool: what is learned comes from the logs only
+//! (the twin's `Log` goes through its CSV text into `learn::Log`, as a data logger's file
+//! would), and the twin sees only trajectories.
+
+use super::plots::{self, BarChart, LineChart, Series, Shade};
+use super::protocol::{self, Mode, Strategy};
+use super::report::{CampaignReport, PassReport, PredictionQuality, Totals, Violations};
+use crate::geom::passes::{self, Analysis, Pass, PassClass};
+use crate::geom::path::Path as GeomPath;
+use crate::interp::{self, Segment};
+use crate::learn::{self, Geometry, LearnSettings, PassPredictor, Predictor, Store};
+use crate::limits::Limits;
+use crate::optim::{self, OptimSettings};
+use crate::traj::{self, Trajectory};
+use crate::twin::{self, Machine, Workpiece};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Settings of a campaign; the defaults are the paper's protocol on the machine's limits.
+#[derive(Debug, Clone)]
+pub struct CampaignSettings {
+    pub strategy: Strategy,
+    /// Seed of the twin; pass `id` runs with `seed + id`.
+    pub seed: u64,
+    /// The limits the optimizer and the evaluation use (default: the machine file's).
+    pub limits: Option<Limits>,
+    pub learn: LearnSettings,
+    pub optim: OptimSettings,
+    /// Run only the first this many levels (for quick runs and tests).
+    pub max_levels: Option<usize>,
+    /// Write each pass's trajectory and log CSV (they are large: ~100 bytes per ms).
+    pub write_csv: bool,
+    /// Write SVG charts.
+    pub write_plots: bool,
+    /// The optimizer may compute a pass for at most this many times the pass's conservative
+    /// cycle time before the pass falls back to the conservative profile. Default 0.25.
+    pub compute_budget_factor: f64,
+}
+
+impl Default for CampaignSettings {
+    fn default() -> Self {
+        // The limits bound the peaks, so the models learn the largest value near each point
+        // (the log's torque carries the flutes' ripple, which a mean would average away).
+        let mut learn = LearnSettings::default();
+        learn.locate.aggregate = learn::Aggregate::Max;
+        CampaignSettings {
+            strategy: Strategy::PassToPass,
+            seed: 1,
+            limits: None,
+            learn,
+            optim: OptimSettings::default(),
+            max_levels: None,
+            write_csv: true,
+            write_plots: true,
+            compute_budget_factor: 0.25,
+        }
+    }
+}
+
+/// A campaign that cannot go on. Nothing already written is left half-written.
+#[derive(Debug, thiserror::Error)]
+pub enum CampaignError {
+    #[error("{0}")]
+    Program(String),
+    #[error("pass {pass}: {message}")]
+    Pass { pass: usize, message: String },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+fn pass_err(pass: usize, e: impl std::fmt::Display) -> CampaignError {
+    CampaignError::Pass {
+        pass,
+        message: e.to_string(),
+    }
+}
+
+/// The part a campaign machines: its name and program text.
+#[derive(Debug, Clone, Copy)]
+pub struct PartInput<'a> {
+    pub name: &'a str,
+    pub source: &'a [u8],
+}
+
+/// What happened on one pass, for the progress display.
+#[derive(Debug, Clone)]
+pub struct PassDone {
+    pub done: usize,
+    pub total: usize,
+    pub pass: usize,
+    pub cycle_time_s: f64,
+}
+
+struct Part {
+    segments: Vec<Segment>,
+    analysis: Analysis,
+    tool_diameter_mm: f64,
+    spindle_rpm: f64,
+}
+
+/// Reads the part. The tool diameter comes from the program's comments, else from the
+/// machine file's tool (what the user mounted).
+fn load(input: &PartInput, machine_tool_diameter_mm: f64) -> Result<Part, CampaignError> {
+    let program = crate::syntax::parse(input.source);
+    let it = interp::interpret(&program, &interp::Settings::default());
+    if let Some(d) = it
+        .diagnostics
+        .iter()
+        .find(|d| d.severity == crate::diag::Severity::Error)
+    {
+        return Err(CampaignError::Program(format!(
+            "{}:{}:{}: {}",
+            input.name, d.span.line, d.span.col, d.message
+        )));
+    }
+    let analysis = passes::analyze(&it.segments, &passes::PassSettings::default())
+        .map_err(|e| CampaignError::Program(format!("{}: {e}", input.name)))?;
+    let tool_diameter_mm = crate::geom::features::tool_diameter_of_program(&program)
+        .unwrap_or(machine_tool_diameter_mm);
+    let spindle_rpm = it
+        .segments
+        .iter()
+        .map(|s| s.spindle_rpm)
+        .find(|&r| r > 0.0)
+        .ok_or_else(|| {
+            CampaignError::Program(format!("{}: the spindle never turns", input.name))
+        })?;
+    Ok(Part {
+        segments: it.segments,
+        analysis,
+        tool_diameter_mm,
+        spindle_rpm,
+    })
+}
+
+/// Per constraint point, the largest logged contour error (µm) and torque (N·m) of the log
+/// samples nearest to it. Samples are located near their reference progress (the trajectory's
+/// `s_mm`), so a log of thousands of rows costs no more than its length.
+fn point_maxima(
+    path: &GeomPath,
+    log: &twin::Log,
+    s_ref_mm: &[f64],
+    points_s_mm: &[f64],
+) -> Vec<(f64, f64)> {
+    let mut out = vec![(0.0_f64, f64::NEG_INFINITY); points_s_mm.len()];
+    if points_s_mm.is_empty() {
+        return out;
+    }
+    for (row, &hint) in log.rows.iter().zip(s_ref_mm) {
+        let (d_mm, s) = path.closest_near([row.x_mm, row.y_mm], hint, 1.0);
+        if !d_mm.is_finite() {
+            continue;
+        }
+        let k = points_s_mm.partition_point(|&p| p < s);
+        let j = match (k.checked_sub(1), points_s_mm.get(k)) {
+            (Some(a), Some(&b)) if (s - points_s_mm[a]) <= (b - s) => a,
+            (Some(a), None) => a,
+            _ => k.min(points_s_mm.len() - 1),
+        };
+        out[j].0 = out[j].0.max(d_mm * 1000.0);
+        out[j].1 = out[j].1.max(row.spindle_torque_nm);
+    }
+    for o in &mut out {
+        if !o.1.is_finite() {
+            o.1 = 0.0;
+        }
+    }
+    out
+}
+
+/// Prediction quality of `predictor` against the measured points, each at its measured feed.
+fn quality(predictor: &PassPredictor, obs: &learn::Observation) -> Option<PredictionQuality> {
+    let measured = predictor.measured_points(obs);
+    let rms = learn::prediction_rms(predictor, &measured);
+    let (mut covered, mut total) = (0usize, 0usize);
+    for (j, m) in measured.iter().enumerate() {
+        let Some(m) = m else { continue };
+        let p = predictor.predict(j, m.feed_mm_s);
+        total += 1;
+        covered += usize::from(m.contour_error_um <= p.contour_error_um.bound());
+        if let Some(t) = m.torque_nm {
+            total += 1;
+            covered += usize::from(t <= p.torque_nm.bound());
+        }
+    }
+    (rms.points > 0 && total > 0).then(|| PredictionQuality {
+        prediction_rms_contour_error_um: rms.contour_um,
+        prediction_rms_torque_nm: rms.torque_nm,
+        bound_coverage: covered as f64 / total as f64,
+    })
+}
+
+/// The reference progress of each trajectory sample, mm (from `s_mm`, or `s` × length).
+fn reference_s_mm(traj: &Trajectory, length_mm: f64) -> Vec<f64> {
+    if let Some(s) = traj.column("s_mm") {
+        return s.to_vec();
+    }
+    if let Some(s) = traj.column("s") {
+        return s.iter().map(|u| u * length_mm).collect();
+    }
+    vec![0.0; traj.samples.len()]
+}
+
+fn write(
+    dir: &Path,
+    name: &str,
+    bytes: &[u8],
+    files: &mut Vec<String>,
+    rel: &str,
+) -> Result<(), CampaignError> {
+    let path = dir.join(name);
+    crate::fsio::write_atomically(&path, bytes)
+        .map_err(|source| CampaignError::Write { path, source })?;
+    files.push(format!("{rel}{name}"));
+    Ok(())
+}
+
+/// Runs the campaign. With `out`, writes per pass `pass_<id>/` (trajectory, log, model
+/// snapshot, charts) and `report.json`, `cycle_time.svg` at the top. `progress` is called
+/// after each pass.
+pub fn run(
+    input: &PartInput,
+    machine: &Machine,
+    settings: &CampaignSettings,
+    out: Option<&Path>,
+    progress: &mut dyn FnMut(&PassDone),
+) -> Result<CampaignReport, CampaignError> {
+    let part = load(input, 2.0 * machine.tool_radius_mm())?;
+    let an = &part.analysis;
+    let limits = settings.limits.unwrap_or(machine.limits);
+    limits
+        .validate()
+        .map_err(|e| CampaignError::Program(e.to_string()))?;
+    let geom = Geometry::new(an, &Default::default(), part.tool_diameter_mm)
+        .map_err(|e| CampaignError::Program(format!("{}: {e}", input.name)))?;
+    let mut store = Store::new(&geom, settings.learn.clone(), settings.strategy)
+        .map_err(|e| CampaignError::Program(e.to_string()))?;
+    let work = Workpiece {
+        segments: &part.segments,
+        analysis: an,
+    };
+    let plan = protocol::plan(an, settings.strategy);
+    let levels = settings
+        .max_levels
+        .unwrap_or(an.levels.len())
+        .min(an.levels.len());
+    let ids: Vec<usize> = an
+        .passes
+        .iter()
+        .filter(|p| p.level < levels)
+        .map(|p| p.id)
+        .collect();
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).map_err(|source| CampaignError::Write {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+    }
+    let conservative = limits.scaled_kinematics(protocol::FIRST_LEVEL_PERCENT / 100.0);
+    let mut reports = Vec::with_capacity(ids.len());
+    for (done, &id) in ids.iter().enumerate() {
+        let pass = &an.passes[id];
+        let started = Instant::now();
+        let has_model = geom.table_of(id).is_some();
+        let predictor = if has_model && pass.level > 0 {
+            Some(store.predictor(&geom, id).map_err(|e| pass_err(id, e))?)
+        } else {
+            None
+        };
+        let cons_traj = traj::along_path(
+            &pass.path,
+            pass.z_mm,
+            part.spindle_rpm,
+            &conservative,
+            twin::TS_S,
+        )
+        .map_err(|e| pass_err(id, e.0))?;
+        let conservative_time_s = cons_traj.samples.last().map_or(0.0, |s| s.t_s);
+        let mut fallback = None;
+        let (mode, traj, windows, slp_iterations, backups) = match (plan[id], &predictor) {
+            (Mode::Optimized, Some(p)) => {
+                let mut opt = settings.optim.clone();
+                opt.max_compute_s = opt
+                    .max_compute_s
+                    .min(settings.compute_budget_factor * conservative_time_s);
+                match optim::optimize_pass(
+                    &pass.path,
+                    pass.z_mm,
+                    pass.class,
+                    &limits,
+                    Some(p),
+                    &opt,
+                ) {
+                    Ok(r) if kinematic_ratio(&r.check.max_ratio) <= 1.0 + KINEMATIC_TOL => {
+                        let traj = r.to_trajectory(part.spindle_rpm);
+                        (
+                            Mode::Optimized,
+                            traj,
+                            r.windows.len(),
+                            r.slp_iterations(),
+                            r.backups(),
+                        )
+                    }
+                    // Never execute what breaks a limit, nor wait without end: the pass runs
+                    // on the conservative profile and the report says why.
+                    Ok(r) => {
+                        fallback = Some(format!(
+                            "the optimized trajectory exceeds a kinematic limit ({:.2} × its limit)",
+                            kinematic_ratio(&r.check.max_ratio)
+                        ));
+                        (
+                            plan_fallback(),
+                            cons_traj.clone(),
+                            r.windows.len(),
+                            r.slp_iterations(),
+                            r.backups(),
+                        )
+                    }
+                    Err(e) => {
+                        fallback = Some(format!("the optimizer gave up: {e}"));
+                        (plan_fallback(), cons_traj.clone(), 0, 0, 0)
+                    }
+                }
+            }
+            (Mode::Conservative { percent }, _) if percent == protocol::FIRST_LEVEL_PERCENT => {
+                (plan[id], cons_traj.clone(), 0, 0, 0)
+            }
+            (Mode::Conservative { percent }, _) => {
+                let lim = limits.scaled_kinematics(percent / 100.0);
+                let t = traj::along_path(&pass.path, pass.z_mm, part.spindle_rpm, &lim, twin::TS_S)
+                    .map_err(|e| pass_err(id, e.0))?;
+                (plan[id], t, 0, 0, 0)
+            }
+            // A pass outside every family has no model: it runs conservatively.
+            (Mode::Optimized, None) => (plan_fallback(), cons_traj.clone(), 0, 0, 0),
+        };
+        let compute_opt_s = started.elapsed().as_secs_f64();
+        let cycle_time_s = traj.samples.last().map_or(0.0, |s| s.t_s)
+            - traj.samples.first().map_or(0.0, |s| s.t_s);
+
+        // The machine.
+        let log = twin::simulate(
+            machine,
+            &work,
+            id,
+            &traj,
+            settings.seed.wrapping_add(id as u64),
+        )
+        .map_err(|e| pass_err(id, e))?;
+        let log_csv = log.to_csv();
+
+        // Measure and learn, from the log's text.
+        let learn_started = Instant::now();
+        let s_ref = reference_s_mm(&traj, pass.path.length());
+        let (prediction, violations, max_err, max_torque, plotted) = if has_model {
+            let llog = learn::Log::from_csv(&log_csv).map_err(|e| pass_err(id, e))?;
+            let obs = learn::Observation::new(&geom, id, &llog, &settings.learn)
+                .map_err(|e| pass_err(id, e))?;
+            let prediction = predictor.as_ref().and_then(|p| quality(p, &obs));
+            // The points of this pass, for the violation count and the charts.
+            let points = store.predictor(&geom, id).map_err(|e| pass_err(id, e))?;
+            let maxima = point_maxima(&pass.path, &log, &s_ref, points.points_s_mm());
+            let e_max = limits.contour_error_um(pass.class);
+            let violations = Violations {
+                contour_error: maxima.iter().filter(|m| m.0 > e_max).count(),
+                torque: maxima.iter().filter(|m| m.1 > limits.torque_nm).count(),
+            };
+            let plotted = predictor
+                .as_ref()
+                .map(|p| (p.clone(), p.measured_points(&obs), maxima.clone()));
+            store.add(obs, &format!("pass_{id:02}/log.csv"));
+            let max_err = maxima.iter().map(|m| m.0).fold(0.0, f64::max);
+            let max_torque = maxima.iter().map(|m| m.1).fold(0.0, f64::max);
+            (prediction, violations, max_err, max_torque, plotted)
+        } else {
+            let m = twin::measure(&log, pass);
+            (
+                None,
+                Violations::default(),
+                m.max_contour_error_um,
+                m.max_torque_nm,
+                None,
+            )
+        };
+        let compute_time_s = compute_opt_s + learn_started.elapsed().as_secs_f64();
+
+        let mut files = Vec::new();
+        if let Some(dir) = out {
+            let rel = format!("pass_{id:02}/");
+            let pdir = dir.join(&rel);
+            std::fs::create_dir_all(&pdir).map_err(|source| CampaignError::Write {
+                path: pdir.clone(),
+                source,
+            })?;
+            if settings.write_csv {
+                write(
+                    &pdir,
+                    "trajectory.csv",
+                    traj.to_csv().as_bytes(),
+                    &mut files,
+                    &rel,
+                )?;
+                write(&pdir, "log.csv", log_csv.as_bytes(), &mut files, &rel)?;
+            }
+            if has_model {
+                write(
+                    &pdir,
+                    "model.json",
+                    store.to_json().as_bytes(),
+                    &mut files,
+                    &rel,
+                )?;
+            }
+            if settings.write_plots {
+                for (name, svg) in
+                    pass_charts(pass, &traj, &s_ref, &cons_traj, &limits, plotted.as_ref())?
+                {
+                    write(&pdir, name, svg.as_bytes(), &mut files, &rel)?;
+                }
+            }
+        }
+        reports.push(PassReport {
+            id,
+            level: pass.level,
+            index: pass.index,
+            z_mm: pass.z_mm,
+            class: class_name(pass.class).into(),
+            mode,
+            length_mm: pass.path.length(),
+            cycle_time_s,
+            conservative_time_s,
+            max_contour_error_um: max_err,
+            contour_error_limit_um: limits.contour_error_um(pass.class),
+            max_torque_nm: max_torque,
+            torque_limit_nm: limits.torque_nm,
+            violations,
+            windows,
+            slp_iterations,
+            backups,
+            compute_time_s,
+            prediction,
+            fallback,
+            files,
+        });
+        progress(&PassDone {
+            done: done + 1,
+            total: ids.len(),
+            pass: id,
+            cycle_time_s,
+        });
+    }
+    let mut report = CampaignReport {
+        version: 1,
+        part: input.name.to_string(),
+        program_fingerprint: traj::fingerprint(input.source),
+        machine: machine.name.clone(),
+        strategy: settings.strategy,
+        seed: settings.seed,
+        passes: reports,
+        levels: Vec::new(),
+        total: Totals::default(),
+    };
+    let z: Vec<f64> = an.levels.iter().take(levels).map(|l| l.z_mm).collect();
+    report.summarize(&z);
+    if let Some(dir) = out {
+        let mut files = Vec::new();
+        if settings.write_plots {
+            let svg =
+                plots::bar_chart(&cycle_time_chart(&report)).map_err(CampaignError::Program)?;
+            write(dir, "cycle_time.svg", svg.as_bytes(), &mut files, "")?;
+        }
+        let json = serde_json::to_string_pretty(&report)
+            .map_err(|e| CampaignError::Program(e.to_string()))?;
+        write(dir, "report.json", json.as_bytes(), &mut files, "")?;
+    }
+    Ok(report)
+}
+
+/// Share above a kinematic limit an optimized trajectory may have and still be executed
+/// (the 1 % for the exact finite-difference check).
+pub const KINEMATIC_TOL: f64 = 0.01;
+
+fn kinematic_ratio(r: &optim::check::Ratios) -> f64 {
+    [
+        r.feed,
+        r.acc_x,
+        r.acc_y,
+        r.acc_path,
+        r.jerk_x,
+        r.jerk_y,
+        r.jerk_path,
+    ]
+    .into_iter()
+    .fold(0.0, f64::max)
+}
+
+fn plan_fallback() -> Mode {
+    Mode::Conservative {
+        percent: protocol::FIRST_LEVEL_PERCENT,
+    }
+}
+
+fn class_name(c: PassClass) -> &'static str {
+    match c {
+        PassClass::Roughing => "roughing",
+        PassClass::SemiFinishing => "semi_finishing",
+        PassClass::Finishing => "finishing",
+        PassClass::Other => "other",
+    }
+}
+
+type Plotted = (
+    PassPredictor,
+    Vec<Option<learn::PointMeasurement>>,
+    Vec<(f64, f64)>,
+);
+
+/// The charts of one pass: feed along the pass against the conservative profile and, where a
+/// model predicted the pass, predicted against measured contour error and torque with the
+/// 3σ band (the paper's Figs. 10–15).
+fn pass_charts(
+    pass: &Pass,
+    traj: &Trajectory,
+    s_ref: &[f64],
+    conservative: &Trajectory,
+    limits: &Limits,
+    plotted: Option<&Plotted>,
+) -> Result<Vec<(&'static str, String)>, CampaignError> {
+    let err = CampaignError::Program;
+    let feed_series = |t: &Trajectory, s: &[f64], label: &str| -> Series {
+        let feed = t.column("feed_mm_s").unwrap_or(&[]);
+        let step = (feed.len() / 2000).max(1);
+        Series {
+            label: label.into(),
+            points: s
+                .iter()
+                .zip(feed)
+                .step_by(step)
+                .map(|(&s, &f)| (s, f))
+                .collect(),
+        }
+    };
+    let cons_s = reference_s_mm(conservative, pass.path.length());
+    let feed = LineChart {
+        title: format!(
+            "pass {} (level {}, {}): feed",
+            pass.id,
+            pass.level,
+            class_name(pass.class)
+        ),
+        x_label: "s (mm)".into(),
+        y_label: "feed (mm/s)".into(),
+        series: vec![
+            feed_series(traj, s_ref, "executed"),
+            feed_series(conservative, &cons_s, "40 % conservative"),
+        ],
+        shade: None,
+        limits: vec![("F_max".into(), limits.feed_mm_s)],
+    };
+    let mut out = vec![("feed.svg", plots::line_chart(&feed).map_err(err)?)];
+    if let Some((predictor, measured, maxima)) = plotted {
+        let s = predictor.points_s_mm();
+        for (name, quantity, limit, unit) in [
+            (
+                "contour_error.svg",
+                0,
+                limits.contour_error_um(pass.class),
+                "contour error (µm)",
+            ),
+            ("torque.svg", 1, limits.torque_nm, "spindle torque (N·m)"),
+        ] {
+            let (mut x, mut mean, mut lo, mut hi, mut meas, mut peak) = (
+                Vec::new(),
+                Vec::new(),
+                Vec::new(),
+                Vec::new(),
+                Vec::new(),
+                Vec::new(),
+            );
+            for (j, m) in measured.iter().enumerate() {
+                let Some(m) = m else { continue };
+                let p = predictor.predict(j, m.feed_mm_s);
+                let band = if quantity == 0 {
+                    p.contour_error_um
+                } else {
+                    p.torque_nm
+                };
+                let value = if quantity == 0 {
+                    Some(m.contour_error_um)
+                } else {
+                    m.torque_nm
+                };
+                let Some(value) = value else { continue };
+                x.push(s[j]);
+                mean.push((s[j], band.mean));
+                lo.push(band.mean - 3.0 * band.sigma);
+                hi.push(band.bound());
+                meas.push((s[j], value));
+                peak.push((
+                    s[j],
+                    if quantity == 0 {
+                        maxima[j].0
+                    } else {
+                        maxima[j].1
+                    },
+                ));
+            }
+            let chart = LineChart {
+                title: format!("pass {}: predicted and measured {unit}", pass.id),
+                x_label: "s (mm)".into(),
+                y_label: unit.into(),
+                series: vec![
+                    Series {
+                        label: "measured (mean at point)".into(),
+                        points: meas,
+                    },
+                    Series {
+                        label: "predicted mean".into(),
+                        points: mean,
+                    },
+                    Series {
+                        label: "measured peak".into(),
+                        points: peak,
+                    },
+                ],
+                shade: Some(Shade {
+                    label: "±3σ".into(),
+                    x,
+                    lower: lo,
+                    upper: hi,
+                }),
+                limits: vec![("limit".into(), limit)],
+            };
+            out.push((name, plots::line_chart(&chart).map_err(err)?));
+        }
+    }
+    Ok(out)
+}
+
+/// Cycle time per pass against the conservative program (Fig. 16).
+pub fn cycle_time_chart(report: &CampaignReport) -> BarChart {
+    BarChart {
+        title: format!("{} ({}): cycle time per pass", report.part, report.strategy),
+        y_label: "cycle time (s)".into(),
+        categories: report.passes.iter().map(|p| p.id.to_string()).collect(),
+        series: vec![
+            (
+                report.strategy.to_string(),
+                report.passes.iter().map(|p| p.cycle_time_s).collect(),
+            ),
+            (
+                "40 % conservative".into(),
+                report
+                    .passes
+                    .iter()
+                    .map(|p| p.conservative_time_s)
+                    .collect(),
+            ),
+        ],
+    }
+}

@@ -1,0 +1,332 @@
+//! `feedopt campaign` and `feedopt demo`: the paper's experiment on the twin.
+
+use super::io;
+use anyhow::{Context, Result, bail};
+use feedopt::campaign::report::{CampaignReport, SummaryRow, summary_table};
+use feedopt::campaign::run::{self, CampaignSettings, PartInput, PassDone};
+use feedopt::campaign::{Strategy, plots};
+use feedopt::samples::Part;
+use feedopt::twin::Machine;
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// The machine file the demo uses when none is given: `samples/nomad3.json`, built in.
+const NOMAD3_JSON: &str = include_str!("../../samples/nomad3.json");
+
+pub struct CampaignArgs<'a> {
+    pub program: &'a Path,
+    pub machine: &'a Path,
+    pub strategy: Strategy,
+    pub out: &'a Path,
+    pub seed: u64,
+    pub levels: Option<usize>,
+    pub no_csv: bool,
+    pub no_plots: bool,
+    pub json: bool,
+}
+
+fn read_machine(path: Option<&Path>) -> Result<Machine> {
+    let (name, text) = match path {
+        Some(p) => {
+            let (name, bytes) = io::read_input(p)?;
+            (
+                name.clone(),
+                String::from_utf8(bytes).with_context(|| format!("{name} is not UTF-8"))?,
+            )
+        }
+        None => (
+            "samples/nomad3.json (built in)".to_string(),
+            NOMAD3_JSON.to_string(),
+        ),
+    };
+    Machine::from_json(&text).with_context(|| format!("cannot use machine file {name}"))
+}
+
+fn style() -> ProgressStyle {
+    ProgressStyle::with_template("{prefix:>28} [{bar:30}] {pos}/{len} passes {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> ")
+}
+
+fn bar(multi: &MultiProgress, prefix: String) -> ProgressBar {
+    let b = multi.add(ProgressBar::new(0));
+    b.set_style(style());
+    b.set_prefix(prefix);
+    b
+}
+
+fn on_pass(b: &ProgressBar) -> impl FnMut(&PassDone) + '_ {
+    move |d: &PassDone| {
+        b.set_length(d.total as u64);
+        b.set_position(d.done as u64);
+        b.set_message(format!("(pass {} took {:.1} s)", d.pass, d.cycle_time_s));
+    }
+}
+
+fn print_report(report: &CampaignReport) {
+    println!(
+        "{} ({}): {} passes, {:.1} s machining ({:.1} s all-conservative, {:+.1} %), {} violations, \
+         {} backups, {:.1} s compute",
+        report.part,
+        report.strategy,
+        report.passes.len(),
+        report.total.cycle_time_s,
+        report.total.conservative_time_s,
+        100.0 * (report.total.cycle_time_s - report.total.conservative_time_s)
+            / report.total.conservative_time_s.max(1e-12),
+        report.total.violations.total(),
+        report.total.backups,
+        report.total.compute_time_s
+    );
+    println!(
+        "{:>4} {:>5} {:<15} {:<14} {:>9} {:>9} {:>11} {:>9} {:>9} {:>8} {:>6}",
+        "pass",
+        "level",
+        "class",
+        "mode",
+        "time s",
+        "cons. s",
+        "err µm/lim",
+        "T N·m",
+        "pred rms",
+        "cover",
+        "viol."
+    );
+    for p in &report.passes {
+        let mode = match p.mode {
+            feedopt::campaign::Mode::Conservative { percent } => format!("{percent:.0} %"),
+            feedopt::campaign::Mode::Optimized => "optimized".into(),
+        };
+        let (rms, cover) = match &p.prediction {
+            Some(q) => (
+                format!("{:.2}", q.prediction_rms_contour_error_um),
+                format!("{:.2}", q.bound_coverage),
+            ),
+            None => (String::new(), String::new()),
+        };
+        println!(
+            "{:>4} {:>5} {:<15} {:<14} {:>9.2} {:>9.2} {:>5.1}/{:<5.0} {:>9.4} {:>9} {:>8} {:>6}",
+            p.id,
+            p.level,
+            p.class,
+            mode,
+            p.cycle_time_s,
+            p.conservative_time_s,
+            p.max_contour_error_um,
+            p.contour_error_limit_um,
+            p.max_torque_nm,
+            rms,
+            cover,
+            p.violations.total()
+        );
+    }
+}
+
+pub fn campaign(args: &CampaignArgs) -> Result<ExitCode> {
+    let machine = read_machine(Some(args.machine))?;
+    let (name, source) = io::read_input(args.program)?;
+    let settings = CampaignSettings {
+        strategy: args.strategy,
+        seed: args.seed,
+        max_levels: args.levels,
+        write_csv: !args.no_csv,
+        write_plots: !args.no_plots,
+        ..Default::default()
+    };
+    let multi = MultiProgress::new();
+    let b = bar(&multi, format!("{name} {}", args.strategy));
+    let report = run::run(
+        &PartInput {
+            name: &name,
+            source: &source,
+        },
+        &machine,
+        &settings,
+        Some(args.out),
+        &mut on_pass(&b),
+    )
+    .with_context(|| format!("campaign on {name}"))?;
+    b.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print_report(&report);
+        println!("report: {}", args.out.join("report.json").display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+pub struct DemoArgs<'a> {
+    pub out: &'a Path,
+    pub machine: Option<&'a Path>,
+    pub keep_csv: bool,
+    pub jobs: Option<usize>,
+    pub levels: Option<usize>,
+}
+
+pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
+    let machine = read_machine(args.machine)?;
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    if args.jobs == Some(0) {
+        bail!("--jobs must be at least 1");
+    }
+    let started = Instant::now();
+    let mut work: Vec<(Part, Strategy, String)> = Vec::new();
+    for part in Part::ALL {
+        for strategy in [Strategy::PassToPass, Strategy::LevelToLevel] {
+            work.push((part, strategy, feedopt::samples::generate(part)));
+        }
+    }
+    let multi = MultiProgress::new();
+    let bars: Vec<ProgressBar> = work
+        .iter()
+        .map(|(p, s, _)| bar(&multi, format!("{} {s}", p.name())))
+        .collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<Result<CampaignReport>>>> =
+        work.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(work.len()) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some((part, strategy, source)) = work.get(i) else {
+                        break;
+                    };
+                    let dir: PathBuf = args.out.join(format!("{}_{strategy}", part.name()));
+                    let settings = CampaignSettings {
+                        strategy: *strategy,
+                        write_csv: args.keep_csv,
+                        max_levels: args.levels,
+                        ..Default::default()
+                    };
+                    let r = run::run(
+                        &PartInput {
+                            name: part.name(),
+                            source: source.as_bytes(),
+                        },
+                        &machine,
+                        &settings,
+                        Some(&dir),
+                        &mut on_pass(&bars[i]),
+                    )
+                    .with_context(|| format!("campaign on {} ({strategy})", part.name()));
+                    bars[i].finish();
+                    if let Ok(mut slot) = results[i].lock() {
+                        *slot = Some(r);
+                    }
+                }
+            });
+        }
+    });
+    let mut reports = Vec::new();
+    for r in results {
+        match r.into_inner().ok().flatten() {
+            Some(Ok(rep)) => reports.push(rep),
+            Some(Err(e)) => return Err(e),
+            None => bail!("a campaign did not finish"),
+        }
+    }
+    let rows: Vec<SummaryRow> = reports.iter().map(SummaryRow::of).collect();
+    let wall_s = started.elapsed().as_secs_f64();
+    println!("{}", summary_table(&rows));
+    for part in Part::ALL {
+        let find = |s: Strategy| {
+            rows.iter()
+                .find(|r| r.part == part.name() && r.strategy == s)
+        };
+        if let (Some(p), Some(l)) = (find(Strategy::PassToPass), find(Strategy::LevelToLevel)) {
+            println!(
+                "{:<8} pass-to-pass is {:.1} % faster than level-to-level (paper: {}); compute {:.1} s for {:.1} s saved against the conservative program",
+                part.name(),
+                100.0 * (l.total_time_s - p.total_time_s) / l.total_time_s.max(1e-12),
+                match part {
+                    Part::Airfoil => "16.4 %",
+                    Part::Tensile => "13.1 %",
+                    Part::Gear => "12.6 %",
+                },
+                p.compute_time_s,
+                p.conservative_time_s - p.total_time_s
+            );
+        }
+    }
+    println!(
+        "wall time {wall_s:.1} s on {jobs} thread(s); results in {}",
+        args.out.display()
+    );
+    // Figs. 16 and 17.
+    let total = plots::BarChart {
+        title: "total machining time per part (Fig. 17)".into(),
+        y_label: "time (s)".into(),
+        categories: Part::ALL.iter().map(|p| p.name().to_string()).collect(),
+        series: [Strategy::PassToPass, Strategy::LevelToLevel]
+            .iter()
+            .map(|&s| {
+                (
+                    s.to_string(),
+                    Part::ALL
+                        .iter()
+                        .map(|p| {
+                            rows.iter()
+                                .find(|r| r.part == p.name() && r.strategy == s)
+                                .map_or(f64::NAN, |r| r.total_time_s)
+                        })
+                        .collect(),
+                )
+            })
+            .chain(std::iter::once((
+                "all conservative".to_string(),
+                Part::ALL
+                    .iter()
+                    .map(|p| {
+                        rows.iter()
+                            .find(|r| r.part == p.name())
+                            .map_or(f64::NAN, |r| r.conservative_time_s)
+                    })
+                    .collect(),
+            )))
+            .collect(),
+    };
+    let svg = plots::bar_chart(&total).map_err(anyhow::Error::msg)?;
+    io::write_atomically(&args.out.join("total_time.svg"), svg.as_bytes())?;
+    for part in Part::ALL {
+        let of = |s: Strategy| {
+            reports
+                .iter()
+                .find(|r| r.part == part.name() && r.strategy == s)
+        };
+        if let (Some(p), Some(l)) = (of(Strategy::PassToPass), of(Strategy::LevelToLevel)) {
+            let chart = plots::BarChart {
+                title: format!("{}: cycle time per pass (Fig. 16)", part.name()),
+                y_label: "cycle time (s)".into(),
+                categories: p.passes.iter().map(|x| x.id.to_string()).collect(),
+                series: vec![
+                    (
+                        "pass-to-pass".into(),
+                        p.passes.iter().map(|x| x.cycle_time_s).collect(),
+                    ),
+                    (
+                        "level-to-level".into(),
+                        l.passes.iter().map(|x| x.cycle_time_s).collect(),
+                    ),
+                ],
+            };
+            let svg = plots::bar_chart(&chart).map_err(anyhow::Error::msg)?;
+            io::write_atomically(
+                &args.out.join(format!("{}_cycle_time.svg", part.name())),
+                svg.as_bytes(),
+            )?;
+        }
+    }
+    let summary = serde_json::json!({ "version": 1, "wall_time_s": wall_s, "parts": rows });
+    io::write_atomically(
+        &args.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    Ok(ExitCode::SUCCESS)
+}
