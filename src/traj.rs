@@ -664,6 +664,19 @@ pub fn along_path(
     limits: &crate::limits::Limits,
     ts_s: f64,
 ) -> Result<Trajectory, SCurveError> {
+    along_path_capped(path, z_mm, spindle_rpm, limits, ts_s, &|_| f64::INFINITY)
+}
+
+/// [`along_path`] with a further feed cap along the path: `cap_mm_s(s)` (mm/s at arc length
+/// s mm) lowers the feed limit where it is below it, as curvature and corners do.
+pub fn along_path_capped(
+    path: &crate::geom::path::Path,
+    z_mm: f64,
+    spindle_rpm: f64,
+    limits: &crate::limits::Limits,
+    ts_s: f64,
+    cap_mm_s: &dyn Fn(f64) -> f64,
+) -> Result<Trajectory, SCurveError> {
     if !(ts_s.is_finite() && ts_s > 0.0) {
         return Err(SCurveError(format!(
             "sampling time must be positive, got {ts_s}"
@@ -671,7 +684,7 @@ pub fn along_path(
     }
     let (f, a, j) = (limits.feed_mm_s, limits.acc_mm_s2, limits.jerk_mm_s3);
     let length = path.length();
-    let progress = capped_progress(path, f, a, j, ts_s)?;
+    let progress = capped_progress(path, f, a, j, ts_s, cap_mm_s)?;
     let progress = match progress {
         Some(p) => p,
         None => {
@@ -724,6 +737,7 @@ fn capped_progress(
     a: f64,
     j: f64,
     ts_s: f64,
+    extra_cap_mm_s: &dyn Fn(f64) -> f64,
 ) -> Result<Option<Vec<f64>>, SCurveError> {
     let length = path.length();
     if length <= 0.0 {
@@ -739,6 +753,12 @@ fn capped_progress(
         let k = path.curvature(i as f64 * ds).abs();
         if k > 0.0 && (a / k).sqrt() < f {
             *c = (a / k).sqrt();
+            capped = true;
+        }
+        // A cap of 0 would never arrive: the least extra cap is 1 % of the feed.
+        let extra = extra_cap_mm_s(i as f64 * ds).max(0.01 * f);
+        if extra < *c {
+            *c = extra;
             capped = true;
         }
     }
@@ -760,6 +780,17 @@ fn capped_progress(
         let turn = crate::geom::path::turn(a0, a1);
         if turn.abs() > 1e-3 {
             junctions.push((s_c, turn));
+        }
+        // A step of curvature Δκ (line into arc) steps the normal acceleration by v²·Δκ
+        // within one sample: the jerk stays under J when v ≤ √(J·Ts / |Δκ|).
+        let dk = (path.curvature(s_c + d) - path.curvature(s_c - d)).abs();
+        if dk > 1e-9 {
+            let v = (j * ts_s / dk).sqrt();
+            let i = ((s_c / ds).round() as usize).min(m);
+            if v < cap[i] {
+                cap[i] = v;
+                capped = true;
+            }
         }
     }
     for (s_c, turn) in junctions {

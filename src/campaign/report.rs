@@ -114,6 +114,8 @@ pub struct CampaignReport {
     pub program_fingerprint: String,
     pub machine: String,
     pub strategy: Strategy,
+    /// `caps` or `slp` (see `run::Optimizer`).
+    pub optimizer: String,
     pub seed: u64,
     pub passes: Vec<PassReport>,
     pub levels: Vec<LevelReport>,
@@ -254,6 +256,7 @@ mod tests {
             program_fingerprint: "0".into(),
             machine: "nomad3".into(),
             strategy: Strategy::PassToPass,
+            optimizer: "caps".into(),
             seed: 1,
             passes: vec![pass(0, 10.0, 20.0, 0), pass(1, 5.0, 50.0, 2)],
             levels: vec![],

@@ -35,6 +35,8 @@ pub struct CampaignSettings {
     pub write_csv: bool,
     /// Write SVG charts.
     pub write_plots: bool,
+    /// Which optimizer plans the optimized passes. Default: the cap planner.
+    pub optimizer: Optimizer,
     /// The optimizer may compute a pass for at most this many times the pass's conservative
     /// cycle time before the pass falls back to the conservative profile. Default 0.25.
     pub compute_budget_factor: f64,
@@ -46,6 +48,10 @@ impl Default for CampaignSettings {
         // (the log's torque carries the flutes' ripple, which a mean would average away).
         let mut learn = LearnSettings::default();
         learn.locate.aggregate = learn::Aggregate::Max;
+        // What a pass measures at zero feed (edge forces, the servo's friction floor) is not
+        // proportional to feed: an intercept keeps it from being read as a steep feed slope.
+        learn.contour_features.push(learn::Feature::Intercept);
+        learn.torque_features.push(learn::Feature::Intercept);
         CampaignSettings {
             strategy: Strategy::PassToPass,
             seed: 1,
@@ -56,8 +62,22 @@ impl Default for CampaignSettings {
             write_csv: true,
             write_plots: true,
             compute_budget_factor: 0.25,
+            optimizer: Optimizer::Caps,
         }
     }
+}
+
+/// The optimizer of the optimized passes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Optimizer {
+    /// [`optim::caps`]: the model's feed cap per point, then the time-optimal jerk-limited
+    /// profile under the caps; fast. "Backups" count the points where the model allowed no
+    /// feed (they get the conservative feed).
+    Caps,
+    /// [`optim::optimize_pass`]: the paper's windowed SLP on clarabel. "Backups" count the
+    /// windows that fell back to the backup profile.
+    Slp,
 }
 
 /// A campaign that cannot go on. Nothing already written is left half-written.
@@ -289,27 +309,44 @@ pub fn run(
                 opt.max_compute_s = opt
                     .max_compute_s
                     .min(settings.compute_budget_factor * conservative_time_s);
-                match optim::optimize_pass(
-                    &pass.path,
-                    pass.z_mm,
-                    pass.class,
-                    &limits,
-                    Some(p),
-                    &opt,
-                ) {
-                    Ok(r) if kinematic_ratio(&r.check.max_ratio) <= 1.0 + KINEMATIC_TOL => {
+                let result = match settings.optimizer {
+                    Optimizer::Caps => optim::caps::optimize_caps(
+                        &pass.path,
+                        pass.z_mm,
+                        pass.class,
+                        &limits,
+                        Some(p),
+                        opt.ts_s,
+                    ),
+                    Optimizer::Slp => optim::optimize_pass(
+                        &pass.path,
+                        pass.z_mm,
+                        pass.class,
+                        &limits,
+                        Some(p),
+                        &opt,
+                    )
+                    .map(|r| {
+                        let b = r.backups();
+                        (r, b)
+                    }),
+                };
+                match result {
+                    Ok((r, backups))
+                        if kinematic_ratio(&r.check.max_ratio) <= 1.0 + KINEMATIC_TOL =>
+                    {
                         let traj = r.to_trajectory(part.spindle_rpm);
                         (
                             Mode::Optimized,
                             traj,
                             r.windows.len(),
                             r.slp_iterations(),
-                            r.backups(),
+                            backups,
                         )
                     }
                     // Never execute what breaks a limit, nor wait without end: the pass runs
                     // on the conservative profile and the report says why.
-                    Ok(r) => {
+                    Ok((r, backups)) => {
                         fallback = Some(format!(
                             "the optimized trajectory exceeds a kinematic limit ({:.2} × its limit)",
                             kinematic_ratio(&r.check.max_ratio)
@@ -319,7 +356,7 @@ pub fn run(
                             cons_traj.clone(),
                             r.windows.len(),
                             r.slp_iterations(),
-                            r.backups(),
+                            backups,
                         )
                     }
                     Err(e) => {
@@ -461,6 +498,10 @@ pub fn run(
         program_fingerprint: traj::fingerprint(input.source),
         machine: machine.name.clone(),
         strategy: settings.strategy,
+        optimizer: match settings.optimizer {
+            Optimizer::Caps => "caps".into(),
+            Optimizer::Slp => "slp".into(),
+        },
         seed: settings.seed,
         passes: reports,
         levels: Vec::new(),

@@ -25,6 +25,7 @@ pub struct CampaignArgs<'a> {
     pub no_csv: bool,
     pub no_plots: bool,
     pub json: bool,
+    pub optimizer: run::Optimizer,
 }
 
 fn read_machine(path: Option<&Path>) -> Result<Machine> {
@@ -133,6 +134,7 @@ pub fn campaign(args: &CampaignArgs) -> Result<ExitCode> {
         max_levels: args.levels,
         write_csv: !args.no_csv,
         write_plots: !args.no_plots,
+        optimizer: args.optimizer,
         ..Default::default()
     };
     let multi = MultiProgress::new();
@@ -164,6 +166,7 @@ pub struct DemoArgs<'a> {
     pub keep_csv: bool,
     pub jobs: Option<usize>,
     pub levels: Option<usize>,
+    pub optimizer: run::Optimizer,
 }
 
 pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
@@ -203,6 +206,7 @@ pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
                         strategy: *strategy,
                         write_csv: args.keep_csv,
                         max_levels: args.levels,
+                        optimizer: args.optimizer,
                         ..Default::default()
                     };
                     let r = run::run(

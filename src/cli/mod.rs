@@ -9,6 +9,7 @@ mod io;
 mod learn;
 mod optimize;
 mod passes;
+mod repost;
 mod simulate;
 
 use anyhow::{Context, Result, bail};
@@ -171,6 +172,44 @@ enum Command {
         #[arg(short, long, value_name = "FILE")]
         output: Option<PathBuf>,
     },
+    /// After a level is cut: learn from its logs and re-post the passes still to come.
+    ///
+    /// Adds each log (the pass from its name: `pass_<id>.csv`, or `pass_<id>/log.csv` as
+    /// `feedopt campaign` writes it; a DIR stands for the logs in it) to the model store
+    /// (created if absent; a log already in it is skipped), optimizes every pass after the
+    /// last one logged with the store's model, and writes the program with those passes' F
+    /// words re-posted (all else byte for byte) and the updated store, both atomically.
+    /// With --batch, a JSON list of {"program", "model", "logs": [...], "out"} runs many
+    /// programs at once, in parallel across files.
+    Repost {
+        /// The part program.
+        #[arg(long, value_name = "PART.nc", required_unless_present = "batch")]
+        program: Option<PathBuf>,
+        /// The model store (read if present, written back with the new logs).
+        #[arg(long, value_name = "MODEL.json", required_unless_present = "batch")]
+        model: Option<PathBuf>,
+        /// Logs of the passes machined so far: files or directories.
+        #[arg(long, value_name = "DIR|FILE", num_args = 1.., required_unless_present = "batch")]
+        logs: Vec<PathBuf>,
+        /// The re-posted program.
+        #[arg(long, value_name = "OUT.nc", required_unless_present = "batch")]
+        out: Option<PathBuf>,
+        /// Many programs: a JSON list of jobs (see above).
+        #[arg(long, value_name = "BATCH.json", conflicts_with_all = ["program", "model", "logs", "out"])]
+        batch: Option<PathBuf>,
+        /// Machine file; its `limits` section applies (the paper's Eq. 33-35 otherwise).
+        #[arg(long, value_name = "MACHINE.json")]
+        machine: Option<PathBuf>,
+        /// Strategy of a new store.
+        #[arg(long, value_parser = parse_strategy)]
+        strategy: Option<feedopt::learn::Strategy>,
+        /// Tool diameter, mm (default: the program's tool comment).
+        #[arg(long, value_name = "MM")]
+        tool_diameter: Option<f64>,
+        /// One JSON object per program.
+        #[arg(long)]
+        json: bool,
+    },
     /// The paper's experiment on the digital twin, for one part and one strategy.
     ///
     /// The protocol of Sec. 4.2: level 1 at 40 % of the kinematic limits, the first pass of
@@ -208,6 +247,10 @@ enum Command {
         /// Print the report as JSON instead of the table.
         #[arg(long)]
         json: bool,
+        /// Optimizer of the optimized passes: `caps` (the model's feed cap per point under the
+        /// time-optimal jerk-limited profile; fast) or `slp` (the paper's windowed SLP).
+        #[arg(long, value_enum, default_value = "caps")]
+        optimizer: feedopt::campaign::run::Optimizer,
     },
     /// The README's main command: the campaign for the three sample parts under both
     /// strategies, and the comparison table.
@@ -235,6 +278,9 @@ enum Command {
         /// Machine only the first N levels of each part.
         #[arg(long, value_name = "N")]
         levels: Option<usize>,
+        /// Optimizer of the optimized passes (see `campaign --help`).
+        #[arg(long, value_enum, default_value = "caps")]
+        optimizer: feedopt::campaign::run::Optimizer,
     },
     /// Run the digital twin: a reference trajectory in, a measurement log out.
     ///
@@ -516,6 +562,39 @@ pub fn run() -> Result<ExitCode> {
             job: job.as_deref(),
             classes: &classes,
         }),
+        Command::Repost {
+            program,
+            model,
+            logs,
+            out,
+            batch,
+            machine,
+            strategy,
+            tool_diameter,
+            json,
+        } => {
+            let jobs = match (batch, program, model, out) {
+                (Some(b), ..) => {
+                    let (name, bytes) = io::read_input(&b)?;
+                    serde_json::from_slice::<Vec<repost::Job>>(&bytes)
+                        .with_context(|| format!("cannot read batch file {name}"))?
+                }
+                (None, Some(program), Some(model), Some(out)) => vec![repost::Job {
+                    program,
+                    model,
+                    logs,
+                    out,
+                    tool_diameter_mm: tool_diameter,
+                }],
+                _ => bail!("give --program, --model, --logs and --out, or --batch"),
+            };
+            repost::run(&repost::Args {
+                jobs,
+                machine: machine.as_deref(),
+                strategy,
+                json,
+            })
+        }
         Command::Campaign {
             program,
             machine,
@@ -526,7 +605,9 @@ pub fn run() -> Result<ExitCode> {
             no_csv,
             no_plots,
             json,
+            optimizer,
         } => campaign::campaign(&campaign::CampaignArgs {
+            optimizer,
             program: &program,
             machine: &machine,
             strategy,
@@ -543,7 +624,9 @@ pub fn run() -> Result<ExitCode> {
             keep_csv,
             jobs,
             levels,
+            optimizer,
         } => campaign::demo(&campaign::DemoArgs {
+            optimizer,
             out: &out,
             machine: machine.as_deref(),
             keep_csv,

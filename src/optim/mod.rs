@@ -37,6 +37,7 @@
 
 pub mod backup;
 pub mod bspline;
+pub mod caps;
 pub mod check;
 mod reference;
 pub mod slp;

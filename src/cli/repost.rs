@@ -1,0 +1,300 @@
+//! `feedopt repost`: after a level (or any pass) is cut, learn from its logs and re-post the
+//! passes still to come, in one command; for many programs at once in parallel.
+
+use super::{Loaded, io, print_diagnostics};
+use anyhow::{Context, Result, bail};
+use feedopt::geom::passes::{self, Analysis};
+use feedopt::learn::{Geometry, LearnError, Log, Store, Strategy};
+use feedopt::limits::Limits;
+use feedopt::optim::{self, OptimSettings};
+use feedopt::post::{FeedChange, FeedProfile, ProfileSettings};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// One program to re-post.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Job {
+    pub program: PathBuf,
+    pub model: PathBuf,
+    pub logs: Vec<PathBuf>,
+    pub out: PathBuf,
+    #[serde(default)]
+    pub tool_diameter_mm: Option<f64>,
+}
+
+pub struct Args<'a> {
+    pub jobs: Vec<Job>,
+    pub machine: Option<&'a Path>,
+    pub strategy: Option<Strategy>,
+    pub json: bool,
+}
+
+/// The pass a log is of, from its file name `pass_<id>…` or its directory's (`pass_<id>/log.csv`
+/// as `feedopt campaign` writes it).
+pub fn pass_of_log(path: &Path) -> Option<usize> {
+    let from = |s: &str| -> Option<usize> {
+        let rest = s.strip_prefix("pass_").or_else(|| s.strip_prefix("pass"))?;
+        let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
+        digits.parse().ok()
+    };
+    let stem = path.file_stem()?.to_string_lossy().into_owned();
+    from(&stem).or_else(|| from(&path.parent()?.file_name()?.to_string_lossy()))
+}
+
+/// The log files: each argument a file, or a directory whose `*.csv` files (and
+/// `pass_*/log.csv`) are taken, sorted by pass.
+fn expand_logs(logs: &[PathBuf]) -> Result<Vec<(usize, PathBuf)>> {
+    let mut out = Vec::new();
+    for l in logs {
+        if l.is_dir() {
+            let mut entries: Vec<PathBuf> = std::fs::read_dir(l)
+                .with_context(|| format!("cannot read directory {}", l.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .collect();
+            entries.sort();
+            for e in entries {
+                let file = if e.is_dir() { e.join("log.csv") } else { e };
+                if file.extension().is_some_and(|x| x == "csv") && file.is_file() {
+                    let id = pass_of_log(&file).with_context(|| {
+                        format!(
+                            "{}: name the pass in the file name (pass_<id>.csv)",
+                            file.display()
+                        )
+                    })?;
+                    out.push((id, file));
+                }
+            }
+        } else {
+            let id = pass_of_log(l).with_context(|| {
+                format!(
+                    "{}: name the pass in the file name (pass_<id>.csv)",
+                    l.display()
+                )
+            })?;
+            out.push((id, l.clone()));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// What one job did.
+#[derive(Debug, serde::Serialize)]
+pub struct Outcome {
+    pub program: String,
+    pub logs_added: Vec<usize>,
+    pub logs_already_known: Vec<usize>,
+    pub reposted: Vec<RepostedPass>,
+    pub out: String,
+}
+
+#[derive(Debug, serde::Serialize)]
+pub struct RepostedPass {
+    pub id: usize,
+    pub cycle_time_s: f64,
+    pub conservative_time_s: f64,
+    pub backups: usize,
+    pub max_ratio: f64,
+    pub blocks_changed: usize,
+}
+
+fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>) -> Result<Outcome> {
+    let l = Loaded::read(&job.program)?;
+    print_diagnostics(&l);
+    if l.has_errors() {
+        bail!("{} has errors", l.name);
+    }
+    let an: Analysis = passes::analyze(&l.interp.segments, &Default::default())
+        .with_context(|| format!("cannot find the passes of {}", l.name))?;
+    let d = job
+        .tool_diameter_mm
+        .or_else(|| feedopt::geom::features::tool_diameter_of_program(&l.program))
+        .with_context(|| {
+            format!(
+                "{}: the comments give no tool diameter: give tool_diameter_mm",
+                l.name
+            )
+        })?;
+    let geom = Geometry::new(&an, &Default::default(), d)?;
+    let mut store = if job.model.exists() {
+        let (name, bytes) = io::read_input(&job.model)?;
+        let text = String::from_utf8(bytes).with_context(|| format!("{name} is not UTF-8"))?;
+        Store::from_json(&text, &geom).with_context(|| format!("cannot use model store {name}"))?
+    } else {
+        Store::new(&geom, Default::default(), strategy.unwrap_or_default())?
+    };
+    let logs = expand_logs(&job.logs)?;
+    if logs.is_empty() {
+        bail!("{}: no logs given", l.name);
+    }
+    let (mut added, mut known) = (Vec::new(), Vec::new());
+    for (id, path) in &logs {
+        if *id >= an.passes.len() {
+            bail!(
+                "{}: log of pass {id}, but {} has {} passes",
+                path.display(),
+                l.name,
+                an.passes.len()
+            );
+        }
+        let (name, bytes) = io::read_input(path)?;
+        let text = String::from_utf8(bytes).with_context(|| format!("{name} is not UTF-8"))?;
+        let log = Log::from_csv(&text).with_context(|| format!("cannot read log {name}"))?;
+        match store.add_log(&geom, *id, &log, &name) {
+            Ok(_) => added.push(*id),
+            Err(LearnError::Duplicate { .. }) => known.push(*id),
+            Err(e) => return Err(e).with_context(|| format!("log {name} (pass {id})")),
+        }
+    }
+    let last_cut = logs.iter().map(|(id, _)| *id).max().unwrap_or(0);
+    let mut changes: Vec<FeedChange> = Vec::new();
+    let mut reposted = Vec::new();
+    let conservative = limits.scaled_kinematics(limits.conservative_fraction);
+    for pass in an.passes.iter().filter(|p| p.id > last_cut) {
+        if geom.table_of(pass.id).is_none() {
+            continue;
+        }
+        let predictor = store.predictor(&geom, pass.id)?;
+        let cons = feedopt::traj::along_path(&pass.path, pass.z_mm, 0.0, &conservative, 1e-3)
+            .map_err(|e| anyhow::anyhow!("pass {}: {}", pass.id, e.0))?;
+        let conservative_time_s = cons.samples.last().map_or(0.0, |s| s.t_s);
+        let r = optim::optimize_pass(
+            &pass.path,
+            pass.z_mm,
+            pass.class,
+            limits,
+            Some(&predictor),
+            &OptimSettings::default(),
+        )
+        .with_context(|| format!("pass {}", pass.id))?;
+        let traj = r.to_trajectory(0.0);
+        let profile = FeedProfile::from_trajectory(&traj, pass.path.length())?;
+        let settings = ProfileSettings {
+            max_feed_mm_s: limits.feed_mm_s,
+            ..Default::default()
+        };
+        let c = feedopt::post::feeds_from_profile(&l.interp.segments, pass, &profile, &settings)?;
+        reposted.push(RepostedPass {
+            id: pass.id,
+            cycle_time_s: r.cycle_time_s,
+            conservative_time_s,
+            backups: r.backups(),
+            max_ratio: r.check.max_ratio.max(),
+            blocks_changed: c.len(),
+        });
+        changes.extend(c);
+    }
+    let text = feedopt::post::rewrite_feeds(&l.program, &Default::default(), &changes)
+        .with_context(|| format!("cannot re-post {}", l.name))?;
+    // The program first, then the store: both atomic, so a failure leaves each whole.
+    io::write_atomically(&job.out, &text)?;
+    io::write_atomically(&job.model, store.to_json().as_bytes())?;
+    Ok(Outcome {
+        program: l.name,
+        logs_added: added,
+        logs_already_known: known,
+        reposted,
+        out: job.out.display().to_string(),
+    })
+}
+
+fn read_limits(machine: Option<&Path>) -> Result<Limits> {
+    match machine {
+        Some(path) => {
+            let (name, bytes) = io::read_input(path)?;
+            let v: serde_json::Value = serde_json::from_slice(&bytes)
+                .with_context(|| format!("cannot read machine file {name}"))?;
+            Limits::from_machine_json(&v).map_err(|e| anyhow::anyhow!("machine file {name}: {e}"))
+        }
+        None => Ok(Limits::default()),
+    }
+}
+
+pub fn run(args: &Args) -> Result<ExitCode> {
+    let limits = read_limits(args.machine)?;
+    if args.jobs.is_empty() {
+        bail!("nothing to re-post: give --program, --model, --logs and --out, or --batch");
+    }
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(args.jobs.len());
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<Result<Outcome>>>> = args
+        .jobs
+        .iter()
+        .map(|_| std::sync::Mutex::new(None))
+        .collect();
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(job) = args.jobs.get(i) else { break };
+                    let r = one(job, &limits, args.strategy);
+                    if let Ok(mut slot) = results[i].lock() {
+                        *slot = Some(r);
+                    }
+                }
+            });
+        }
+    });
+    let mut failed = false;
+    for (job, r) in args.jobs.iter().zip(results) {
+        match r.into_inner().ok().flatten() {
+            Some(Ok(o)) => {
+                if args.json {
+                    println!("{}", serde_json::to_string(&o)?);
+                } else {
+                    println!(
+                        "{}: learned passes {:?}{}; re-posted {} passes to {}",
+                        o.program,
+                        o.logs_added,
+                        if o.logs_already_known.is_empty() {
+                            String::new()
+                        } else {
+                            format!(" (already in the store: {:?})", o.logs_already_known)
+                        },
+                        o.reposted.len(),
+                        o.out
+                    );
+                    for p in &o.reposted {
+                        println!(
+                            "  pass {:>3}: {:.2} s (conservative {:.2} s), {} blocks changed, {} backups, max ratio {:.3}",
+                            p.id,
+                            p.cycle_time_s,
+                            p.conservative_time_s,
+                            p.blocks_changed,
+                            p.backups,
+                            p.max_ratio
+                        );
+                    }
+                }
+            }
+            Some(Err(e)) => {
+                failed = true;
+                eprintln!("feedopt: error: {}: {e:#}", job.program.display());
+            }
+            None => failed = true,
+        }
+    }
+    Ok(if failed {
+        ExitCode::from(2)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pass_from_file_or_directory_name() {
+        assert_eq!(pass_of_log(Path::new("logs/pass_7.csv")), Some(7));
+        assert_eq!(pass_of_log(Path::new("camp/pass_07/log.csv")), Some(7));
+        assert_eq!(pass_of_log(Path::new("pass12_run2.csv")), Some(12));
+        assert_eq!(pass_of_log(Path::new("log.csv")), None);
+    }
+}

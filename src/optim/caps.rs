@@ -1,0 +1,366 @@
+//! The cap planner: a fast optimizer for the same constraints, by their structure.
+//!
+//! A learned model constrains the feed only through the feed at each constraint point:
+//! bound_j(v) = mean_j(v) + 3σ_j(v) ≤ limit, with the mean linear in v and σ the root of a
+//! convex quadratic, so bound_j is convex in v and its feasible feeds are one interval. Its
+//! top, v_j (found here by a scan and bisection), is the highest feed the model allows at
+//! point j; where no feed at or above the conservative one is feasible, v_j is the
+//! conservative feed (the paper's backup). The
+//! fastest progress under these caps and the kinematic limits is then the velocity-limit
+//! curve problem that [`crate::traj::along_path_capped`] solves: curvature, corner and model
+//! caps, a forward and backward pass for acceleration and a moving average for jerk. Between
+//! two points the cap is the smaller of theirs.
+//!
+//! It trades the SLP's per-window optimality for speed (no LP; one pass over the path) and
+//! is checked by the same exact check. The campaign uses it by default; `--optimizer slp`
+//! runs the paper's SLP ([`super::optimize_pass`]).
+
+use super::check::{self, CheckInput, Scales};
+use super::{OptimError, PassResult, PassSample};
+use crate::geom::passes::PassClass;
+use crate::geom::path::Path;
+use crate::learn::Predictor;
+use crate::limits::Limits;
+use std::time::Instant;
+
+/// The half-length of the blend that closes a gap between consecutive pieces, mm.
+const BLEND_MM: f64 = 0.5;
+
+/// The position correction at arc length `s` that makes the path's position continuous: a
+/// program's blocks meet only to the precision of their numbers (an arc's computed end may
+/// miss the next block's start by a few tenths of a µm), and at 1 kHz such a step is an
+/// enormous jerk. Each gap g at a junction is split in half and blended away on both sides
+/// with the C² smootherstep over [`BLEND_MM`] (at most a quarter of the piece's length), so
+/// the reference stays within g/2 of the programmed path.
+fn gap_correction(path: &Path) -> impl Fn(f64) -> [f64; 2] + '_ {
+    let pieces = path.pieces();
+    let mut joints = Vec::new();
+    let mut s_c = 0.0;
+    for w in pieces.windows(2) {
+        s_c += w[0].length();
+        let (e, b) = (w[0].end(), w[1].start());
+        let g = [b[0] - e[0], b[1] - e[1]];
+        if g[0].abs() + g[1].abs() > 1e-12 {
+            let half = BLEND_MM
+                .min(0.25 * w[0].length())
+                .min(0.25 * w[1].length())
+                .max(1e-6);
+            joints.push((s_c, g, half));
+        }
+    }
+    move |s: f64| {
+        let smooth = |u: f64| {
+            let u = u.clamp(0.0, 1.0);
+            u * u * u * (u * (u * 6.0 - 15.0) + 10.0)
+        };
+        let mut c = [0.0, 0.0];
+        let k = joints.partition_point(|j| j.0 + j.2 < s);
+        for &(s_c, g, half) in joints[k..].iter().take_while(|j| j.0 - j.2 <= s) {
+            // Before the joint: towards +g/2 at s_c; after it: from −g/2 back to 0.
+            let w = if s < s_c {
+                0.5 * smooth((s - (s_c - half)) / half)
+            } else {
+                -0.5 * (1.0 - smooth((s - s_c) / half))
+            };
+            c[0] += w * g[0];
+            c[1] += w * g[1];
+        }
+        c
+    }
+}
+
+/// Feed values scanned for the top of each point's feasible interval.
+const SCAN: usize = 48;
+
+/// The highest feed in (0, f_max] at which `ok` holds, assuming the feasible feeds form one
+/// interval; `None` when no scanned feed is feasible.
+fn top_feasible(f_max: f64, ok: impl Fn(f64) -> bool) -> Option<f64> {
+    let grid = |i: usize| f_max * i as f64 / SCAN as f64;
+    let i = (1..=SCAN).rev().find(|&i| ok(grid(i)))?;
+    if i == SCAN {
+        return Some(f_max);
+    }
+    let (mut lo, mut hi) = (grid(i), grid(i + 1));
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if ok(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Some(lo)
+}
+
+/// Per constraint point, the highest feed the model allows (mm/s), and how many points
+/// allow none at or above the conservative `fallback_mm_s` (those get `fallback_mm_s`, the
+/// backup's feed).
+pub fn point_caps(
+    predictor: &dyn Predictor,
+    e_max_um: f64,
+    t_max_nm: f64,
+    f_max_mm_s: f64,
+    fallback_mm_s: f64,
+) -> (Vec<f64>, usize) {
+    let mut infeasible = 0;
+    let caps = (0..predictor.points_s_mm().len())
+        .map(|j| {
+            let ok = |v: f64| {
+                let p = predictor.predict(j, v);
+                p.contour_error_um.bound() <= e_max_um && p.torque_nm.bound() <= t_max_nm
+            };
+            // Below the conservative feed the model cannot certify anything the backup does
+            // not already guarantee: such points run at the backup's feed, as in the paper.
+            match top_feasible(f_max_mm_s, ok) {
+                Some(v) if v >= fallback_mm_s => v,
+                _ => {
+                    infeasible += 1;
+                    fallback_mm_s
+                }
+            }
+        })
+        .collect();
+    (caps, infeasible)
+}
+
+/// Optimizes the feed along one pass under the kinematic limits and, with a predictor, its
+/// caps. The result has no windows (no SLP); `infeasible_points` of the second value counts
+/// the points where the model allowed no feed.
+pub fn optimize_caps(
+    path: &Path,
+    z_mm: f64,
+    class: PassClass,
+    limits: &Limits,
+    predictor: Option<&dyn Predictor>,
+    ts_s: f64,
+) -> Result<(PassResult, usize), OptimError> {
+    let started = Instant::now();
+    limits.validate()?;
+    let length = path.length();
+    if !(length.is_finite() && length > 1e-9) {
+        return Err(OptimError::EmptyPath);
+    }
+    let e_max = limits.contour_error_um(class);
+    let conservative = limits.feed_mm_s * limits.conservative_fraction;
+    let (points, caps, infeasible) = match predictor {
+        Some(p) => {
+            let (caps, infeasible) =
+                point_caps(p, e_max, limits.torque_nm, limits.feed_mm_s, conservative);
+            (p.points_s_mm().to_vec(), caps, infeasible)
+        }
+        None => (Vec::new(), Vec::new(), 0),
+    };
+    if points.iter().chain(&caps).any(|v| !v.is_finite()) {
+        return Err(OptimError::Predictor(
+            "a constraint point or its cap is not finite".into(),
+        ));
+    }
+    let cap_at = |s: f64| -> f64 {
+        if points.is_empty() {
+            return f64::INFINITY;
+        }
+        let k = points.partition_point(|&p| p <= s);
+        match (k.checked_sub(1), caps.get(k)) {
+            (Some(a), Some(&b)) => caps[a].min(b),
+            (Some(a), None) => caps[a],
+            (None, Some(&b)) => b,
+            (None, None) => f64::INFINITY,
+        }
+    };
+    let traj = crate::traj::along_path_capped(path, z_mm, 0.0, limits, ts_s, &cap_at)
+        .map_err(|e| OptimError::Settings(e.0))?;
+    let s_norm = traj.column("s").unwrap_or(&[]).to_vec();
+    let feed = traj.column("feed_mm_s").unwrap_or(&[]).to_vec();
+    let s_mm: Vec<f64> = s_norm.iter().map(|u| u * length).collect();
+    let correct = gap_correction(path);
+    let mut traj = traj;
+    for (p, &s) in traj.samples.iter_mut().zip(&s_mm) {
+        let c = correct(s);
+        p.x_mm += c[0];
+        p.y_mm += c[1];
+    }
+    let x: Vec<f64> = traj.samples.iter().map(|p| p.x_mm).collect();
+    let y: Vec<f64> = traj.samples.iter().map(|p| p.y_mm).collect();
+    let samples = traj
+        .samples
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let (e, t) = match predictor {
+                Some(pred) if !points.is_empty() => {
+                    let j = points
+                        .partition_point(|&q| q < s_mm[k])
+                        .min(points.len() - 1);
+                    let b = pred.predict(j, feed[k]);
+                    (b.contour_error_um.bound(), b.torque_nm.bound())
+                }
+                _ => (f64::NAN, f64::NAN),
+            };
+            PassSample {
+                t_s: p.t_s,
+                s_mm: s_mm[k],
+                x_mm: p.x_mm,
+                y_mm: p.y_mm,
+                z_mm,
+                feed_mm_s: feed[k],
+                contour_error_bound_um: e,
+                torque_bound_nm: t,
+            }
+        })
+        .collect::<Vec<_>>();
+    let model = predictor.map(|p| (p, e_max, limits.torque_nm));
+    let check = check::check(&CheckInput {
+        s_mm: &s_mm,
+        x_mm: &x,
+        y_mm: &y,
+        length_mm: length,
+        scales: Scales {
+            inv_feed: 1.0 / limits.feed_mm_s,
+            inv_acc: 1.0 / limits.acc_mm_s2,
+            inv_jerk: 1.0 / limits.jerk_mm_s3,
+            ts: ts_s,
+        },
+        model,
+        tolerance: 1e-3,
+    });
+    let n = samples.len();
+    Ok((
+        PassResult {
+            samples,
+            windows: Vec::new(),
+            cycle_time_s: n.saturating_sub(1) as f64 * ts_s,
+            compute_time_s: started.elapsed().as_secs_f64(),
+            lp_time_s: 0.0,
+            check,
+        },
+        infeasible,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::path::{PathSettings, Piece};
+    use crate::learn::{Band, PointPrediction};
+
+    /// Contour error 1 µm per mm/s with σ 0.5 µm at the points past the middle of the path,
+    /// nothing before.
+    struct Slow {
+        points: Vec<f64>,
+    }
+
+    impl Predictor for Slow {
+        fn points_s_mm(&self) -> &[f64] {
+            &self.points
+        }
+        fn predict(&self, point: usize, feed_mm_s: f64) -> PointPrediction {
+            let k = if self.points[point] > 50.0 { 1.0 } else { 0.0 };
+            PointPrediction {
+                contour_error_um: Band {
+                    mean: k * feed_mm_s,
+                    sigma: 0.5,
+                    d_mean_d_feed: k,
+                    d_sigma_d_feed: 0.0,
+                },
+                torque_nm: Band {
+                    mean: 0.01,
+                    sigma: 0.001,
+                    ..Default::default()
+                },
+            }
+        }
+    }
+
+    #[test]
+    fn caps_bind_where_the_model_says_and_nowhere_else() {
+        let line = Path::new(
+            vec![Piece::line([0.0, 0.0], [100.0, 0.0])],
+            PathSettings::default(),
+        );
+        let limits = Limits::default();
+        let model = Slow {
+            points: (0..=100).map(|i| i as f64).collect(),
+        };
+        // Finishing: E_max 15 µm, so the cap past the middle is 15 − 1.5 = 13.5 mm/s.
+        let (r, infeasible) = optimize_caps(
+            &line,
+            -1.0,
+            PassClass::Finishing,
+            &limits,
+            Some(&model),
+            1e-3,
+        )
+        .unwrap();
+        assert_eq!(infeasible, 0);
+        assert!(r.check.violations.is_empty(), "{:?}", r.check.violations);
+        assert!(r.check.monotone && r.check.end_error_mm < 1e-9);
+        let at = |s: f64| r.samples.iter().find(|p| p.s_mm >= s).unwrap().feed_mm_s;
+        assert!((at(30.0) - 15.0).abs() < 0.05, "{}", at(30.0));
+        assert!((at(75.0) - 13.5).abs() < 0.05, "{}", at(75.0));
+        assert!(r.check.max_ratio.contour_error <= 1.0 + 1e-6);
+        let (free, _) =
+            optimize_caps(&line, -1.0, PassClass::Finishing, &limits, None, 1e-3).unwrap();
+        assert!(free.cycle_time_s < r.cycle_time_s);
+    }
+
+    #[test]
+    fn top_of_an_interval() {
+        assert_eq!(top_feasible(15.0, |_| true), Some(15.0));
+        assert_eq!(top_feasible(15.0, |_| false), None);
+        let v = top_feasible(15.0, |v| v <= 7.3).unwrap();
+        assert!((v - 7.3).abs() < 1e-6, "{v}");
+        // An interval away from 0 (a model whose error falls with feed at first).
+        let v = top_feasible(15.0, |v| (4.0..=9.0).contains(&v)).unwrap();
+        assert!((v - 9.0).abs() < 1e-6, "{v}");
+    }
+}
+
+#[cfg(test)]
+mod gap_tests {
+    use super::*;
+    use crate::geom::path::{PathSettings, Piece};
+
+    #[test]
+    fn gaps_close_continuously_and_stay_small() {
+        // Two lines whose ends miss by 2 µm in y.
+        let path = Path::new(
+            vec![
+                Piece::line([0.0, 0.0], [10.0, 0.0]),
+                Piece::line([10.0, 0.002], [20.0, 0.002]),
+            ],
+            PathSettings::default(),
+        );
+        let c = gap_correction(&path);
+        let at = |s: f64| {
+            let p = path.position(s);
+            let d = c(s);
+            [p[0] + d[0], p[1] + d[1]]
+        };
+        let (before, after) = (at(10.0 - 1e-9), at(10.0 + 1e-9));
+        assert!((before[1] - after[1]).abs() < 1e-9, "{before:?} {after:?}");
+        assert!((before[1] - 0.001).abs() < 1e-9);
+        assert_eq!(c(5.0), [0.0, 0.0]);
+        assert_eq!(c(15.0), [0.0, 0.0]);
+        assert!((0..=2000).all(|i| c(i as f64 * 0.01)[1].abs() <= 0.001 + 1e-12));
+    }
+
+    #[test]
+    fn every_tensile_pass_is_valid_at_full_limits() {
+        let program = crate::syntax::parse(
+            crate::samples::generate(crate::samples::Part::Tensile).as_bytes(),
+        );
+        let segs = crate::interp::interpret(&program, &Default::default()).segments;
+        let an = crate::geom::passes::analyze(&segs, &Default::default()).unwrap();
+        for p in an.passes.iter().filter(|p| p.level == 0) {
+            let (r, _) =
+                optimize_caps(&p.path, p.z_mm, p.class, &Limits::default(), None, 1e-3).unwrap();
+            assert!(
+                r.check.max_ratio.max() <= 1.01,
+                "pass {}: {:?}",
+                p.id,
+                r.check.max_ratio
+            );
+            assert!(r.check.monotone && r.check.end_error_mm < 1e-6);
+        }
+    }
+}

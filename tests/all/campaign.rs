@@ -1,0 +1,104 @@
+//! A small campaign (the rounded rectangle, two levels) through the whole loop: conservative
+//! passes, learning from the twin's logs, an optimized pass, the report and its files.
+
+use feedopt::campaign::Mode;
+use feedopt::campaign::run::{CampaignSettings, PartInput, run};
+use feedopt::twin::Machine;
+
+fn machine() -> Machine {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/samples/nomad3.json"))
+        .unwrap();
+    Machine::from_json(&text).unwrap()
+}
+
+#[test]
+fn campaign_small_part_optimizes_faster_within_limits() {
+    let source = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/samples/rounded_rectangle.nc"
+    ))
+    .unwrap();
+    let dir = std::env::temp_dir().join(format!("feedopt-campaign-test-{}", std::process::id()));
+    let settings = CampaignSettings {
+        max_levels: Some(2),
+        compute_budget_factor: 20.0,
+        ..Default::default()
+    };
+    let mut calls = 0;
+    let report = run(
+        &PartInput {
+            name: "rounded_rectangle",
+            source: &source,
+        },
+        &machine(),
+        &settings,
+        Some(&dir),
+        &mut |_| calls += 1,
+    )
+    .unwrap();
+    assert_eq!(report.passes.len(), 4);
+    assert_eq!(calls, 4, "progress after every pass");
+    assert_eq!(report.passes[0].mode, Mode::Conservative { percent: 40.0 });
+    assert_eq!(report.passes[2].mode, Mode::Conservative { percent: 45.0 });
+    let last = &report.passes[3];
+    assert_eq!(last.mode, Mode::Optimized, "fell back: {:?}", last.fallback);
+    assert!(
+        last.cycle_time_s < last.conservative_time_s,
+        "optimized {} s vs conservative {} s",
+        last.cycle_time_s,
+        last.conservative_time_s
+    );
+    for p in &report.passes {
+        assert_eq!(p.violations.total(), 0, "pass {}: {:?}", p.id, p.violations);
+        assert!(
+            p.max_contour_error_um <= p.contour_error_limit_um,
+            "pass {}",
+            p.id
+        );
+        assert!(p.max_torque_nm <= p.torque_limit_nm, "pass {}", p.id);
+    }
+    let q = last
+        .prediction
+        .expect("the optimized pass was predicted before it was cut");
+    assert!(q.bound_coverage > 0.5 && q.bound_coverage <= 1.0, "{q:?}");
+    assert!(report.total.cycle_time_s < report.total.conservative_time_s);
+    // The files the report names exist; the report is JSON with the fields.
+    for p in &report.passes {
+        for f in &p.files {
+            assert!(dir.join(f).is_file(), "{f}");
+        }
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    for key in [
+        "cycle_time_s",
+        "max_contour_error_um",
+        "violations",
+        "backups",
+        "slp_iterations",
+        "compute_time_s",
+    ] {
+        assert!(json["passes"][3].get(key).is_some(), "{key}");
+    }
+    assert!(json["passes"][3]["bound_coverage"].is_number());
+    assert!(dir.join("cycle_time.svg").is_file());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn campaign_refuses_a_broken_program_and_writes_nothing() {
+    let dir = std::env::temp_dir().join(format!("feedopt-campaign-bad-{}", std::process::id()));
+    let e = run(
+        &PartInput {
+            name: "bad.nc",
+            source: b"G21 G90\nG1 X10 Y10 F100\nG2 X20 Y0 R2\n",
+        },
+        &machine(),
+        &CampaignSettings::default(),
+        Some(&dir),
+        &mut |_| {},
+    )
+    .unwrap_err();
+    assert!(e.to_string().starts_with("bad.nc:3:"), "{e}");
+    assert!(!dir.exists());
+}
