@@ -677,6 +677,21 @@ pub fn along_path_capped(
     ts_s: f64,
     cap_mm_s: &dyn Fn(f64) -> f64,
 ) -> Result<Trajectory, SCurveError> {
+    timed_along_path(path, z_mm, spindle_rpm, limits, ts_s, cap_mm_s, true)
+}
+
+/// [`along_path_capped`], where `path_caps` false leaves out the caps from the path's own
+/// curvature and junctions: the caller's `cap_mm_s` then carries every geometric cap (the cap
+/// planner derives them from the positions it sends, not from the programmed pieces).
+pub fn timed_along_path(
+    path: &crate::geom::path::Path,
+    z_mm: f64,
+    spindle_rpm: f64,
+    limits: &crate::limits::Limits,
+    ts_s: f64,
+    cap_mm_s: &dyn Fn(f64) -> f64,
+    path_caps: bool,
+) -> Result<Trajectory, SCurveError> {
     if !(ts_s.is_finite() && ts_s > 0.0) {
         return Err(SCurveError(format!(
             "sampling time must be positive, got {ts_s}"
@@ -684,7 +699,7 @@ pub fn along_path_capped(
     }
     let (f, a, j) = (limits.feed_mm_s, limits.acc_mm_s2, limits.jerk_mm_s3);
     let length = path.length();
-    let progress = capped_progress(path, f, a, j, ts_s, cap_mm_s)?;
+    let progress = capped_progress(path, f, a, j, ts_s, cap_mm_s, path_caps)?;
     let progress = match progress {
         Some(p) => p,
         None => {
@@ -738,6 +753,7 @@ fn capped_progress(
     j: f64,
     ts_s: f64,
     extra_cap_mm_s: &dyn Fn(f64) -> f64,
+    path_caps: bool,
 ) -> Result<Option<Vec<f64>>, SCurveError> {
     let length = path.length();
     if length <= 0.0 {
@@ -750,7 +766,11 @@ fn capped_progress(
     let mut cap = vec![f; m + 1];
     let mut capped = false;
     for (i, c) in cap.iter_mut().enumerate() {
-        let k = path.curvature(i as f64 * ds).abs();
+        let k = if path_caps {
+            path.curvature(i as f64 * ds).abs()
+        } else {
+            0.0
+        };
         if k > 0.0 && (a / k).sqrt() < f {
             *c = (a / k).sqrt();
             capped = true;
@@ -766,7 +786,7 @@ fn capped_progress(
     // degrees each, and their smoothed curvature does not show the velocity step.
     let mut junctions = Vec::new();
     let mut s_c = 0.0;
-    let pieces = path.pieces();
+    let pieces = if path_caps { path.pieces() } else { &[] };
     for piece in &pieces[..pieces.len().saturating_sub(1)] {
         s_c += piece.length();
         let d = 1e-4f64.min(0.25 * piece.length());

@@ -16,12 +16,17 @@
 //! runs the paper's SLP ([`super::optimize_pass`]).
 
 use super::check::{self, CheckInput, Scales};
+use super::reference::Reference;
 use super::{OptimError, PassResult, PassSample};
 use crate::geom::passes::PassClass;
 use crate::geom::path::Path;
 use crate::learn::Predictor;
 use crate::limits::Limits;
 use std::time::Instant;
+
+/// Corner angle and fine-chord length of the reference, as the SLP's defaults.
+const CORNER_DEG: f64 = 15.0;
+const FINE_CHORD_MM: f64 = 1.0;
 
 /// The half-length of the blend that closes a gap between consecutive pieces, mm.
 const BLEND_MM: f64 = 0.5;
@@ -66,6 +71,71 @@ fn gap_correction(path: &Path) -> impl Fn(f64) -> [f64; 2] + '_ {
             c[1] += w * g[1];
         }
         c
+    }
+}
+
+/// Share of the jerk limit the geometric caps use.
+const JERK_MARGIN: f64 = 0.8;
+
+/// Grid of the geometric caps, mm.
+const CAP_STEP_MM: f64 = 0.02;
+
+/// The feed caps the reference's own geometry sets, as a function of arc length along the
+/// path (mm → mm/s), on a grid of [`CAP_STEP_MM`]: with κ the curvature of the reference
+/// (from its tangents, one grid step apart) and θ the turn over a step,
+/// - normal acceleration v²κ ≤ A: v ≤ √(A/κ);
+/// - a curvature step Δκ (line into arc) steps the normal acceleration within one sample:
+///   v ≤ √(J·Ts/Δκ);
+/// - a kink (a turn much larger than the curvature explains) turns the velocity within one
+///   sample, a jerk of 2v·sin(θ/2)/Ts²: v ≤ J·Ts²/(2 sin(θ/2)).
+fn geometric_caps<'a>(
+    reference: &'a Reference,
+    length_mm: f64,
+    limits: &Limits,
+    ts_s: f64,
+) -> impl Fn(f64) -> f64 + 'a {
+    let to_ref = reference.length_mm() / length_mm;
+    let m = ((length_mm / CAP_STEP_MM).ceil() as usize).max(1);
+    let ds = length_mm / m as f64;
+    let angle = |i: usize| {
+        let (_, t) = reference.at((i as f64 * ds).min(length_mm) * to_ref);
+        t[1].atan2(t[0])
+    };
+    let angles: Vec<f64> = (0..=m).map(angle).collect();
+    // Turn over each step, and the signed curvature of each step (turn per mm).
+    let turn: Vec<f64> = angles
+        .windows(2)
+        .map(|w| crate::geom::path::turn(w[0], w[1]))
+        .collect();
+    let c: Vec<f64> = turn.iter().map(|t| t / ds).collect();
+    // The grid sees a curvature step up to one step late or early: keep a margin.
+    let (a_max, j_max) = (limits.acc_mm_s2, JERK_MARGIN * limits.jerk_mm_s3);
+    let step_cap = |k: usize| -> f64 {
+        let mut v = f64::INFINITY;
+        if c[k].abs() > 1e-12 {
+            v = v.min((a_max / c[k].abs()).sqrt());
+        }
+        let before = if k > 0 { c[k - 1] } else { 0.0 };
+        let after = if k + 1 < c.len() { c[k + 1] } else { 0.0 };
+        for other in [before, after] {
+            let dk = (c[k] - other).abs();
+            if dk > 1e-9 {
+                v = v.min((j_max * ts_s / dk).sqrt());
+            }
+        }
+        // A kink: far more turn than the steps around it explain.
+        let smooth = before.abs().min(after.abs()) * ds;
+        if turn[k].abs() > 1e-4 && turn[k].abs() > 3.0 * smooth {
+            v = v.min(j_max * ts_s * ts_s / (2.0 * (0.5 * turn[k].abs()).sin()));
+        }
+        v
+    };
+    let caps: Vec<f64> = (0..m).map(step_cap).collect();
+    move |s: f64| {
+        let i = ((s / ds).floor().max(0.0) as usize).min(m - 1);
+        caps[i]
+            .min(caps[i.saturating_sub(1)])
+            .min(caps[(i + 1).min(m - 1)])
     }
 }
 
@@ -123,6 +193,66 @@ pub fn point_caps(
     (caps, infeasible)
 }
 
+/// Re-planning rounds for samples the geometric caps left over a kinematic limit.
+const MAX_ROUNDS: usize = 8;
+/// Grid cells on each side of such a sample whose cap is lowered.
+const OVER_REACH: isize = 5;
+
+/// One plan under `cap`: the samples, their arc lengths and positions.
+#[allow(clippy::too_many_arguments)]
+fn plan_once(
+    path: &Path,
+    z_mm: f64,
+    limits: &Limits,
+    ts_s: f64,
+    cap: &dyn Fn(f64) -> f64,
+    reference: &Reference,
+    to_ref: f64,
+    correct: &dyn Fn(f64) -> [f64; 2],
+    predictor: Option<&dyn Predictor>,
+    points: &[f64],
+) -> Result<(Vec<PassSample>, Vec<f64>, Vec<f64>, Vec<f64>), OptimError> {
+    let length = path.length();
+    let traj = crate::traj::timed_along_path(path, z_mm, 0.0, limits, ts_s, cap, false)
+        .map_err(|e| OptimError::Settings(e.0))?;
+    let s_norm = traj.column("s").unwrap_or(&[]);
+    let feed = traj.column("feed_mm_s").unwrap_or(&[]);
+    let s_mm: Vec<f64> = s_norm.iter().map(|u| u * length).collect();
+    let mut x = Vec::with_capacity(s_mm.len());
+    let mut y = Vec::with_capacity(s_mm.len());
+    let mut samples = Vec::with_capacity(s_mm.len());
+    for (k, p) in traj.samples.iter().enumerate() {
+        // The positions sent to the drive: the optimizer's reference (fine chord runs along
+        // their smoothed tangent, small kinks rounded), with gaps between blocks closed.
+        let (q, _) = reference.at(s_mm[k] * to_ref);
+        let c = correct(s_mm[k]);
+        let (px, py) = (q[0] + c[0], q[1] + c[1]);
+        let (e, t) = match predictor {
+            Some(pred) if !points.is_empty() => {
+                let j = points
+                    .partition_point(|&q| q < s_mm[k])
+                    .min(points.len() - 1);
+                let b = pred.predict(j, feed[k]);
+                (b.contour_error_um.bound(), b.torque_nm.bound())
+            }
+            _ => (f64::NAN, f64::NAN),
+        };
+        x.push(px);
+        y.push(py);
+        samples.push(PassSample {
+            t_s: p.t_s,
+            s_mm: s_mm[k],
+            x_mm: px,
+            y_mm: py,
+            z_mm,
+            feed_mm_s: feed[k],
+            contour_error_bound_um: e,
+            torque_bound_nm: t,
+        });
+    }
+    Ok((samples, s_mm, x, y))
+}
+
 /// Optimizes the feed along one pass under the kinematic limits and, with a predictor, its
 /// caps. The result has no windows (no SLP); `infeasible_points` of the second value counts
 /// the points where the model allowed no feed.
@@ -167,62 +297,65 @@ pub fn optimize_caps(
             (None, None) => f64::INFINITY,
         }
     };
-    let traj = crate::traj::along_path_capped(path, z_mm, 0.0, limits, ts_s, &cap_at)
-        .map_err(|e| OptimError::Settings(e.0))?;
-    let s_norm = traj.column("s").unwrap_or(&[]).to_vec();
-    let feed = traj.column("feed_mm_s").unwrap_or(&[]).to_vec();
-    let s_mm: Vec<f64> = s_norm.iter().map(|u| u * length).collect();
+    let reference = Reference::new(path, CORNER_DEG, FINE_CHORD_MM);
+    let to_ref = reference.length_mm() / length;
+    let geometric = geometric_caps(&reference, length, limits, ts_s);
+    // Plan, check exactly, and where a sample still breaks a kinematic limit (a corner or
+    // curvature step the grid did not resolve), lower the cap around it and plan again.
+    let over_step = CAP_STEP_MM;
+    let n_over = (length / over_step).ceil() as usize + 1;
+    let mut over = vec![f64::INFINITY; n_over];
     let correct = gap_correction(path);
-    let mut traj = traj;
-    for (p, &s) in traj.samples.iter_mut().zip(&s_mm) {
-        let c = correct(s);
-        p.x_mm += c[0];
-        p.y_mm += c[1];
-    }
-    let x: Vec<f64> = traj.samples.iter().map(|p| p.x_mm).collect();
-    let y: Vec<f64> = traj.samples.iter().map(|p| p.y_mm).collect();
-    let samples = traj
-        .samples
-        .iter()
-        .enumerate()
-        .map(|(k, p)| {
-            let (e, t) = match predictor {
-                Some(pred) if !points.is_empty() => {
-                    let j = points
-                        .partition_point(|&q| q < s_mm[k])
-                        .min(points.len() - 1);
-                    let b = pred.predict(j, feed[k]);
-                    (b.contour_error_um.bound(), b.torque_nm.bound())
+    let mut round = 0;
+    let (samples, check) = loop {
+        round += 1;
+        let cap = |s: f64| {
+            let k = ((s / over_step).floor().max(0.0) as usize).min(n_over - 1);
+            cap_at(s).min(geometric(s)).min(over[k])
+        };
+        let (samples, s_mm, x, y) = plan_once(
+            path, z_mm, limits, ts_s, &cap, &reference, to_ref, &correct, predictor, &points,
+        )?;
+        let model = predictor.map(|p| (p, e_max, limits.torque_nm));
+        let check = check::check(&CheckInput {
+            s_mm: &s_mm,
+            x_mm: &x,
+            y_mm: &y,
+            length_mm: length,
+            scales: Scales {
+                inv_feed: 1.0 / limits.feed_mm_s,
+                inv_acc: 1.0 / limits.acc_mm_s2,
+                inv_jerk: 1.0 / limits.jerk_mm_s3,
+                ts: ts_s,
+            },
+            model,
+            tolerance: 1e-3,
+        });
+        let kinematic: Vec<_> = check
+            .violations
+            .iter()
+            .filter(|v| !matches!(v.constraint, "contour_error" | "torque"))
+            .collect();
+        if kinematic.is_empty() || round >= MAX_ROUNDS {
+            break (samples, check);
+        }
+        for v in kinematic {
+            let k0 = samples
+                .partition_point(|p| p.t_s < v.t_start_s)
+                .min(samples.len() - 1);
+            let feed = samples[k0].feed_mm_s.max(1e-3);
+            let target = 0.9 * feed / v.max_ratio.max(1.0);
+            let centre = (v.s_mm / over_step).round() as isize;
+            for d in -OVER_REACH..=OVER_REACH {
+                if let Some(o) = usize::try_from(centre + d)
+                    .ok()
+                    .and_then(|k| over.get_mut(k))
+                {
+                    *o = o.min(target);
                 }
-                _ => (f64::NAN, f64::NAN),
-            };
-            PassSample {
-                t_s: p.t_s,
-                s_mm: s_mm[k],
-                x_mm: p.x_mm,
-                y_mm: p.y_mm,
-                z_mm,
-                feed_mm_s: feed[k],
-                contour_error_bound_um: e,
-                torque_bound_nm: t,
             }
-        })
-        .collect::<Vec<_>>();
-    let model = predictor.map(|p| (p, e_max, limits.torque_nm));
-    let check = check::check(&CheckInput {
-        s_mm: &s_mm,
-        x_mm: &x,
-        y_mm: &y,
-        length_mm: length,
-        scales: Scales {
-            inv_feed: 1.0 / limits.feed_mm_s,
-            inv_acc: 1.0 / limits.acc_mm_s2,
-            inv_jerk: 1.0 / limits.jerk_mm_s3,
-            ts: ts_s,
-        },
-        model,
-        tolerance: 1e-3,
-    });
+        }
+    };
     let n = samples.len();
     Ok((
         PassResult {
@@ -345,22 +478,29 @@ mod gap_tests {
     }
 
     #[test]
-    fn every_tensile_pass_is_valid_at_full_limits() {
-        let program = crate::syntax::parse(
-            crate::samples::generate(crate::samples::Part::Tensile).as_bytes(),
-        );
-        let segs = crate::interp::interpret(&program, &Default::default()).segments;
-        let an = crate::geom::passes::analyze(&segs, &Default::default()).unwrap();
-        for p in an.passes.iter().filter(|p| p.level == 0) {
-            let (r, _) =
-                optimize_caps(&p.path, p.z_mm, p.class, &Limits::default(), None, 1e-3).unwrap();
-            assert!(
-                r.check.max_ratio.max() <= 1.01,
-                "pass {}: {:?}",
-                p.id,
-                r.check.max_ratio
-            );
-            assert!(r.check.monotone && r.check.end_error_mm < 1e-6);
+    fn airfoil_and_tensile_passes_are_valid_at_full_limits() {
+        // The airfoil's chord runs and the tensile specimen's lines and arcs. On the gear a
+        // jerk spike at a trimmed tooth-root corner remains (ARCHITECTURE.md, open problems);
+        // the campaign runs such a pass on the conservative profile.
+        for part in [crate::samples::Part::Airfoil, crate::samples::Part::Tensile] {
+            let program = crate::syntax::parse(crate::samples::generate(part).as_bytes());
+            let segs = crate::interp::interpret(&program, &Default::default()).segments;
+            let an = crate::geom::passes::analyze(&segs, &Default::default()).unwrap();
+            // The levels repeat the same contours: the first level covers every shape.
+            for p in an.passes.iter().filter(|p| p.level == 0) {
+                let (r, _) =
+                    optimize_caps(&p.path, p.z_mm, p.class, &Limits::default(), None, 1e-3)
+                        .unwrap();
+                let worst = r.check.max_ratio.max();
+                assert!(
+                    worst <= 1.01,
+                    "{part:?} pass {}: {:?} {:?}",
+                    p.id,
+                    r.check.max_ratio,
+                    &r.check.violations[..r.check.violations.len().min(4)]
+                );
+                assert!(r.check.monotone && r.check.end_error_mm < 1e-6);
+            }
         }
     }
 }
