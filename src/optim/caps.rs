@@ -198,6 +198,9 @@ const MAX_ROUNDS: usize = 8;
 /// Grid cells on each side of such a sample whose cap is lowered.
 const OVER_REACH: isize = 5;
 
+/// A plan: the samples, and their arc lengths, x and y (mm) for the check.
+type Planned = (Vec<PassSample>, Vec<f64>, Vec<f64>, Vec<f64>);
+
 /// One plan under `cap`: the samples, their arc lengths and positions.
 #[allow(clippy::too_many_arguments)]
 fn plan_once(
@@ -211,7 +214,7 @@ fn plan_once(
     correct: &dyn Fn(f64) -> [f64; 2],
     predictor: Option<&dyn Predictor>,
     points: &[f64],
-) -> Result<(Vec<PassSample>, Vec<f64>, Vec<f64>, Vec<f64>), OptimError> {
+) -> Result<Planned, OptimError> {
     let length = path.length();
     let traj = crate::traj::timed_along_path(path, z_mm, 0.0, limits, ts_s, cap, false)
         .map_err(|e| OptimError::Settings(e.0))?;
