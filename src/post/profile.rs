@@ -153,16 +153,16 @@ impl FeedProfile {
         traj: &Trajectory,
         path_length_mm: f64,
     ) -> Result<FeedProfile, ProfileError> {
-        let f = traj
-            .column("feed_mm_s")
-            .ok_or(ProfileError::MissingColumn("feed_mm_s"))?;
         // The optimizer writes arc length (`s_mm`); the conservative generator normalized
         // progress (`s`, 0..1).
         let s_mm: Vec<f64> = match (traj.column("s_mm"), traj.column("s")) {
             (Some(s), _) => s.to_vec(),
             (None, Some(s)) => s.iter().map(|v| v * path_length_mm).collect(),
-            (None, None) => return Err(ProfileError::MissingColumn("s_mm or s")),
+            (None, None) => return Err(ProfileError::MissingColumn("s")),
         };
+        let f = traj
+            .column("feed_mm_s")
+            .ok_or(ProfileError::MissingColumn("feed_mm_s"))?;
         FeedProfile::new(s_mm, f.to_vec())
     }
 

@@ -170,7 +170,9 @@ fn help_explains_every_subcommand() {
 fn readme_commands_exist() {
     let readme =
         std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
-    assert!(readme.contains("feedopt check samples/*.nc"));
+    assert!(readme.contains("cargo run --release -- demo"));
+    let out = feedopt(&["demo", "--help"], None);
+    assert!(text(&out.stdout).contains("summary.json"));
     assert!(readme.contains("cargo test"));
 }
 
