@@ -85,7 +85,9 @@ pub enum ProfileError {
     Lengths { s: usize, feed: usize },
     #[error("feed profile sample {index}: {what}")]
     Sample { index: usize, what: String },
-    #[error("the trajectory lacks the column `{0}` (the optimizer writes `s_mm` and `feed_mm_s`, the conservative generator `s` and `feed_mm_s`)")]
+    #[error(
+        "the trajectory lacks the column `{0}` (the optimizer writes `s_mm` and `feed_mm_s`, the conservative generator `s` and `feed_mm_s`)"
+    )]
     MissingColumn(&'static str),
     #[error("setting `{name}` must be a positive finite number, got {value}")]
     Setting { name: &'static str, value: f64 },

@@ -446,12 +446,7 @@ fn learn_store_round_trip_and_refusals() {
 }
 
 fn feedopt(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_feedopt"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .stdin(std::process::Stdio::null())
-        .output()
-        .unwrap()
+    crate::run::feedopt(args, None)
 }
 
 #[test]

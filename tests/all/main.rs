@@ -14,5 +14,6 @@ mod repost;
 mod rewrite;
 mod roundtrip;
 mod rs274;
+mod run;
 mod samples;
 mod twin;

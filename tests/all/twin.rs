@@ -5,7 +5,6 @@ use feedopt::interp::Segment;
 use feedopt::traj::Trajectory;
 use feedopt::twin::{self, Log, Machine, Workpiece};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -176,11 +175,7 @@ fn twin_same_seed_same_log() {
 }
 
 fn feedopt(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_feedopt"))
-        .args(args)
-        .current_dir(root())
-        .output()
-        .unwrap()
+    crate::run::feedopt(args, None)
 }
 
 fn tmp(name: &str) -> PathBuf {
