@@ -46,7 +46,30 @@ enum Seg {
 pub struct Reference {
     segs: Vec<Seg>,
     cum: Vec<f64>,
+    /// Per segment, the gap to the previous segment's end (mm) closed over the segment's
+    /// first `blend` mm (see [`GAP_BLEND_MM`]): (gap, blend).
+    gaps: Vec<([f64; 2], f64)>,
     length_mm: f64,
+}
+
+/// Length over which a gap between consecutive pieces is closed, mm.
+///
+/// Programs round their coordinates (arc end points to 0.1 µm or so), so consecutive pieces
+/// can miss each other by a fraction of a micrometre. Sampled at 1 kHz, a step δ in position is
+/// a jerk of up to 3δ / T_s³ (4.7·10⁵ mm/s³ for δ = 0.16 µm, 19 times the limit) at any feed,
+/// which no feed profile can repair. The reference therefore starts each piece at the previous
+/// one's end and fades the offset out with a quintic smoothstep over the piece's first
+/// `min(GAP_BLEND_MM, length)` mm: the added jerk is about 60 δ v³ / b³ (0.03 mm/s³ here).
+pub const GAP_BLEND_MM: f64 = 1.0;
+
+/// The quintic smoothstep 1 − (10x³ − 15x⁴ + 6x⁵) and its derivative in x.
+fn fade(x: f64) -> (f64, f64) {
+    let x = x.clamp(0.0, 1.0);
+    let x2 = x * x;
+    (
+        1.0 - x2 * x * (10.0 - 15.0 * x + 6.0 * x2),
+        -30.0 * x2 * (1.0 - x) * (1.0 - x),
+    )
 }
 
 /// Node spacing of a tabulated run, mm.
@@ -110,11 +133,25 @@ impl Reference {
             };
         }
         cum.push(s);
-        Reference {
+        let mut r = Reference {
             segs,
             cum,
+            gaps: Vec::new(),
             length_mm: s,
+        };
+        r.gaps = vec![([0.0; 2], 0.0); r.segs.len()];
+        for i in 1..r.segs.len() {
+            let len = r.cum[i + 1] - r.cum[i];
+            // The previous segment's (corrected) end: its own, since each fade ends within
+            // its segment.
+            let (end, _) = r.seg_at(i - 1, r.cum[i] - r.cum[i - 1]);
+            let (start, _) = r.seg_at(i, 0.0);
+            let g = [end[0] - start[0], end[1] - start[1]];
+            if g != [0.0; 2] && len > 0.0 {
+                r.gaps[i] = (g, GAP_BLEND_MM.min(len));
+            }
         }
+        r
     }
 
     /// Total length L, mm.
@@ -132,6 +169,20 @@ impl Reference {
             .partition_point(|&c| c <= s)
             .saturating_sub(1);
         let u = s - self.cum[i];
+        let (mut p, mut t) = self.seg_at(i, u);
+        let (g, b) = self.gaps[i];
+        if b > 0.0 && u < b {
+            let (f, df) = fade(u / b);
+            for c in 0..2 {
+                p[c] += g[c] * f;
+                t[c] += g[c] * df / b;
+            }
+        }
+        (p, t)
+    }
+
+    /// Position and tangent of segment `i` at local arc length `u`, without gap closing.
+    fn seg_at(&self, i: usize, u: f64) -> ([f64; 2], [f64; 2]) {
         match &self.segs[i] {
             Seg::Exact(Piece::Line(l)) => {
                 let v = l.to_vector();
