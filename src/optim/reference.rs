@@ -49,7 +49,24 @@ pub struct Reference {
     /// Per segment, the gap to the previous segment's end (mm) closed over the segment's
     /// first `blend` mm (see [`GAP_BLEND_MM`]): (gap, blend).
     gaps: Vec<([f64; 2], f64)>,
+    /// Per segment, the tangent jump Δ = t_after − t_before at its start and the half-width
+    /// b (mm) of the blend that smooths it (see [`Reference::blend`]); b = 0 for none.
+    kinks: Vec<([f64; 2], f64)>,
     length_mm: f64,
+}
+
+/// Share of a kink's tangent jump |Δ| times the blend half-width b by which the blended
+/// curve leaves the corner: 2 ∫₀^½ ψ = 0.15625 for the quintic smoothstep ψ.
+const BLEND_DEVIATION: f64 = 0.15625;
+
+/// The quintic smoothstep ψ(x) = 10x³ − 15x⁴ + 6x⁵ and its integral Ψ(x) = 2.5x⁴ − 3x⁵ + x⁶.
+fn smoothstep(x: f64) -> (f64, f64) {
+    let x = x.clamp(0.0, 1.0);
+    let x3 = x * x * x;
+    (
+        x3 * (10.0 - 15.0 * x + 6.0 * x * x),
+        x3 * x * (2.5 - 3.0 * x + x * x),
+    )
 }
 
 /// Length over which a gap between consecutive pieces is closed, mm.
@@ -137,6 +154,7 @@ impl Reference {
             segs,
             cum,
             gaps: Vec::new(),
+            kinks: Vec::new(),
             length_mm: s,
         };
         r.gaps = vec![([0.0; 2], 0.0); r.segs.len()];
@@ -151,7 +169,43 @@ impl Reference {
                 r.gaps[i] = (g, GAP_BLEND_MM.min(len));
             }
         }
+        r.kinks = vec![([0.0; 2], 0.0); r.segs.len()];
+        for i in 1..r.segs.len() {
+            let (len0, len1) = (r.cum[i] - r.cum[i - 1], r.cum[i + 1] - r.cum[i]);
+            let (_, t0) = r.seg_at(i - 1, len0);
+            let (_, t1) = r.seg_at(i, 0.0);
+            let d = [t1[0] - t0[0], t1[1] - t0[1]];
+            let dn = d[0].hypot(d[1]);
+            if dn > 1e-9 {
+                let b = (VERTEX_TOLERANCE_MM / (BLEND_DEVIATION * dn))
+                    .min(0.5 * len0)
+                    .min(0.5 * len1)
+                    .min(GAP_BLEND_MM);
+                r.kinks[i] = (d, b);
+            }
+        }
         r
+    }
+
+    /// The blend of the kink at the start of segment `i` at global arc length `s`: the
+    /// position offset and its derivative. The tangent becomes t + Δ(ψ(x) − H(s − s_c)) with
+    /// x = (s − s_c + b) / 2b, continuous (and its derivative too) where t jumps by Δ at s_c;
+    /// the offset Δ(2bΨ(x) − max(0, s − s_c)) is zero outside [s_c − b, s_c + b] and at most
+    /// 0.156 |Δ| b inside, which b keeps within [`VERTEX_TOLERANCE_MM`].
+    fn blend(&self, i: usize, s: f64) -> Option<([f64; 2], [f64; 2])> {
+        let (d, b) = *self.kinks.get(i)?;
+        let sc = self.cum[i];
+        if b <= 0.0 || (s - sc).abs() >= b {
+            return None;
+        }
+        let x = (s - sc + b) / (2.0 * b);
+        let (psi, big_psi) = smoothstep(x);
+        let h = if s >= sc { 1.0 } else { 0.0 };
+        let off = 2.0 * b * big_psi - (s - sc).max(0.0);
+        Some((
+            [d[0] * off, d[1] * off],
+            [d[0] * (psi - h), d[1] * (psi - h)],
+        ))
     }
 
     /// Total length L, mm.
@@ -176,6 +230,14 @@ impl Reference {
             for c in 0..2 {
                 p[c] += g[c] * f;
                 t[c] += g[c] * df / b;
+            }
+        }
+        for j in [i, i + 1] {
+            if let Some((dp, dt)) = self.blend(j, s) {
+                for c in 0..2 {
+                    p[c] += dp[c];
+                    t[c] += dt[c];
+                }
             }
         }
         (p, t)
