@@ -28,52 +28,6 @@ use std::time::Instant;
 const CORNER_DEG: f64 = 15.0;
 const FINE_CHORD_MM: f64 = 1.0;
 
-/// The half-length of the blend that closes a gap between consecutive pieces, mm.
-const BLEND_MM: f64 = 0.5;
-
-/// The position correction at arc length `s` that makes the path's position continuous: a
-/// program's blocks meet only to the precision of their numbers (an arc's computed end may
-/// miss the next block's start by a few tenths of a µm), and at 1 kHz such a step is an
-/// enormous jerk. Each gap g at a junction is split in half and blended away on both sides
-/// with the C² smootherstep over [`BLEND_MM`] (at most a quarter of the piece's length), so
-/// the reference stays within g/2 of the programmed path.
-fn gap_correction(path: &Path) -> impl Fn(f64) -> [f64; 2] + '_ {
-    let pieces = path.pieces();
-    let mut joints = Vec::new();
-    let mut s_c = 0.0;
-    for w in pieces.windows(2) {
-        s_c += w[0].length();
-        let (e, b) = (w[0].end(), w[1].start());
-        let g = [b[0] - e[0], b[1] - e[1]];
-        if g[0].abs() + g[1].abs() > 1e-12 {
-            let half = BLEND_MM
-                .min(0.25 * w[0].length())
-                .min(0.25 * w[1].length())
-                .max(1e-6);
-            joints.push((s_c, g, half));
-        }
-    }
-    move |s: f64| {
-        let smooth = |u: f64| {
-            let u = u.clamp(0.0, 1.0);
-            u * u * u * (u * (u * 6.0 - 15.0) + 10.0)
-        };
-        let mut c = [0.0, 0.0];
-        let k = joints.partition_point(|j| j.0 + j.2 < s);
-        for &(s_c, g, half) in joints[k..].iter().take_while(|j| j.0 - j.2 <= s) {
-            // Before the joint: towards +g/2 at s_c; after it: from −g/2 back to 0.
-            let w = if s < s_c {
-                0.5 * smooth((s - (s_c - half)) / half)
-            } else {
-                -0.5 * (1.0 - smooth((s - s_c) / half))
-            };
-            c[0] += w * g[0];
-            c[1] += w * g[1];
-        }
-        c
-    }
-}
-
 /// Share of the jerk limit the geometric caps use.
 const JERK_MARGIN: f64 = 0.8;
 
@@ -211,7 +165,6 @@ fn plan_once(
     cap: &dyn Fn(f64) -> f64,
     reference: &Reference,
     to_ref: f64,
-    correct: &dyn Fn(f64) -> [f64; 2],
     predictor: Option<&dyn Predictor>,
     points: &[f64],
 ) -> Result<Planned, OptimError> {
@@ -226,10 +179,9 @@ fn plan_once(
     let mut samples = Vec::with_capacity(s_mm.len());
     for (k, p) in traj.samples.iter().enumerate() {
         // The positions sent to the drive: the optimizer's reference (fine chord runs along
-        // their smoothed tangent, small kinks rounded), with gaps between blocks closed.
+        // their smoothed tangent, kinks blended, gaps between blocks closed).
         let (q, _) = reference.at(s_mm[k] * to_ref);
-        let c = correct(s_mm[k]);
-        let (px, py) = (q[0] + c[0], q[1] + c[1]);
+        let (px, py) = (q[0], q[1]);
         let (e, t) = match predictor {
             Some(pred) if !points.is_empty() => {
                 let j = points
@@ -308,7 +260,6 @@ pub fn optimize_caps(
     let over_step = CAP_STEP_MM;
     let n_over = (length / over_step).ceil() as usize + 1;
     let mut over = vec![f64::INFINITY; n_over];
-    let correct = gap_correction(path);
     let mut round = 0;
     let (samples, check) = loop {
         round += 1;
@@ -317,7 +268,7 @@ pub fn optimize_caps(
             cap_at(s).min(geometric(s)).min(over[k])
         };
         let (samples, s_mm, x, y) = plan_once(
-            path, z_mm, limits, ts_s, &cap, &reference, to_ref, &correct, predictor, &points,
+            path, z_mm, limits, ts_s, &cap, &reference, to_ref, predictor, &points,
         )?;
         let model = predictor.map(|p| (p, e_max, limits.torque_nm));
         let check = check::check(&CheckInput {
@@ -452,40 +403,13 @@ mod tests {
 }
 
 #[cfg(test)]
-mod gap_tests {
+mod sample_tests {
     use super::*;
-    use crate::geom::path::{PathSettings, Piece};
 
     #[test]
-    fn gaps_close_continuously_and_stay_small() {
-        // Two lines whose ends miss by 2 µm in y.
-        let path = Path::new(
-            vec![
-                Piece::line([0.0, 0.0], [10.0, 0.0]),
-                Piece::line([10.0, 0.002], [20.0, 0.002]),
-            ],
-            PathSettings::default(),
-        );
-        let c = gap_correction(&path);
-        let at = |s: f64| {
-            let p = path.position(s);
-            let d = c(s);
-            [p[0] + d[0], p[1] + d[1]]
-        };
-        let (before, after) = (at(10.0 - 1e-9), at(10.0 + 1e-9));
-        assert!((before[1] - after[1]).abs() < 1e-9, "{before:?} {after:?}");
-        assert!((before[1] - 0.001).abs() < 1e-9);
-        assert_eq!(c(5.0), [0.0, 0.0]);
-        assert_eq!(c(15.0), [0.0, 0.0]);
-        assert!((0..=2000).all(|i| c(i as f64 * 0.01)[1].abs() <= 0.001 + 1e-12));
-    }
-
-    #[test]
-    fn airfoil_and_tensile_passes_are_valid_at_full_limits() {
-        // The airfoil's chord runs and the tensile specimen's lines and arcs. On the gear a
-        // jerk spike at a trimmed tooth-root corner remains (ARCHITECTURE.md, open problems);
-        // the campaign runs such a pass on the conservative profile.
-        for part in [crate::samples::Part::Airfoil, crate::samples::Part::Tensile] {
+    fn every_sample_contour_is_valid_at_full_limits() {
+        // Chord runs (airfoil), lines and arcs (tensile), trimmed tooth-root corners (gear).
+        for part in crate::samples::Part::ALL {
             let program = crate::syntax::parse(crate::samples::generate(part).as_bytes());
             let segs = crate::interp::interpret(&program, &Default::default()).segments;
             let an = crate::geom::passes::analyze(&segs, &Default::default()).unwrap();
