@@ -16,8 +16,11 @@
 //!   tangent length is at most half of either line and small enough that the arc stays within
 //!   [`VERTEX_TOLERANCE_MM`] of the vertex.
 //!
-//! Corners sharper than the corner angle stay corners (the optimizer slows down for them), and
-//! the first and last point of the pass stay where they are.
+//! Every remaining tangent jump (a sharp corner, the end of a smoothed run, an arc joint) is
+//! blended within 2 µm of the programmed path, and a sub-µm gap between one piece's end and
+//! the next one's start (the program's number precision) is faded out over the next piece, so
+//! the positions are smooth enough for an exact jerk at 1 kHz. The first and last point of the
+//! pass stay where they are.
 //!
 //! The tangent is the piece's own (not the smoothed tangent learning uses), since the
 //! linearization needs dx/ds of the positions actually sent to the drive.
