@@ -1,5 +1,6 @@
 //! Optimizer throughput: machining seconds optimized per compute second (the real-time
-//! factor), single thread, on passes of the three sample parts, with and without a model.
+//! factor), single thread, on passes of the three sample parts, with and without a model:
+//! the SLP on three passes, the cap planner on all 54.
 //!
 //! Criterion's throughput is in "elements": one element is one millisecond of machining, so
 //! `Kelem/s` is the real-time factor. Before measuring, one run per case prints the factor,
@@ -124,5 +125,47 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench);
+/// The cap planner on every pass of the three sample parts, with and without the model.
+fn bench_caps(c: &mut Criterion) {
+    let limits = Limits::default();
+    let all: Vec<Pass> = ["airfoil", "tensile", "gear"]
+        .iter()
+        .flat_map(|n| passes_of(n))
+        .collect();
+    for with_model in [false, true] {
+        let label = if with_model { "model" } else { "kinematic" };
+        let run = |p: &Pass| {
+            let m = Model::new(p);
+            let pred: Option<&dyn Predictor> = if with_model { Some(&m) } else { None };
+            optim::caps::optimize_caps(&p.path, p.z_mm, p.class, &limits, pred, 1e-3)
+                .unwrap()
+                .0
+        };
+        let (mut machining_s, mut compute_s, mut worst) = (0.0, 0.0, 0.0f64);
+        for p in &all {
+            let r = run(p);
+            machining_s += r.cycle_time_s;
+            compute_s += r.compute_time_s;
+            worst = worst.max(r.check.max_ratio.max());
+        }
+        eprintln!(
+            "caps {label}: {} passes, {machining_s:.1} s machining in {compute_s:.3} s ({:.0}x real time), max ratio {worst:.4}",
+            all.len(),
+            machining_s / compute_s
+        );
+        let mut g = c.benchmark_group(format!("caps_{label}"));
+        g.sample_size(10);
+        g.throughput(Throughput::Elements((machining_s * 1000.0) as u64));
+        g.bench_function("all_sample_passes", |b| {
+            b.iter(|| {
+                for p in &all {
+                    std::hint::black_box(run(p));
+                }
+            })
+        });
+        g.finish();
+    }
+}
+
+criterion_group!(benches, bench, bench_caps);
 criterion_main!(benches);
