@@ -8,6 +8,7 @@ mod diff;
 mod grammar;
 mod interp_props;
 mod learn;
+mod learn_twin;
 mod optimize;
 mod passes;
 mod repost;
