@@ -102,3 +102,52 @@ fn campaign_refuses_a_broken_program_and_writes_nothing() {
     assert!(e.to_string().starts_with("bad.nc:3:"), "{e}");
     assert!(!dir.exists());
 }
+
+#[test]
+fn repost_refuses_bad_logs_and_models_and_overwrites_nothing() {
+    use crate::run::{feedopt, text, tmp_dir};
+    let d = tmp_dir("repost", "bad");
+    let out = d.join("out.nc");
+    let model = d.join("model.json");
+    std::fs::write(&out, "keep me\n").unwrap();
+    let header = "t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,spindle_rpm\n";
+    let log42 = d.join("pass_42.csv");
+    std::fs::write(&log42, format!("{header}0,0,0,0,0,0,0,0,0\n")).unwrap();
+    let unnamed = d.join("log.csv");
+    std::fs::write(&unnamed, header).unwrap();
+    let store_of_other_part = d.join("other.json");
+    std::fs::write(
+        &store_of_other_part,
+        "{\"format\": \"feedopt-model\", \"version\": 1}",
+    )
+    .unwrap();
+    let cases: [(&std::path::Path, &std::path::Path, &str); 3] = [
+        (&log42, &model, "log of pass 42"),
+        (&unnamed, &model, "name the pass"),
+        (&log42, &store_of_other_part, "cannot use model store"),
+    ];
+    for (log, store, want) in cases {
+        let r = feedopt(
+            &[
+                "repost",
+                "--program",
+                "samples/rounded_rectangle.nc",
+                "--tool-diameter",
+                "3.175",
+                "--model",
+                store.to_str().unwrap(),
+                "--logs",
+                log.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            None,
+        );
+        let err = text(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{want}: {err}");
+        assert!(err.contains(want), "{want}: {err}");
+        assert_eq!(std::fs::read_to_string(&out).unwrap(), "keep me\n");
+        assert!(!model.exists(), "no store written on failure");
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
