@@ -167,5 +167,5 @@ fn bench_caps(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench, bench_caps);
+criterion_group!(benches, bench_caps, bench);
 criterion_main!(benches);
