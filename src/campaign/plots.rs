@@ -95,10 +95,20 @@ fn ranges(chart: &LineChart) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
 
 /// Renders a line chart as SVG text.
 pub fn line_chart(chart: &LineChart) -> Result<String, String> {
+    render(|root| draw_lines(root, chart))
+}
+
+type Svg<'a> = SVGBackend<'a>;
+type SvgError = DrawingAreaErrorKind<<Svg<'static> as DrawingBackend>::ErrorType>;
+
+/// Draws onto an SVG drawing area of [`SIZE_PX`] and returns the text.
+fn render(
+    draw: impl FnOnce(&DrawingArea<Svg<'_>, plotters::coord::Shift>) -> Result<(), SvgError>,
+) -> Result<String, String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, SIZE_PX).into_drawing_area();
-        draw_lines(&root, chart).map_err(|e| e.to_string())?;
+        draw(&root).map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;
     }
     Ok(svg)
@@ -158,13 +168,7 @@ fn draw_lines<DB: DrawingBackend>(
 
 /// Renders grouped bars as SVG text.
 pub fn bar_chart(chart: &BarChart) -> Result<String, String> {
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, SIZE_PX).into_drawing_area();
-        draw_bars(&root, chart).map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())?;
-    }
-    Ok(svg)
+    render(|root| draw_bars(root, chart))
 }
 
 fn draw_bars<DB: DrawingBackend>(

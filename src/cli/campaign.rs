@@ -190,47 +190,32 @@ pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
         .iter()
         .map(|(p, s, _)| bar(&multi, format!("{} {s}", p.name())))
         .collect();
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<std::sync::Mutex<Option<Result<CampaignReport>>>> =
-        work.iter().map(|_| std::sync::Mutex::new(None)).collect();
-    std::thread::scope(|scope| {
-        for _ in 0..jobs.min(work.len()) {
-            scope.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some((part, strategy, source)) = work.get(i) else {
-                        break;
-                    };
-                    let dir: PathBuf = args.out.join(format!("{}_{strategy}", part.name()));
-                    let settings = CampaignSettings {
-                        strategy: *strategy,
-                        write_csv: args.keep_csv,
-                        max_levels: args.levels,
-                        optimizer: args.optimizer,
-                        ..Default::default()
-                    };
-                    let r = run::run(
-                        &PartInput {
-                            name: part.name(),
-                            source: source.as_bytes(),
-                        },
-                        &machine,
-                        &settings,
-                        Some(&dir),
-                        &mut on_pass(&bars[i]),
-                    )
-                    .with_context(|| format!("campaign on {} ({strategy})", part.name()));
-                    bars[i].finish();
-                    if let Ok(mut slot) = results[i].lock() {
-                        *slot = Some(r);
-                    }
-                }
-            });
-        }
+    let results = io::parallel_map(&work, jobs, |i, (part, strategy, source)| {
+        let dir: PathBuf = args.out.join(format!("{}_{strategy}", part.name()));
+        let settings = CampaignSettings {
+            strategy: *strategy,
+            write_csv: args.keep_csv,
+            max_levels: args.levels,
+            optimizer: args.optimizer,
+            ..Default::default()
+        };
+        let r = run::run(
+            &PartInput {
+                name: part.name(),
+                source: source.as_bytes(),
+            },
+            &machine,
+            &settings,
+            Some(&dir),
+            &mut on_pass(&bars[i]),
+        )
+        .with_context(|| format!("campaign on {} ({strategy})", part.name()));
+        bars[i].finish();
+        r
     });
     let mut reports = Vec::new();
     for r in results {
-        match r.into_inner().ok().flatten() {
+        match r {
             Some(Ok(rep)) => reports.push(rep),
             Some(Err(e)) => return Err(e),
             None => bail!("a campaign did not finish"),

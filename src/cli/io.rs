@@ -35,3 +35,34 @@ pub fn read_input(path: &Path) -> Result<(String, Vec<u8>)> {
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(feedopt::fsio::write_atomically(path, bytes)?)
 }
+
+/// `f(i, &items[i])` for every item on up to `threads` threads, taking items in order as
+/// threads come free; the results in item order (`None` only for an item whose thread died).
+pub fn parallel_map<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    f: impl Fn(usize, &T) -> R + Sync,
+) -> Vec<Option<R>> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<R>>> =
+        items.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..threads.clamp(1, items.len().max(1)) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(item) = items.get(i) else { break };
+                    let r = f(i, item);
+                    if let Ok(mut slot) = results[i].lock() {
+                        *slot = Some(r);
+                    }
+                }
+            });
+        }
+    });
+    results
+        .into_iter()
+        .map(|m| m.into_inner().ok().flatten())
+        .collect()
+}

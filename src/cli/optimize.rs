@@ -51,19 +51,23 @@ pub struct Args<'a> {
     pub lenient: bool,
 }
 
-/// The limits: the machine file's `limits` section (the paper's defaults where it has none),
-/// then the flags.
-fn limits(args: &Args) -> Result<Limits> {
-    let mut l = match args.machine {
+/// The `limits` section of a machine file (the paper's defaults without a file or section).
+pub(super) fn machine_limits(machine: Option<&Path>) -> Result<Limits> {
+    match machine {
         Some(path) => {
             let (name, bytes) = io::read_input(path)?;
             let v: serde_json::Value = serde_json::from_slice(&bytes)
                 .with_context(|| format!("cannot read machine file {name}"))?;
-            Limits::from_machine_json(&v)
-                .map_err(|e| anyhow::anyhow!("machine file {name}: {e}"))?
+            Limits::from_machine_json(&v).map_err(|e| anyhow::anyhow!("machine file {name}: {e}"))
         }
-        None => Limits::default(),
-    };
+        None => Ok(Limits::default()),
+    }
+}
+
+/// The limits: the machine file's `limits` section (the paper's defaults where it has none),
+/// then the flags.
+fn limits(args: &Args) -> Result<Limits> {
+    let mut l = machine_limits(args.machine)?;
     let f = &args.limits;
     if let Some(v) = f.feed_max_mm_s {
         l.feed_mm_s = v;

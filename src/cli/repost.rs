@@ -200,49 +200,18 @@ fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>) -> Result<Outcome
     })
 }
 
-fn read_limits(machine: Option<&Path>) -> Result<Limits> {
-    match machine {
-        Some(path) => {
-            let (name, bytes) = io::read_input(path)?;
-            let v: serde_json::Value = serde_json::from_slice(&bytes)
-                .with_context(|| format!("cannot read machine file {name}"))?;
-            Limits::from_machine_json(&v).map_err(|e| anyhow::anyhow!("machine file {name}: {e}"))
-        }
-        None => Ok(Limits::default()),
-    }
-}
-
 pub fn run(args: &Args) -> Result<ExitCode> {
-    let limits = read_limits(args.machine)?;
+    let limits = super::optimize::machine_limits(args.machine)?;
     if args.jobs.is_empty() {
         bail!("nothing to re-post: give --program, --model, --logs and --out, or --batch");
     }
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(args.jobs.len());
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<std::sync::Mutex<Option<Result<Outcome>>>> = args
-        .jobs
-        .iter()
-        .map(|_| std::sync::Mutex::new(None))
-        .collect();
-    std::thread::scope(|scope| {
-        for _ in 0..threads {
-            scope.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some(job) = args.jobs.get(i) else { break };
-                    let r = one(job, &limits, args.strategy);
-                    if let Ok(mut slot) = results[i].lock() {
-                        *slot = Some(r);
-                    }
-                }
-            });
-        }
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let results = io::parallel_map(&args.jobs, threads, |_, job| {
+        one(job, &limits, args.strategy)
     });
     let mut failed = false;
     for (job, r) in args.jobs.iter().zip(results) {
-        match r.into_inner().ok().flatten() {
+        match r {
             Some(Ok(o)) => {
                 if args.json {
                     println!("{}", serde_json::to_string(&o)?);

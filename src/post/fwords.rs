@@ -425,7 +425,7 @@ fn value_of<'p>(program: &'p Program, item: &Item) -> (Range<usize>, &'p [u8]) {
 }
 
 /// Whether the block writes its words without blanks between them (`N40G90G0X1`).
-fn glued(items: &[Item]) -> bool {
+pub(crate) fn glued(items: &[Item]) -> bool {
     let is_word = |i: &Item| matches!(i.kind, ItemKind::Word { .. });
     let (Some(first), Some(last)) = (
         items.iter().position(is_word),

@@ -30,6 +30,7 @@
 //! # Units
 //! mm in, program units out.
 
+use super::fwords::glued;
 use super::profile::BlockExtent;
 use crate::interp::{Plane, Segment, SegmentKind, Settings, Units};
 use crate::syntax::{Item, ItemKind, Program, Value};
@@ -466,21 +467,6 @@ fn decimals_of(text: &[u8]) -> usize {
             .count(),
         None => 0,
     }
-}
-
-/// Whether the block's words are written without blanks between them (`G1X1Y2`).
-fn glued(items: &[Item]) -> bool {
-    let is_word = |i: &Item| matches!(i.kind, ItemKind::Word { .. });
-    let (Some(first), Some(last)) = (
-        items.iter().position(is_word),
-        items.iter().rposition(is_word),
-    ) else {
-        return false;
-    };
-    first < last
-        && !items[first..last]
-            .iter()
-            .any(|i| i.kind == ItemKind::Whitespace)
 }
 
 #[cfg(test)]
