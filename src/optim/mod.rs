@@ -39,6 +39,7 @@ pub mod backup;
 pub mod bspline;
 pub mod caps;
 pub mod check;
+pub mod lp;
 mod reference;
 pub mod slp;
 
@@ -98,6 +99,8 @@ pub struct OptimSettings {
     /// Give up when the trajectory is longer than this many times the pass at the
     /// conservative feed (plus 10 s). Default 50.
     pub max_duration_factor: f64,
+    /// The window LP's solver. Default [`LpSolver::ActiveSet`].
+    pub lp_solver: LpSolver,
     /// Give up when the optimization has computed for longer than this, s (checked after
     /// each window). Default: no limit. A caller that must finish in bounded time (the
     /// campaign) sets it and falls back to the conservative profile.
@@ -123,6 +126,7 @@ impl Default for OptimSettings {
             accept_tol: 1e-3,
             max_duration_factor: 50.0,
             max_compute_s: f64::INFINITY,
+            lp_solver: LpSolver::ActiveSet,
             corner_deg: 15.0,
             fine_chord_mm: 1.0,
         }
@@ -178,6 +182,19 @@ impl OptimSettings {
     }
 }
 
+/// The solver of the window LPs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum LpSolver {
+    /// The dense dual active-set solver of [`lp`], warm-started from the previous SLP
+    /// iteration; an LP it gives up on goes to clarabel.
+    #[default]
+    ActiveSet,
+    /// clarabel (interior point) for every LP, given the rows that can bind and re-solved with
+    /// the violated ones added: the reference.
+    Clarabel,
+}
+
 /// Malformed input to the optimizer (outcomes such as infeasible windows are data in
 /// [`PassResult`], not errors).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -216,6 +233,10 @@ pub struct WindowRecord {
     /// Largest LP, rows.
     pub lp_rows_max: usize,
     pub lp_time_s: f64,
+    /// Active-set pivots over the window's LPs.
+    pub lp_pivots: usize,
+    /// LPs the active-set solver gave up on and clarabel solved.
+    pub lp_fallbacks: usize,
 }
 
 /// One 1 kHz sample of an optimized pass.
@@ -414,6 +435,8 @@ pub fn optimize_pass(
             lp_solves: out.stats.solves,
             lp_rows_max: out.stats.rows_max,
             lp_time_s: out.stats.time_s,
+            lp_pivots: out.stats.pivots,
+            lp_fallbacks: out.stats.fallbacks,
         });
         let s_last = basis.eval(&cps, 0, k0 + nw);
         if s_last >= (1.0 - set.end_tol) * length {

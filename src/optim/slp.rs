@@ -25,10 +25,11 @@
 //! linearized problem. A box trust region |δp| ≤ Δ, shrunk when steps stop shrinking, damps the
 //! SLP.
 
-use super::OptimSettings;
 use super::bspline::Basis;
 use super::check::{Scales, feed_at, kinematic_ratios};
+use super::lp::{self, Con};
 use super::reference::Reference;
+use super::{LpSolver, OptimSettings};
 use crate::learn::Predictor;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -247,9 +248,69 @@ fn dependence(
         .collect()
 }
 
+/// A constraint of an LP working set by what it is, stable across SLP iterations (whose LPs
+/// hold different subsets of the candidate rows).
+#[derive(Debug, Clone, Copy)]
+enum Key {
+    Bound(Con),
+    /// A fixed row (monotone points, the end): the same index in every LP of the window.
+    Fixed(usize),
+    /// A kinematic or model row by its index among the candidates.
+    Candidate(usize),
+}
+
+/// Scratch space of [`push_row`].
+struct Scratch {
+    coef: Vec<f64>,
+    seen: Vec<bool>,
+    touched: Vec<usize>,
+}
+
+/// Appends candidate row `r` in the LP's variables, `Σ c_i (q_eq + g δs) ≤ 1 − constant + σ`,
+/// with δs = Σ_v B_v δ_v and σ the variable `n`.
+fn push_row(
+    r: &Row,
+    eq: &Samples,
+    dep: &[Vec<(usize, f64)>],
+    n: usize,
+    sc: &mut Scratch,
+    out: &mut lp::Rows,
+) {
+    let mut rhs = 1.0 - r.constant;
+    for i in 0..r.n as usize {
+        let l = r.l[i] as usize;
+        let (q, g) = match r.q {
+            0 => (eq.s[l], 1.0),
+            1 => (eq.x[l], eq.tx[l]),
+            _ => (eq.y[l], eq.ty[l]),
+        };
+        rhs -= r.c[i] * q;
+        for &(v, w) in &dep[l] {
+            if !std::mem::replace(&mut sc.seen[v], true) {
+                sc.touched.push(v);
+            }
+            sc.coef[v] += r.c[i] * g * w;
+        }
+    }
+    sc.touched.sort_unstable();
+    out.push(
+        sc.touched
+            .iter()
+            .map(|&v| (v, sc.coef[v]))
+            .chain(std::iter::once((n, -1.0))),
+        rhs,
+    );
+    for &v in &sc.touched {
+        sc.coef[v] = 0.0;
+        sc.seen[v] = false;
+    }
+    sc.touched.clear();
+}
+
 /// Outcome of one LP.
 enum Lp {
-    Solved(Vec<f64>),
+    /// The optimal point and, from the active-set solver, its working set.
+    Solved(Vec<f64>, Option<Vec<Con>>),
     Infeasible,
     Failed,
 }
@@ -259,28 +320,55 @@ pub(crate) struct LpStats {
     pub solves: usize,
     pub rows_max: usize,
     pub time_s: f64,
+    /// Active-set pivots over the window's LPs.
+    pub pivots: usize,
+    /// LPs the active-set solver gave up on and clarabel solved.
+    pub fallbacks: usize,
 }
 
-/// Solves `max c·δ` s.t. `A δ ≤ b` (dense rows over `n` variables) with clarabel.
-fn solve_lp(n: usize, obj: &[f64], a_rows: &[Vec<f64>], b: &[f64], stats: &mut LpStats) -> Lp {
+/// Upper bound of the elastic slack (a relative violation far beyond any repair).
+const SIGMA_MAX: f64 = 1e3;
+
+/// Solves `max c·x` s.t. the bounds (as rows) and `rows` with clarabel.
+fn solve_clarabel(p: &lp::Problem, stats: &mut LpStats) -> Lp {
     let t0 = Instant::now();
-    let m = a_rows.len();
+    let n = p.c.len();
+    let n_rows = p.rows.len();
+    let m = n_rows + 2 * n;
+    // Columns of [A; I; −I].
+    let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+    let mut b = Vec::with_capacity(m);
+    for (k, r) in (0..n_rows).enumerate() {
+        let (idx, val, rhs) = p.rows.row(r);
+        for (&i, &v) in idx.iter().zip(val) {
+            cols[i as usize].push((k, v));
+        }
+        b.push(rhs);
+    }
+    for i in 0..n {
+        cols[i].push((n_rows + i, 1.0));
+        b.push(p.hi[i]);
+    }
+    for i in 0..n {
+        cols[i].push((n_rows + n + i, -1.0));
+        b.push(-p.lo[i]);
+    }
     let mut colptr = Vec::with_capacity(n + 1);
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
     colptr.push(0);
-    for col in 0..n {
-        for (r, row) in a_rows.iter().enumerate() {
-            if row[col] != 0.0 {
-                rowval.push(r);
-                nzval.push(row[col]);
-            }
+    // Rows list each variable once, so the entries of a column are unique and, pushed in row
+    // order, sorted.
+    for col in &cols {
+        for &(r, v) in col {
+            rowval.push(r);
+            nzval.push(v);
         }
         colptr.push(rowval.len());
     }
     let a = CscMatrix::new(m, n, colptr, rowval, nzval);
-    let p = CscMatrix::<f64>::zeros((n, n));
-    let q: Vec<f64> = obj.iter().map(|c| -c).collect();
+    let pm = CscMatrix::<f64>::zeros((n, n));
+    let q: Vec<f64> = p.c.iter().map(|c| -c).collect();
     let settings = match DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(100)
@@ -291,12 +379,12 @@ fn solve_lp(n: usize, obj: &[f64], a_rows: &[Vec<f64>], b: &[f64], stats: &mut L
         Err(_) => return Lp::Failed,
     };
     let cones = [SupportedConeT::NonnegativeConeT(m)];
-    let out = match DefaultSolver::new(&p, &q, &a, b, &cones, settings) {
+    let out = match DefaultSolver::new(&pm, &q, &a, &b, &cones, settings) {
         Ok(mut solver) => {
             solver.solve();
             match solver.solution.status {
                 SolverStatus::Solved | SolverStatus::AlmostSolved => {
-                    Lp::Solved(solver.solution.x.clone())
+                    Lp::Solved(solver.solution.x.clone(), None)
                 }
                 SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
                     Lp::Infeasible
@@ -310,6 +398,34 @@ fn solve_lp(n: usize, obj: &[f64], a_rows: &[Vec<f64>], b: &[f64], stats: &mut L
     stats.rows_max = stats.rows_max.max(m);
     stats.time_s += t0.elapsed().as_secs_f64();
     out
+}
+
+/// Solves the window LP with the configured solver; the active-set solver hands an LP it gives
+/// up on to clarabel.
+fn solve_lp(p: &lp::Problem, warm: Option<&[Con]>, set: &OptimSettings, stats: &mut LpStats) -> Lp {
+    match set.lp_solver {
+        LpSolver::Clarabel => solve_clarabel(p, stats),
+        LpSolver::ActiveSet => {
+            let t0 = Instant::now();
+            let out = lp::solve(p, warm, 50 * p.c.len() + 200);
+            stats.solves += 1;
+            stats.rows_max = stats.rows_max.max(p.rows.len() + 2 * p.c.len());
+            stats.time_s += t0.elapsed().as_secs_f64();
+            match out {
+                lp::Outcome::Optimal {
+                    x, active, pivots, ..
+                } => {
+                    stats.pivots += pivots;
+                    Lp::Solved(x, Some(active))
+                }
+                lp::Outcome::Infeasible => Lp::Infeasible,
+                lp::Outcome::Failed => {
+                    stats.fallbacks += 1;
+                    solve_clarabel(p, stats)
+                }
+            }
+        }
+    }
 }
 
 /// One window's result: the control points to use (or `None` for the backup).
@@ -431,6 +547,15 @@ pub(crate) fn solve_window(
     let mut status = WindowStatus::IterationLimit;
     let mut iterations = 0;
     let mut ds = vec![0.0; nw + 5];
+    let mut lp_rows = lp::Rows::new();
+    let mut scratch = Scratch {
+        coef: vec![0.0; nv],
+        seen: vec![false; nv],
+        touched: Vec::with_capacity(nv),
+    };
+    // The last LP's optimal working set by row identity, the next iteration's start.
+    let mut warm_keys: Option<Vec<Key>> = None;
+    let mut outcome = Lp::Failed;
     while iterations < set.max_slp_iterations {
         iterations += 1;
         let eq = sample(ctx, cps, k0, nw);
@@ -441,63 +566,27 @@ pub(crate) fn solve_window(
             break;
         }
         let n_kin = 13 * nw;
-        // Fixed rows: monotone points, the end, the trust region.
-        let mut a_rows: Vec<Vec<f64>> = Vec::with_capacity(3 * n + 64);
-        let mut b: Vec<f64> = Vec::with_capacity(3 * n + 64);
-        let mut slack = vec![0.0; nv];
-        slack[n] = -1.0;
-        a_rows.push(slack);
-        b.push(0.0);
+        // Fixed rows: monotone points (δ_{i−1} − δ_i ≤ p_i − p_{i−1}) and the end.
+        lp_rows.clear();
         for i in 0..n {
-            let mut r = vec![0.0; nv];
-            r[i] = -1.0;
             let prev = if i == 0 {
                 cps.get(first_var.wrapping_sub(1)).copied().unwrap_or(0.0)
             } else {
-                r[i - 1] = 1.0;
                 cps[first_var + i - 1]
             };
-            a_rows.push(r);
-            b.push((cps[first_var + i] - prev).max(0.0));
-            let mut up = vec![0.0; nv];
-            up[i] = 1.0;
-            a_rows.push(up.clone());
-            b.push(trust);
-            up[i] = -1.0;
-            a_rows.push(up);
-            b.push(trust);
-        }
-        let mut end = vec![0.0; nv];
-        end[n - 1] = 1.0;
-        a_rows.push(end);
-        b.push((ctx.length_mm - cps[first_var + n - 1]).max(0.0));
-        ds.iter_mut().for_each(|v| *v = 0.0);
-        let mut active: Vec<bool> = rows
-            .iter()
-            .enumerate()
-            .map(|(i, r)| {
-                !set.row_generation || i >= n_kin || r.value(&eq, &ds) >= set.row_threshold
-            })
-            .collect();
-        let add_row = |r: &Row, a_rows: &mut Vec<Vec<f64>>, b: &mut Vec<f64>| {
-            let mut coef = vec![0.0; nv];
-            coef[n] = -1.0;
-            let mut rhs = 1.0 - r.constant;
-            for i in 0..r.n as usize {
-                let l = r.l[i] as usize;
-                let (q, g) = match r.q {
-                    0 => (eq.s[l], 1.0),
-                    1 => (eq.x[l], eq.tx[l]),
-                    _ => (eq.y[l], eq.ty[l]),
-                };
-                rhs -= r.c[i] * q;
-                for &(v, w) in &dep[l] {
-                    coef[v] += r.c[i] * g * w;
-                }
+            let rhs = (cps[first_var + i] - prev).max(0.0);
+            if i == 0 {
+                lp_rows.push([(0, -1.0)], rhs);
+            } else {
+                lp_rows.push([(i, -1.0), (i - 1, 1.0)], rhs);
             }
-            a_rows.push(coef);
-            b.push(rhs);
-        };
+        }
+        lp_rows.push(
+            [(n - 1, 1.0)],
+            (ctx.length_mm - cps[first_var + n - 1]).max(0.0),
+        );
+        let n_fixed = lp_rows.len();
+        ds.iter_mut().for_each(|v| *v = 0.0);
         // Rows of the window's first control interval are all but fixed by the committed
         // past (the first variable's weight there is at most N(1) = 1/24): what is already
         // over the limit there cannot be repaired, so those rows may keep their value.
@@ -510,33 +599,88 @@ pub(crate) fn solve_window(
                 }
             }
         }
-        for (r, _) in rows.iter().zip(&active).filter(|(_, a)| **a) {
-            add_row(r, &mut a_rows, &mut b);
+        // The LP gets the rows that can bind (at or above the threshold at the equilibrium)
+        // and those of the last working set; `in_lp[i]` is candidate i's LP row.
+        let mut wanted = vec![false; rows.len()];
+        for k in warm_keys.iter().flatten() {
+            if let Key::Candidate(i) = *k {
+                if i < rows.len() {
+                    wanted[i] = true;
+                }
+            }
         }
-        let mut outcome;
-        let mut rounds = 0;
-        loop {
-            outcome = solve_lp(nv, &obj, &a_rows, &b, &mut stats);
-            let Lp::Solved(delta) = &outcome else { break };
+        let mut in_lp: Vec<Option<usize>> = vec![None; rows.len()];
+        for (i, r) in rows.iter().enumerate() {
+            if !set.row_generation || wanted[i] || r.value(&eq, &ds) >= set.row_threshold {
+                in_lp[i] = Some(lp_rows.len());
+                push_row(r, &eq, &dep, n, &mut scratch, &mut lp_rows);
+            }
+        }
+        let mut lo = vec![-trust; nv];
+        let mut hi = vec![trust; nv];
+        lo[n] = 0.0;
+        hi[n] = SIGMA_MAX;
+        let mut warm: Option<Vec<Con>> = warm_keys.as_ref().map(|keys| {
+            keys.iter()
+                .filter_map(|k| match *k {
+                    Key::Bound(c) => Some(c),
+                    Key::Fixed(r) => Some(Con::Row(r)),
+                    Key::Candidate(i) => in_lp.get(i).copied().flatten().map(Con::Row),
+                })
+                .collect()
+        });
+        // Solve; add the candidate rows the solution violates and solve again from the
+        // optimal working set (still dual feasible: new rows do not change the duals), until
+        // none is violated: the optimum of the whole linearized problem.
+        for _round in 0..=30 {
+            let problem = lp::Problem {
+                c: &obj,
+                lo: &lo,
+                hi: &hi,
+                rows: &lp_rows,
+            };
+            outcome = solve_lp(&problem, warm.as_deref(), set, &mut stats);
+            let Lp::Solved(delta, active) = &outcome else {
+                break;
+            };
             for (l, d) in dep.iter().enumerate() {
                 ds[l] = d.iter().map(|&(v, w)| w * delta[v]).sum();
             }
             let bound = 1.0 + delta[n].max(0.0) + 1e-9;
             let mut added = 0;
             for (i, r) in rows.iter().enumerate() {
-                if !active[i] && r.value(&eq, &ds) > bound {
-                    active[i] = true;
-                    add_row(r, &mut a_rows, &mut b);
+                if in_lp[i].is_none() && r.value(&eq, &ds) > bound {
+                    in_lp[i] = Some(lp_rows.len());
+                    push_row(r, &eq, &dep, n, &mut scratch, &mut lp_rows);
                     added += 1;
                 }
             }
-            rounds += 1;
-            if added == 0 || rounds > 30 {
+            if added == 0 {
                 break;
             }
+            warm.clone_from(active);
         }
+        if let Lp::Solved(_, Some(active)) = &outcome {
+            let mut candidate_of = vec![usize::MAX; lp_rows.len()];
+            for (i, r) in in_lp.iter().enumerate() {
+                if let Some(r) = *r {
+                    candidate_of[r] = i;
+                }
+            }
+            warm_keys = Some(
+                active
+                    .iter()
+                    .map(|&c| match c {
+                        Con::Row(r) if r < n_fixed => Key::Fixed(r),
+                        Con::Row(r) => Key::Candidate(candidate_of[r]),
+                        bound => Key::Bound(bound),
+                    })
+                    .collect(),
+            );
+        }
+        let outcome = std::mem::replace(&mut outcome, Lp::Failed);
         let delta = match outcome {
-            Lp::Solved(d) => d,
+            Lp::Solved(d, _) => d,
             Lp::Infeasible => {
                 status = WindowStatus::Infeasible;
                 break;
@@ -610,5 +754,84 @@ pub(crate) fn solve_window(
         status,
         iterations,
         stats,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// splitmix64 in [−1, 1).
+    fn rand(state: &mut u64) -> f64 {
+        *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = *state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+
+    /// The active-set solver and clarabel reach the same optimum on random bounded LPs with
+    /// banded rows like a window's (some infeasible at the origin, so the start is not
+    /// feasible), and the active-set solver's warm start from its own optimum takes no pivot.
+    #[test]
+    fn active_set_matches_clarabel_on_random_lps() {
+        let mut st = 7u64;
+        for case in 0..40 {
+            let n = 3 + case % 10;
+            let mut rows = lp::Rows::new();
+            for r in 0..6 * n {
+                let first = r % n;
+                let entries: Vec<(usize, f64)> = (first..(first + 3).min(n))
+                    .map(|i| (i, rand(&mut st)))
+                    .collect();
+                rows.push(entries, 0.5 * rand(&mut st) + 0.2);
+            }
+            let c: Vec<f64> = (0..n).map(|_| rand(&mut st)).collect();
+            let lo = vec![-2.0; n];
+            let hi = vec![3.0; n];
+            let p = lp::Problem {
+                c: &c,
+                lo: &lo,
+                hi: &hi,
+                rows: &rows,
+            };
+            let ours = lp::solve(&p, None, 1000);
+            let mut stats = LpStats::default();
+            let reference = solve_clarabel(&p, &mut stats);
+            match (&ours, &reference) {
+                (lp::Outcome::Optimal { x, active, .. }, Lp::Solved(xr, _)) => {
+                    let f: f64 = c.iter().zip(x).map(|(a, b)| a * b).sum();
+                    let fr: f64 = c.iter().zip(xr).map(|(a, b)| a * b).sum();
+                    assert!(
+                        (f - fr).abs() <= 1e-6 * (1.0 + fr.abs()),
+                        "case {case}: {f} vs {fr}"
+                    );
+                    for r in 0..rows.len() {
+                        assert!(
+                            rows.dot(r, x) <= rows.row(r).2 + 1e-8,
+                            "case {case} row {r}"
+                        );
+                    }
+                    let again = lp::solve(&p, Some(active), 1000);
+                    assert!(
+                        matches!(
+                            again,
+                            lp::Outcome::Optimal {
+                                pivots: 0,
+                                warm: true,
+                                ..
+                            }
+                        ),
+                        "case {case}: {again:?}"
+                    );
+                }
+                (lp::Outcome::Infeasible, Lp::Infeasible) => {}
+                (a, b) => panic!(
+                    "case {case}: active set {a:?}, clarabel {}",
+                    matches!(b, Lp::Solved(..))
+                ),
+            }
+        }
     }
 }

@@ -299,3 +299,47 @@ fn bad_inputs_are_errors_not_panics() {
     let r = run(&line(0.01), None, PassClass::Other);
     assert_valid(&r, "tiny");
 }
+
+/// The reference solve of the same problem: every window LP by clarabel over all candidate
+/// rows (no row generation). The default (active-set LPs, rows generated) must lose nothing:
+/// the same cycle time within 0.2 %, on a circle (axis limits bind) and on a line with a model
+/// zone (the model binds).
+#[test]
+fn active_set_with_row_generation_matches_the_clarabel_reference() {
+    let circle = Path::new(
+        vec![Piece::arc(
+            [0.0, 0.0],
+            0.4,
+            0.0,
+            2.0 * std::f64::consts::TAU,
+        )],
+        PathSettings::default(),
+    );
+    let line = line(20.0);
+    let model = Synthetic::new(20.0, (8.0, 12.0), 0.3, false);
+    let reference = OptimSettings {
+        lp_solver: optim::LpSolver::Clarabel,
+        row_generation: false,
+        ..OptimSettings::default()
+    };
+    for (what, path, pred) in [
+        ("circle", &circle, None),
+        ("line with model", &line, Some(&model as &dyn Predictor)),
+    ] {
+        let solve = |s: &OptimSettings| {
+            optim::optimize_pass(path, -1.5, PassClass::Roughing, &Limits::default(), pred, s)
+                .expect("optimizes")
+        };
+        let fast = solve(&OptimSettings::default());
+        let slow = solve(&reference);
+        assert_valid(&fast, what);
+        assert_valid(&slow, what);
+        let (a, b) = (fast.cycle_time_s, slow.cycle_time_s);
+        assert!(
+            (a - b).abs() <= 0.002 * b,
+            "{what}: {a} s vs reference {b} s"
+        );
+        assert!(fast.windows.iter().all(|w| w.lp_fallbacks == 0), "{what}");
+        assert!(slow.windows.iter().all(|w| w.lp_pivots == 0), "{what}");
+    }
+}
