@@ -310,7 +310,12 @@ fn crash(p: &Problem, preferred: &[Con]) -> Option<Vec<Con>> {
 pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
     let n = p.c.len();
     debug_assert!(p.lo.len() == n && p.hi.len() == n);
-    if n == 0 || p.lo.iter().zip(p.hi).any(|(l, h)| !(l <= h)) {
+    if n == 0
+        || p.lo
+            .iter()
+            .zip(p.hi)
+            .any(|(l, h)| l.partial_cmp(h).is_none_or(|o| o.is_gt()))
+    {
         return Outcome::Failed;
     }
     let c_scale = p.c.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
@@ -371,10 +376,7 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
                 better(Con::Lower(i), p.lo[i] - x[i], &mut enter);
             }
         }
-        for r in 0..p.rows.len() {
-            if in_w_row[r] {
-                continue;
-            }
+        for (r, _) in in_w_row.iter().enumerate().filter(|(_, w)| !**w) {
             if let Some(v) = violation(r, &x) {
                 let nn = p.rows.norm[r];
                 if nn > 0.0 {

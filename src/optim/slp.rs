@@ -345,14 +345,14 @@ fn solve_clarabel(p: &lp::Problem, stats: &mut LpStats) -> Lp {
         }
         b.push(rhs);
     }
-    for i in 0..n {
-        cols[i].push((n_rows + i, 1.0));
-        b.push(p.hi[i]);
+    for (i, col) in cols.iter_mut().enumerate() {
+        col.push((n_rows + i, 1.0));
     }
-    for i in 0..n {
-        cols[i].push((n_rows + n + i, -1.0));
-        b.push(-p.lo[i]);
+    b.extend_from_slice(p.hi);
+    for (i, col) in cols.iter_mut().enumerate() {
+        col.push((n_rows + n + i, -1.0));
     }
+    b.extend(p.lo.iter().map(|l| -l));
     let mut colptr = Vec::with_capacity(n + 1);
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
@@ -603,10 +603,10 @@ pub(crate) fn solve_window(
         // and those of the last working set; `in_lp[i]` is candidate i's LP row.
         let mut wanted = vec![false; rows.len()];
         for k in warm_keys.iter().flatten() {
-            if let Key::Candidate(i) = *k {
-                if i < rows.len() {
-                    wanted[i] = true;
-                }
+            if let Key::Candidate(i) = *k
+                && i < rows.len()
+            {
+                wanted[i] = true;
             }
         }
         let mut in_lp: Vec<Option<usize>> = vec![None; rows.len()];
