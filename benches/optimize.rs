@@ -4,7 +4,9 @@
 //!
 //! Criterion's throughput is in "elements": one element is one millisecond of machining, so
 //! `Kelem/s` is the real-time factor. Before measuring, one run per case prints the factor,
-//! SLP iterations per window, the LP's share of the time and the cycle times.
+//! SLP iterations per window, the LP's share of the time and the cycle times, and, without a
+//! model, the cycle times of the reference solve (every window LP by clarabel over all
+//! candidate rows) against the default's.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use feedopt::geom::passes::{self, Pass};
@@ -106,6 +108,28 @@ fn bench(c: &mut Criterion) {
             iters as f64 / windows as f64,
             100.0 * lp / compute
         );
+        if !with_model {
+            let reference = OptimSettings {
+                lp_solver: optim::LpSolver::Clarabel,
+                row_generation: false,
+                ..OptimSettings::default()
+            };
+            for (name, p) in &cases {
+                let fast = optim::optimize_pass(&p.path, p.z_mm, p.class, &limits, None, &settings)
+                    .unwrap();
+                let slow =
+                    optim::optimize_pass(&p.path, p.z_mm, p.class, &limits, None, &reference)
+                        .unwrap();
+                eprintln!(
+                    "reference {name}: cycle {:.3} s (default {:.3} s, {:+.3} %), compute {:.2} s (default {:.3} s)",
+                    slow.cycle_time_s,
+                    fast.cycle_time_s,
+                    100.0 * (fast.cycle_time_s - slow.cycle_time_s) / slow.cycle_time_s,
+                    slow.compute_time_s,
+                    fast.compute_time_s
+                );
+            }
+        }
         let mut g = c.benchmark_group(format!("optimize_{label}"));
         g.sample_size(10);
         g.throughput(Throughput::Elements(machining_ms as u64));

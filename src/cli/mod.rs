@@ -155,6 +155,11 @@ enum Command {
         /// Share of the kinematic limits the backup profile uses (0 < f ≤ 1).
         #[arg(long, value_name = "F")]
         conservative_fraction: Option<f64>,
+        /// Solver of the window LPs: `active-set` (fast, warm-started) or `clarabel`, the
+        /// reference solve: every LP by clarabel over all candidate rows (slow; for checking
+        /// that the fast path loses nothing).
+        #[arg(long, value_name = "SOLVER", default_value = "active-set")]
+        lp: feedopt::optim::LpSolver,
         /// Read feed moves without a feed rate and arcs whose end radius is off, with a warning.
         #[arg(long)]
         lenient: bool,
@@ -669,8 +674,10 @@ pub fn run() -> Result<ExitCode> {
             jerk_max_mm_s3,
             torque_max_nm,
             conservative_fraction,
+            lp,
             lenient,
         } => optimize::run(&optimize::Args {
+            lp_solver: lp,
             program: &program_flag
                 .or(program_pos)
                 .context("give the program with --program or as the argument")?,

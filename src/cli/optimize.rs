@@ -40,6 +40,7 @@ pub struct LimitFlags {
 
 pub struct Args<'a> {
     pub program: &'a Path,
+    pub lp_solver: optim::LpSolver,
     pub model: Option<&'a Path>,
     pub gcode: Option<&'a Path>,
     pub tool_diameter_mm: Option<f64>,
@@ -175,7 +176,12 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let to_stdout = args.trajectory.is_none() && args.gcode.is_none() && args.report.is_none();
     let want_gcode = args.gcode.is_some() || to_stdout;
     let mut changes: Vec<FeedChange> = Vec::new();
-    let opt = OptimSettings::default();
+    let opt = OptimSettings {
+        lp_solver: args.lp_solver,
+        // The reference solve gives clarabel every candidate row.
+        row_generation: args.lp_solver != optim::LpSolver::Clarabel,
+        ..OptimSettings::default()
+    };
     let mut traj = Trajectory::default();
     let mut pass_col = Vec::new();
     let mut reports = Vec::new();

@@ -186,7 +186,7 @@ impl OptimSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum LpSolver {
-    /// The dense dual active-set solver of [`lp`], warm-started from the previous SLP
+    /// The dense dual active-set solver (`optim::lp`), warm-started from the previous SLP
     /// iteration; an LP it gives up on goes to clarabel.
     #[default]
     ActiveSet,
@@ -414,8 +414,19 @@ pub fn optimize_pass(
         };
         let out = slp::solve_window(&ctx, &mut cps, k0, first_var, init);
         lp_time += out.stats.time_s;
-        let backup_used = out.vars.is_none();
-        match &out.vars {
+        // An infeasible window may keep a plan that stands still over the committed half (at
+        // rest before a feature whose linearization shows no way on): it would stand there
+        // for ever, so the backup moves on instead.
+        let stands_still = |v: &[f64]| {
+            let mut c = cps[..first_var].to_vec();
+            c.extend_from_slice(v);
+            out.status == WindowStatus::Infeasible
+                && basis.eval(&c, 0, k0 + set.commit_samples) - basis.eval(&c, 0, k0)
+                    < 1e-6 * length
+        };
+        let plan = out.vars.as_ref().filter(|v| !stands_still(v));
+        let backup_used = plan.is_none();
+        match plan {
             Some(v) => {
                 cps.truncate(first_var);
                 cps.extend_from_slice(v);
