@@ -82,6 +82,17 @@ pub(crate) struct Samples {
     ty: Vec<f64>,
 }
 
+impl Samples {
+    /// Quantity `q` (0: s, 1: x, 2: y) at local sample `l` and its derivative by s there.
+    fn quantity(&self, q: u8, l: usize) -> (f64, f64) {
+        match q {
+            0 => (self.s[l], 1.0),
+            1 => (self.x[l], self.tx[l]),
+            _ => (self.y[l], self.ty[l]),
+        }
+    }
+}
+
 pub(crate) fn sample(ctx: &Ctx, cps: &[f64], k0: usize, nw: usize) -> Samples {
     let n = nw + 5;
     let mut out = Samples {
@@ -123,11 +134,7 @@ impl Row {
         let mut v = self.constant;
         for i in 0..self.n as usize {
             let l = self.l[i] as usize;
-            let (q, g) = match self.q {
-                0 => (eq.s[l], 1.0),
-                1 => (eq.x[l], eq.tx[l]),
-                _ => (eq.y[l], eq.ty[l]),
-            };
+            let (q, g) = eq.quantity(self.q, l);
             v += self.c[i] * (q + g * ds[l]);
         }
         v
@@ -279,11 +286,7 @@ fn push_row(
     let mut rhs = 1.0 - r.constant;
     for i in 0..r.n as usize {
         let l = r.l[i] as usize;
-        let (q, g) = match r.q {
-            0 => (eq.s[l], 1.0),
-            1 => (eq.x[l], eq.tx[l]),
-            _ => (eq.y[l], eq.ty[l]),
-        };
+        let (q, g) = eq.quantity(r.q, l);
         rhs -= r.c[i] * q;
         for &(v, w) in &dep[l] {
             if !std::mem::replace(&mut sc.seen[v], true) {
