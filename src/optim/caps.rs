@@ -32,7 +32,7 @@ const FINE_CHORD_MM: f64 = 1.0;
 const JERK_MARGIN: f64 = 0.8;
 
 /// Grid of the geometric caps, mm.
-const CAP_STEP_MM: f64 = 0.02;
+pub(crate) const CAP_STEP_MM: f64 = 0.02;
 
 /// The feed caps the reference's own geometry sets, as a function of arc length along the
 /// path (mm → mm/s), on a grid of [`CAP_STEP_MM`]: with κ the curvature of the reference
@@ -42,7 +42,7 @@ const CAP_STEP_MM: f64 = 0.02;
 ///   v ≤ √(J·Ts/Δκ);
 /// - a kink (a turn much larger than the curvature explains) turns the velocity within one
 ///   sample, a jerk of 2v·sin(θ/2)/Ts²: v ≤ J·Ts²/(2 sin(θ/2)).
-fn geometric_caps<'a>(
+pub(crate) fn geometric_caps<'a>(
     reference: &'a Reference,
     length_mm: f64,
     limits: &Limits,

@@ -58,6 +58,9 @@ use reference::Reference;
 use serde::Serialize;
 use std::time::Instant;
 
+/// Least geometric feed cap the SLP's rows and backup use, as a share of F_max.
+const MIN_CAP_SHARE: f64 = 0.02;
+
 /// Optimizer settings; the defaults are the paper's (Sec. 4.2).
 #[derive(Debug, Clone, PartialEq)]
 pub struct OptimSettings {
@@ -99,6 +102,9 @@ pub struct OptimSettings {
     /// Give up when the trajectory is longer than this many times the pass at the
     /// conservative feed (plus 10 s). Default 50.
     pub max_duration_factor: f64,
+    /// Give the LP the geometric feed caps of the reference as rows (`slp::feed_cap_rows`).
+    /// Default true.
+    pub feed_caps: bool,
     /// The window LP's solver. Default [`LpSolver::ActiveSet`].
     pub lp_solver: LpSolver,
     /// Give up when the optimization has computed for longer than this, s (checked after
@@ -127,6 +133,7 @@ impl Default for OptimSettings {
             max_duration_factor: 50.0,
             max_compute_s: f64::INFINITY,
             lp_solver: LpSolver::ActiveSet,
+            feed_caps: true,
             corner_deg: 15.0,
             fine_chord_mm: 1.0,
         }
@@ -344,7 +351,24 @@ pub fn optimize_pass(
     let (nc, d, nw) = (set.cp_interval_samples, set.degree, set.window_samples);
     let basis = Basis::new(d, nc, set.ts_s);
     let model = predictor.map(|p| (p, limits.contour_error_um(class), limits.torque_nm));
+    let feed_caps = if set.feed_caps {
+        let cap = caps::geometric_caps(&reference, length, limits, set.ts_s);
+        let m = (length / caps::CAP_STEP_MM).ceil() as usize;
+        (0..=m)
+            .map(|i| {
+                let s = length * i as f64 / m as f64;
+                // A kink's cap assumes the turn within one sample; the reference rounds it
+                // over 2 µm, which 2 % of F_max passes within the limits. A lower cap would
+                // make the backup crawl for ever.
+                (s, cap(s).max(MIN_CAP_SHARE * limits.feed_mm_s))
+            })
+            .filter(|&(_, c)| c < limits.feed_mm_s)
+            .collect()
+    } else {
+        Vec::new()
+    };
     let ctx = slp::Ctx {
+        feed_caps: &feed_caps,
         basis: &basis,
         reference: &reference,
         scales: Scales {
@@ -377,26 +401,71 @@ pub fn optimize_pass(
     let mut lp_time = 0.0;
     loop {
         let first_var = k0 / nc + d;
-        let backup_fit = |cps: &mut Vec<f64>| {
+        // The backup after the first `keep.len()` points of the last plan, fitted into `cps`.
+        let backup_fit = |cps: &mut Vec<f64>, keep: &[f64]| {
+            cps.truncate(first_var);
+            cps.extend_from_slice(keep);
+            let k1 = k0 + keep.len() * nc;
             let state = State {
-                s_mm: basis.eval(cps, 0, k0),
-                feed_mm_s: basis.eval(cps, 1, k0),
-                acc_mm_s2: basis.eval(cps, 2, k0),
+                s_mm: basis.eval(cps, 0, k1),
+                feed_mm_s: basis.eval(cps, 1, k1),
+                acc_mm_s2: basis.eval(cps, 2, k1),
             };
-            let prof = backup::profile(state, length, &blim);
+            // The conservative feed, or the least geometric cap the backup could reach in the
+            // window if lower: the paper's backup knows only the path limits, and at the
+            // conservative feed breaks the axis limits at a tight feature.
+            let reach = state.s_mm + con.feed_mm_s * (nw + nc * d) as f64 * set.ts_s;
+            let first = feed_caps.partition_point(|p| p.0 < state.s_mm);
+            let target = feed_caps[first..]
+                .iter()
+                .take_while(|p| p.0 <= reach)
+                .fold(blim.feed_mm_s, |m, p| m.min(p.1));
+            let lim = BackupLimits {
+                feed_mm_s: target,
+                ..blim
+            };
+            let prof = backup::profile(state, length, &lim);
             backup::fit(
                 &basis,
                 cps,
                 backup::FitWindow {
-                    first_var,
-                    n_vars,
-                    k0,
+                    first_var: first_var + keep.len(),
+                    n_vars: n_vars - keep.len(),
+                    k0: k1,
                     last_sample: k0 + nw + nc * d,
                 },
                 &prof,
                 omega_c,
             );
             cps[first_var..].to_vec()
+        };
+        // The backup's hand-over: its jerk starts afresh where the plan's stops, which at
+        // speed can break the jerk limit. Handing over after a few points of the last plan
+        // (exactly feasible there) often does not; the first hand-over the exact check
+        // passes is taken, else the least violating one.
+        let safe_backup = |cps: &mut Vec<f64>| {
+            backup_fit(cps, &[]);
+            let allowed =
+                slp::first_interval_ratio(&ctx, &slp::sample(&ctx, cps, k0, nw)) + set.accept_tol;
+            let mut best: Option<(f64, Vec<f64>)> = None;
+            for keep in [0, 2, 4, 6, 8] {
+                if keep > tail.len() || keep >= n_vars {
+                    break;
+                }
+                let v = backup_fit(cps, &tail[..keep]);
+                let (ratio, _) = slp::exact(&ctx, cps, k0, nw, allowed);
+                let ok = ratio <= 1.0 + set.accept_tol;
+                if ok || best.as_ref().is_none_or(|b| ratio < b.0) {
+                    best = Some((ratio, v));
+                }
+                if ok {
+                    break;
+                }
+            }
+            if let Some((_, v)) = best {
+                cps.truncate(first_var);
+                cps.extend_from_slice(&v);
+            }
         };
         let init = if set.warm_start && !tail.is_empty() {
             let mut v = tail.clone();
@@ -410,19 +479,17 @@ pub fn optimize_pass(
             v.truncate(n_vars);
             v
         } else {
-            backup_fit(&mut cps)
+            backup_fit(&mut cps, &[])
         };
         let out = slp::solve_window(&ctx, &mut cps, k0, first_var, init);
         lp_time += out.stats.time_s;
-        // An infeasible window may keep a plan that stands still over the committed half (at
-        // rest before a feature whose linearization shows no way on): it would stand there
-        // for ever, so the backup moves on instead.
+        // A window may end with a plan that stands still over the committed half (at rest
+        // before a feature whose linearization shows no way on, infeasible or converged
+        // there): it would stand there for ever, so the backup moves on instead.
         let stands_still = |v: &[f64]| {
             let mut c = cps[..first_var].to_vec();
             c.extend_from_slice(v);
-            out.status == WindowStatus::Infeasible
-                && basis.eval(&c, 0, k0 + set.commit_samples) - basis.eval(&c, 0, k0)
-                    < 1e-6 * length
+            basis.eval(&c, 0, k0 + set.commit_samples) - basis.eval(&c, 0, k0) < 1e-6 * length
         };
         let plan = out.vars.as_ref().filter(|v| !stands_still(v));
         let backup_used = plan.is_none();
@@ -431,10 +498,7 @@ pub fn optimize_pass(
                 cps.truncate(first_var);
                 cps.extend_from_slice(v);
             }
-            None => {
-                cps.truncate(first_var);
-                backup_fit(&mut cps);
-            }
+            None => safe_backup(&mut cps),
         }
         windows.push(WindowRecord {
             index: windows.len(),

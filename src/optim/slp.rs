@@ -66,6 +66,9 @@ pub(crate) struct Ctx<'a> {
     pub scales: Scales,
     /// Predictor, E_max (µm), T_max (N·m).
     pub model: Option<(&'a dyn Predictor, f64, f64)>,
+    /// Feed caps from the reference's geometry, (s mm, cap mm/s) ascending in s, where the cap
+    /// is under F_max (see [`feed_cap_rows`]).
+    pub feed_caps: &'a [(f64, f64)],
     pub length_mm: f64,
     pub settings: &'a OptimSettings,
     /// Initial trust-region half-width, mm.
@@ -178,13 +181,29 @@ fn kinematic_rows(ctx: &Ctx, nw: usize, rows: &mut Vec<Row>) {
     }
 }
 
+/// The feed at arc length `sj` (in the window's equilibrium span) as a linear function of the
+/// local samples of s (Eq. 24): the central-difference feeds of the two equilibrium samples
+/// around it, interpolated with weights from the equilibrium. Local samples and weights.
+fn feed_at_point(eq: &Samples, nw: usize, ts: f64, sj: f64) -> ([u16; 4], [f64; 4]) {
+    // eq.s[lm] ≤ sj < eq.s[lm + 1], lm in 3..=nw + 2.
+    let lm = (eq.s[3..=nw + 3].partition_point(|&v| v <= sj) + 2).clamp(3, nw + 2);
+    let span = eq.s[lm + 1] - eq.s[lm];
+    let w = if span > 1e-15 {
+        ((eq.s[lm + 1] - sj) / span).clamp(0.0, 1.0)
+    } else {
+        0.5
+    };
+    let h = 1.0 / (2.0 * ts);
+    let l = [(lm - 1) as u16, lm as u16, (lm + 1) as u16, (lm + 2) as u16];
+    (l, [-w * h, -(1.0 - w) * h, w * h, (1.0 - w) * h])
+}
+
 /// Model rows for the constraint points the equilibrium passes in the window; `Err` when the
-/// model gives a non-finite value.
+/// model gives a non-finite value. The credible bound is linearized in the feed there.
 fn model_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) -> Result<(), ()> {
     let Some((pred, e_max, t_max)) = ctx.model else {
         return Ok(());
     };
-    let ts = ctx.scales.ts;
     let (lo, hi) = (eq.s[3], eq.s[nw + 3]);
     let pts = pred.points_s_mm();
     let first = pts.partition_point(|&p| p <= lo);
@@ -192,17 +211,7 @@ fn model_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) -> Result
         if sj > hi {
             break;
         }
-        // eq.s[lm] ≤ sj < eq.s[lm + 1], lm in 3..=nw + 2.
-        let lm = (eq.s[3..=nw + 3].partition_point(|&v| v <= sj) + 2).clamp(3, nw + 2);
-        let span = eq.s[lm + 1] - eq.s[lm];
-        let w = if span > 1e-15 {
-            ((eq.s[lm + 1] - sj) / span).clamp(0.0, 1.0)
-        } else {
-            0.5
-        };
-        let h = 1.0 / (2.0 * ts);
-        let l = [(lm - 1) as u16, lm as u16, (lm + 1) as u16, (lm + 2) as u16];
-        let c = [-w * h, -(1.0 - w) * h, w * h, (1.0 - w) * h];
+        let (l, c) = feed_at_point(eq, nw, ctx.scales.ts, sj);
         let v_eq: f64 = (0..4).map(|i| c[i] * eq.s[l[i] as usize]).sum();
         let p = pred.predict(j, v_eq.max(0.0));
         for (band, limit) in [(p.contour_error_um, e_max), (p.torque_nm, t_max)] {
@@ -220,6 +229,31 @@ fn model_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) -> Result
         }
     }
     Ok(())
+}
+
+/// Rows `feed(s_j) ≤ cap_j` at the geometric cap points the equilibrium passes.
+///
+/// Not a constraint of the paper's problem: the caps (curvature, curvature steps and kinks of
+/// the reference, the cap planner's, [`super::caps`]) are what the axis limits imply for the
+/// feed near a tight feature. Given to the LP, they let it see a feature coming through
+/// the feed, which is linear in s, where the per-sample Taylor rows of x and y only see it
+/// once the equilibrium is there; so the plan slows down in time and fewer windows end
+/// infeasible. They cost time only where the caps are stricter than the exact constraints
+/// (the jerk caps keep a 20 % margin). The exact check does not include them.
+fn feed_cap_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) {
+    let (lo, hi) = (eq.s[3], eq.s[nw + 3]);
+    let caps = ctx.feed_caps;
+    let first = caps.partition_point(|p| p.0 <= lo);
+    for &(sj, cap) in caps[first..].iter().take_while(|p| p.0 <= hi) {
+        let (l, c) = feed_at_point(eq, nw, ctx.scales.ts, sj);
+        rows.push(Row {
+            q: 0,
+            n: 4,
+            l,
+            c: c.map(|ci| ci / cap),
+            constant: 0.0,
+        });
+    }
 }
 
 /// Per local sample, the variables it depends on: (variable, weight) pairs.
@@ -441,7 +475,7 @@ pub(crate) struct WindowOutcome {
 
 /// The exact maximum kinematic ratio over the window's first control interval, which the
 /// committed past all but fixes (see `solve_window`).
-fn first_interval_ratio(ctx: &Ctx, sm: &Samples) -> f64 {
+pub(crate) fn first_interval_ratio(ctx: &Ctx, sm: &Samples) -> f64 {
     let mut worst = 0.0f64;
     for lm in 4..3 + ctx.basis.samples_per_interval {
         for r in kinematic_ratios(&sm.s, &sm.x, &sm.y, lm, &ctx.scales) {
@@ -568,6 +602,8 @@ pub(crate) fn solve_window(
             status = WindowStatus::SolverFailure;
             break;
         }
+        let n_modelled = rows.len();
+        feed_cap_rows(ctx, &eq, nw, &mut rows);
         let n_kin = 13 * nw;
         // Fixed rows: monotone points (δ_{i−1} − δ_i ≤ p_i − p_{i−1}) and the end.
         lp_rows.clear();
@@ -594,8 +630,10 @@ pub(crate) fn solve_window(
         // past (the first variable's weight there is at most N(1) = 1/24): what is already
         // over the limit there cannot be repaired, so those rows may keep their value.
         let nc = ctx.basis.samples_per_interval;
+        // Likewise a cap row already over its cap (the committed past, or a feature the cap
+        // grid sees sharper than the exact rows) may keep its value: the caps only guide.
         for (i, r) in rows.iter_mut().enumerate() {
-            if i < n_kin && (r.l[0] as usize) < 3 + nc {
+            if (i < n_kin && (r.l[0] as usize) < 3 + nc) || i >= n_modelled {
                 let v = r.value(&eq, &ds);
                 if v > 1.0 {
                     r.constant -= v - 1.0;
