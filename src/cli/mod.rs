@@ -160,6 +160,11 @@ enum Command {
         /// that the fast path loses nothing).
         #[arg(long, value_name = "SOLVER", default_value = "active-set")]
         lp: feedopt::optim::LpSolver,
+        /// Optimizer: `slp`, the paper's windowed SLP, or `caps`, the cap planner (the model's
+        /// feed cap per point and the time-optimal jerk-limited profile under the caps; see
+        /// `campaign --help`).
+        #[arg(long, value_name = "OPTIMIZER", default_value = "slp")]
+        optimizer: feedopt::campaign::run::Optimizer,
         /// Read feed moves without a feed rate and arcs whose end radius is off, with a warning.
         #[arg(long)]
         lenient: bool,
@@ -675,9 +680,11 @@ pub fn run() -> Result<ExitCode> {
             torque_max_nm,
             conservative_fraction,
             lp,
+            optimizer,
             lenient,
         } => optimize::run(&optimize::Args {
             lp_solver: lp,
+            optimizer,
             program: &program_flag
                 .or(program_pos)
                 .context("give the program with --program or as the argument")?,

@@ -3,6 +3,7 @@
 
 use super::{Loaded, io, print_diagnostics};
 use anyhow::{Context, Result, bail};
+use feedopt::campaign::run::Optimizer;
 use feedopt::geom::passes::{self, Analysis, Pass};
 use feedopt::learn::{Geometry, Predictor, Store};
 use feedopt::limits::Limits;
@@ -40,6 +41,7 @@ pub struct LimitFlags {
 
 pub struct Args<'a> {
     pub program: &'a Path,
+    pub optimizer: Optimizer,
     pub lp_solver: optim::LpSolver,
     pub model: Option<&'a Path>,
     pub gcode: Option<&'a Path>,
@@ -190,14 +192,25 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     for &id in &ids {
         let pass = &analysis.passes[id];
         let predictor = predictor_for(model.as_ref(), pass)?;
-        let result = optim::optimize_pass(
-            &pass.path,
-            pass.z_mm,
-            pass.class,
-            &limits,
-            predictor.as_deref(),
-            &opt,
-        )
+        let result = match args.optimizer {
+            Optimizer::Slp => optim::optimize_pass(
+                &pass.path,
+                pass.z_mm,
+                pass.class,
+                &limits,
+                predictor.as_deref(),
+                &opt,
+            ),
+            Optimizer::Caps => optim::caps::optimize_caps(
+                &pass.path,
+                pass.z_mm,
+                pass.class,
+                &limits,
+                predictor.as_deref(),
+                opt.ts_s,
+            )
+            .map(|(r, _)| r),
+        }
         .with_context(|| format!("pass {id}"))?;
         let rpm = l
             .interp

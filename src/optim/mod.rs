@@ -389,6 +389,12 @@ pub fn optimize_pass(
         jerk_mm_s3: con.jerk_mm_s3,
         feed_max_mm_s: limits.feed_mm_s,
     };
+    // The backup braking under the machine's acceleration and jerk limits.
+    let hard = BackupLimits {
+        acc_mm_s2: limits.acc_mm_s2,
+        jerk_mm_s3: limits.jerk_mm_s3,
+        ..blim
+    };
     let omega_c = 2.0 * std::f64::consts::PI * set.backup_cutoff_hz;
     let max_t = set.max_duration_factor * length / con.feed_mm_s + 10.0;
     let n_vars = nw / nc;
@@ -402,7 +408,7 @@ pub fn optimize_pass(
     loop {
         let first_var = k0 / nc + d;
         // The backup after the first `keep.len()` points of the last plan, fitted into `cps`.
-        let backup_fit = |cps: &mut Vec<f64>, keep: &[f64]| {
+        let backup_fit_with = |cps: &mut Vec<f64>, keep: &[f64], blim: &BackupLimits| {
             cps.truncate(first_var);
             cps.extend_from_slice(keep);
             let k1 = k0 + keep.len() * nc;
@@ -422,7 +428,7 @@ pub fn optimize_pass(
                 .fold(blim.feed_mm_s, |m, p| m.min(p.1));
             let lim = BackupLimits {
                 feed_mm_s: target,
-                ..blim
+                ..*blim
             };
             let prof = backup::profile(state, length, &lim);
             backup::fit(
@@ -439,20 +445,23 @@ pub fn optimize_pass(
             );
             cps[first_var..].to_vec()
         };
+        let backup_fit = |cps: &mut Vec<f64>, keep: &[f64]| backup_fit_with(cps, keep, &blim);
         // The backup's hand-over: its jerk starts afresh where the plan's stops, which at
         // speed can break the jerk limit. Handing over after a few points of the last plan
-        // (exactly feasible there) often does not; the first hand-over the exact check
-        // passes is taken, else the least violating one.
+        // (exactly feasible there) often does not, nor does braking under the machine's
+        // acceleration and jerk limits rather than the conservative ones; the first
+        // hand-over the exact check passes is taken, else the least violating one.
         let safe_backup = |cps: &mut Vec<f64>| {
             backup_fit(cps, &[]);
             let allowed =
                 slp::first_interval_ratio(&ctx, &slp::sample(&ctx, cps, k0, nw)) + set.accept_tol;
             let mut best: Option<(f64, Vec<f64>)> = None;
-            for keep in [0, 2, 4, 6, 8] {
-                if keep > tail.len() || keep >= n_vars {
-                    break;
-                }
-                let v = backup_fit(cps, &tail[..keep]);
+            let options = [0, 2, 4, 6, 8]
+                .into_iter()
+                .filter(|&keep| keep <= tail.len() && keep < n_vars)
+                .flat_map(|keep| [(keep, &blim), (keep, &hard)]);
+            for (keep, lim) in options {
+                let v = backup_fit_with(cps, &tail[..keep], lim);
                 let (ratio, _) = slp::exact(&ctx, cps, k0, nw, allowed);
                 let ok = ratio <= 1.0 + set.accept_tol;
                 if ok || best.as_ref().is_none_or(|b| ratio < b.0) {

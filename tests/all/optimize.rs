@@ -113,17 +113,26 @@ fn sample_passes(name: &str) -> Vec<feedopt::geom::passes::Pass> {
         .passes
 }
 
-/// The airfoil's innermost finishing pass: fine G1 chords, tight leading edge. (Tensile and
-/// gear passes have arc junctions with small kinks that the reference does not round yet;
-/// see the README's optimizer section.)
+/// Every pass of the airfoil's and the tensile specimen's first level (the other levels repeat
+/// the same contours): fine G1 chords, a tight leading and trailing edge, line–arc junctions.
+/// Each is valid and faster than the conservative 40 % feed everywhere would be. (The gear's
+/// tooth-root corners still break the jerk limit by up to 3.3× where the backup takes over;
+/// see ARCHITECTURE.md's open problems.)
 #[test]
-fn sample_pass_meets_the_exact_constraints() {
-    let passes = sample_passes("airfoil");
-    let p = &passes[5];
-    let r = run(&p.path, None, p.class);
-    assert_valid(&r, "airfoil pass 5");
-    // Faster than the conservative 40 % feed everywhere would be.
-    assert!(r.cycle_time_s < p.path.length() / 6.0, "{}", r.cycle_time_s);
+fn every_airfoil_and_tensile_pass_meets_the_exact_constraints() {
+    for part in ["airfoil", "tensile"] {
+        let passes = sample_passes(part);
+        for p in passes.iter().filter(|p| p.level == 0) {
+            let r = run(&p.path, None, p.class);
+            assert_valid(&r, &format!("{part} pass {}", p.id));
+            assert!(
+                r.cycle_time_s < p.path.length() / 6.0,
+                "{part} pass {}: {} s",
+                p.id,
+                r.cycle_time_s
+            );
+        }
+    }
 }
 
 /// A synthetic model: constraint points every `step_mm`; inside [zone_from, zone_to] the
