@@ -367,6 +367,22 @@ pub fn optimize_pass(
     } else {
         Vec::new()
     };
+    // The backup keeps to the geometric caps and to the model's: the highest feed its bounds
+    // allow at each point, even below the conservative feed (the paper's backup runs at the
+    // conservative feed, which at a point the model rates over its limit there breaks it).
+    let mut backup_caps = feed_caps.clone();
+    if let (true, Some((p, e_max, t_max))) = (set.feed_caps, model) {
+        let floor = MIN_CAP_SHARE * limits.feed_mm_s;
+        let (pc, _) = caps::point_caps(p, e_max, t_max, limits.feed_mm_s, floor);
+        backup_caps.extend(
+            p.points_s_mm()
+                .iter()
+                .zip(pc)
+                .filter(|&(_, c)| c < limits.feed_mm_s)
+                .map(|(&s, c)| (s, c)),
+        );
+        backup_caps.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
     let ctx = slp::Ctx {
         feed_caps: &feed_caps,
         basis: &basis,
@@ -417,12 +433,12 @@ pub fn optimize_pass(
                 feed_mm_s: basis.eval(cps, 1, k1),
                 acc_mm_s2: basis.eval(cps, 2, k1),
             };
-            // The conservative feed, or the least geometric cap the backup could reach in the
-            // window if lower: the paper's backup knows only the path limits, and at the
-            // conservative feed breaks the axis limits at a tight feature.
+            // The conservative feed, or the least cap the backup could reach in the window if
+            // lower: the paper's backup knows only the path limits, and at the conservative
+            // feed breaks the axis limits at a tight feature.
             let reach = state.s_mm + con.feed_mm_s * (nw + nc * d) as f64 * set.ts_s;
-            let first = feed_caps.partition_point(|p| p.0 < state.s_mm);
-            let target = feed_caps[first..]
+            let first = backup_caps.partition_point(|p| p.0 < state.s_mm);
+            let target = backup_caps[first..]
                 .iter()
                 .take_while(|p| p.0 <= reach)
                 .fold(blim.feed_mm_s, |m, p| m.min(p.1));
