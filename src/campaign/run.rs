@@ -80,6 +80,16 @@ pub enum Optimizer {
     Slp,
 }
 
+impl Optimizer {
+    /// `caps` or `slp`, as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Optimizer::Caps => "caps",
+            Optimizer::Slp => "slp",
+        }
+    }
+}
+
 /// A campaign that cannot go on. Nothing already written is left half-written.
 #[derive(Debug, thiserror::Error)]
 pub enum CampaignError {
@@ -94,7 +104,7 @@ pub enum CampaignError {
     },
 }
 
-fn pass_err(pass: usize, e: impl std::fmt::Display) -> CampaignError {
+pub(super) fn pass_err(pass: usize, e: impl std::fmt::Display) -> CampaignError {
     CampaignError::Pass {
         pass,
         message: e.to_string(),
@@ -117,16 +127,17 @@ pub struct PassDone {
     pub cycle_time_s: f64,
 }
 
-struct Part {
-    segments: Vec<Segment>,
-    analysis: Analysis,
-    tool_diameter_mm: f64,
-    spindle_rpm: f64,
+/// A part read for the twin: its motion, passes, tool and spindle speed.
+pub(super) struct Part {
+    pub(super) segments: Vec<Segment>,
+    pub(super) analysis: Analysis,
+    pub(super) tool_diameter_mm: f64,
+    pub(super) spindle_rpm: f64,
 }
 
 /// Reads the part. The tool diameter comes from the program's comments, else from the
 /// machine file's tool (what the user mounted).
-fn load(input: &PartInput, machine_tool_diameter_mm: f64) -> Result<Part, CampaignError> {
+pub(super) fn load(input: &PartInput, machine_tool_diameter_mm: f64) -> Result<Part, CampaignError> {
     let program = crate::syntax::parse(input.source);
     let it = interp::interpret(&program, &interp::Settings::default());
     if let Some(d) = it
@@ -162,7 +173,7 @@ fn load(input: &PartInput, machine_tool_diameter_mm: f64) -> Result<Part, Campai
 /// Per constraint point, the largest logged contour error (µm) and torque (N·m) of the log
 /// samples nearest to it. Samples are located near their reference progress (the trajectory's
 /// `s_mm`), so a log of thousands of rows costs no more than its length.
-fn point_maxima(
+pub(super) fn point_maxima(
     path: &GeomPath,
     log: &twin::Log,
     s_ref_mm: &[f64],
@@ -194,6 +205,66 @@ fn point_maxima(
     out
 }
 
+/// Optimizes `pass` with `predictor` by `optimizer`; the second value counts the backups
+/// (SLP: windows that used the backup profile; caps: points where the model allowed no feed
+/// above the conservative one).
+pub(super) fn optimize(
+    pass: &Pass,
+    limits: &Limits,
+    predictor: &dyn Predictor,
+    optimizer: Optimizer,
+    opt: &OptimSettings,
+) -> Result<(optim::PassResult, usize), optim::OptimError> {
+    match optimizer {
+        Optimizer::Caps => optim::caps::optimize_caps(
+            &pass.path,
+            pass.z_mm,
+            pass.class,
+            limits,
+            Some(predictor),
+            opt.ts_s,
+        ),
+        Optimizer::Slp => optim::optimize_pass(
+            &pass.path,
+            pass.z_mm,
+            pass.class,
+            limits,
+            Some(predictor),
+            opt,
+        )
+        .map(|r| {
+            let b = r.backups();
+            (r, b)
+        }),
+    }
+}
+
+/// The constant-percentage profile of a pass: the jerk-limited reference along it at
+/// `percent` % of the kinematic limits (`traj::along_path`; 40 % is the protocol's
+/// conservative profile).
+pub(super) fn percent_profile(
+    pass: &Pass,
+    spindle_rpm: f64,
+    limits: &Limits,
+    percent: f64,
+) -> Result<Trajectory, CampaignError> {
+    let lim = limits.scaled_kinematics(percent / 100.0);
+    traj::along_path(&pass.path, pass.z_mm, spindle_rpm, &lim, twin::TS_S)
+        .map_err(|e| pass_err(pass.id, e.0))
+}
+
+/// The learning side's reading of a twin log of pass `id`: through its CSV text, as from a
+/// data logger's file, never through the twin's rows.
+pub(super) fn observe(
+    geom: &Geometry,
+    id: usize,
+    log_csv: &str,
+    settings: &LearnSettings,
+) -> Result<learn::Observation, CampaignError> {
+    let log = learn::Log::from_csv(log_csv).map_err(|e| pass_err(id, e))?;
+    learn::Observation::new(geom, id, &log, settings).map_err(|e| pass_err(id, e))
+}
+
 /// Prediction quality of `predictor` against the measured points, each at its measured feed.
 fn quality(predictor: &PassPredictor, obs: &learn::Observation) -> Option<PredictionQuality> {
     let measured = predictor.measured_points(obs);
@@ -217,7 +288,7 @@ fn quality(predictor: &PassPredictor, obs: &learn::Observation) -> Option<Predic
 }
 
 /// The reference progress of each trajectory sample, mm (from `s_mm`, or `s` × length).
-fn reference_s_mm(traj: &Trajectory, length_mm: f64) -> Vec<f64> {
+pub(super) fn reference_s_mm(traj: &Trajectory, length_mm: f64) -> Vec<f64> {
     if let Some(s) = traj.column("s_mm") {
         return s.to_vec();
     }
@@ -282,7 +353,6 @@ pub fn run(
             source,
         })?;
     }
-    let conservative = limits.scaled_kinematics(protocol::FIRST_LEVEL_PERCENT / 100.0);
     let mut reports = Vec::with_capacity(ids.len());
     for (done, &id) in ids.iter().enumerate() {
         let pass = &an.passes[id];
@@ -293,14 +363,12 @@ pub fn run(
         } else {
             None
         };
-        let cons_traj = traj::along_path(
-            &pass.path,
-            pass.z_mm,
+        let cons_traj = percent_profile(
+            pass,
             part.spindle_rpm,
-            &conservative,
-            twin::TS_S,
-        )
-        .map_err(|e| pass_err(id, e.0))?;
+            &limits,
+            protocol::FIRST_LEVEL_PERCENT,
+        )?;
         let conservative_time_s = cons_traj.samples.last().map_or(0.0, |s| s.t_s);
         let mut fallback = None;
         let (mode, traj, windows, slp_iterations, backups) = match (plan[id], &predictor) {
@@ -309,28 +377,7 @@ pub fn run(
                 opt.max_compute_s = opt
                     .max_compute_s
                     .min(settings.compute_budget_factor * conservative_time_s);
-                let result = match settings.optimizer {
-                    Optimizer::Caps => optim::caps::optimize_caps(
-                        &pass.path,
-                        pass.z_mm,
-                        pass.class,
-                        &limits,
-                        Some(p),
-                        opt.ts_s,
-                    ),
-                    Optimizer::Slp => optim::optimize_pass(
-                        &pass.path,
-                        pass.z_mm,
-                        pass.class,
-                        &limits,
-                        Some(p),
-                        &opt,
-                    )
-                    .map(|r| {
-                        let b = r.backups();
-                        (r, b)
-                    }),
-                };
+                let result = optimize(pass, &limits, p, settings.optimizer, &opt);
                 match result {
                     Ok((r, backups))
                         if kinematic_ratio(&r.check.max_ratio) <= 1.0 + KINEMATIC_TOL =>
@@ -368,12 +415,13 @@ pub fn run(
             (Mode::Conservative { percent }, _) if percent == protocol::FIRST_LEVEL_PERCENT => {
                 (plan[id], cons_traj.clone(), 0, 0, 0)
             }
-            (Mode::Conservative { percent }, _) => {
-                let lim = limits.scaled_kinematics(percent / 100.0);
-                let t = traj::along_path(&pass.path, pass.z_mm, part.spindle_rpm, &lim, twin::TS_S)
-                    .map_err(|e| pass_err(id, e.0))?;
-                (plan[id], t, 0, 0, 0)
-            }
+            (Mode::Conservative { percent }, _) => (
+                plan[id],
+                percent_profile(pass, part.spindle_rpm, &limits, percent)?,
+                0,
+                0,
+                0,
+            ),
             // A pass outside every family has no model: it runs conservatively.
             (Mode::Optimized, None) => (plan_fallback(), cons_traj.clone(), 0, 0, 0),
         };
@@ -396,9 +444,7 @@ pub fn run(
         let learn_started = Instant::now();
         let s_ref = reference_s_mm(&traj, pass.path.length());
         let (prediction, violations, max_err, max_torque, plotted) = if has_model {
-            let llog = learn::Log::from_csv(&log_csv).map_err(|e| pass_err(id, e))?;
-            let obs = learn::Observation::new(&geom, id, &llog, &settings.learn)
-                .map_err(|e| pass_err(id, e))?;
+            let obs = observe(&geom, id, &log_csv, &settings.learn)?;
             let prediction = predictor.as_ref().and_then(|p| quality(p, &obs));
             // The points of this pass, for the violation count and the charts.
             let points = store.predictor(&geom, id).map_err(|e| pass_err(id, e))?;
@@ -498,10 +544,7 @@ pub fn run(
         program_fingerprint: traj::fingerprint(input.source),
         machine: machine.name.clone(),
         strategy: settings.strategy,
-        optimizer: match settings.optimizer {
-            Optimizer::Caps => "caps".into(),
-            Optimizer::Slp => "slp".into(),
-        },
+        optimizer: settings.optimizer.name().into(),
         seed: settings.seed,
         passes: reports,
         levels: Vec::new(),
@@ -527,7 +570,7 @@ pub fn run(
 /// (the 1 % for the exact finite-difference check).
 pub const KINEMATIC_TOL: f64 = 0.01;
 
-fn kinematic_ratio(r: &optim::check::Ratios) -> f64 {
+pub(super) fn kinematic_ratio(r: &optim::check::Ratios) -> f64 {
     [
         r.feed,
         r.acc_x,
@@ -547,7 +590,7 @@ fn plan_fallback() -> Mode {
     }
 }
 
-fn class_name(c: PassClass) -> &'static str {
+pub(super) fn class_name(c: PassClass) -> &'static str {
     match c {
         PassClass::Roughing => "roughing",
         PassClass::SemiFinishing => "semi_finishing",
