@@ -63,6 +63,21 @@ pub struct PassReport {
     pub fallback: Option<String>,
     /// Files written for this pass, relative to the campaign directory.
     pub files: Vec<String>,
+    /// The oracle yardstick of the pass (`campaign --oracle` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub oracle: Option<OracleSummary>,
+}
+
+/// A pass's oracle yardstick in a campaign report (see `oracle::PassYardstick`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct OracleSummary {
+    pub oracle_cycle_time_s: f64,
+    pub kinematic_only_cycle_time_s: f64,
+    /// What the twin measured on the oracle's optimum, and whether that is within the limits.
+    pub max_contour_error_um: f64,
+    pub max_torque_nm: f64,
+    pub within_limits: bool,
+    pub compute_time_s: f64,
 }
 
 /// Totals over a set of passes (a level or the part).
@@ -76,12 +91,19 @@ pub struct Totals {
     pub backups: usize,
     pub slp_iterations: usize,
     pub compute_time_s: f64,
+    /// The sum of the passes' oracle yardsticks, when every pass has one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub oracle_cycle_time_s: Option<f64>,
 }
 
 impl Totals {
     pub fn over<'a>(passes: impl IntoIterator<Item = &'a PassReport>) -> Totals {
         let mut t = Totals::default();
+        let mut oracle = Some(0.0);
         for p in passes {
+            oracle = oracle
+                .zip(p.oracle.as_ref())
+                .map(|(sum, o)| sum + o.oracle_cycle_time_s);
             t.cycle_time_s += p.cycle_time_s;
             t.conservative_time_s += p.conservative_time_s;
             t.violations.add(p.violations);
@@ -93,6 +115,7 @@ impl Totals {
             t.slp_iterations += p.slp_iterations;
             t.compute_time_s += p.compute_time_s;
         }
+        t.oracle_cycle_time_s = oracle.filter(|_| t.cycle_time_s > 0.0);
         t
     }
 }
@@ -245,6 +268,7 @@ mod tests {
             prediction: None,
             fallback: None,
             files: vec![],
+            oracle: None,
         }
     }
 
@@ -276,5 +300,23 @@ mod tests {
         let table = summary_table(&[SummaryRow::of(&r), l2l]);
         assert!(table.contains("-25.0 %"), "{table}");
         assert!(table.contains("-50.0 %"), "{table}");
+        // The oracle's fields appear only when it ran, and sum only over a complete set.
+        assert!(json["passes"][0].get("oracle").is_none());
+        assert!(json["total"].get("oracle_cycle_time_s").is_none());
+        let o = OracleSummary {
+            oracle_cycle_time_s: 4.0,
+            kinematic_only_cycle_time_s: 3.9,
+            max_contour_error_um: 10.0,
+            max_torque_nm: 0.05,
+            within_limits: true,
+            compute_time_s: 1.0,
+        };
+        r.passes[0].oracle = Some(o);
+        r.summarize(&[-1.5, -3.0]);
+        assert_eq!(r.levels[0].totals.oracle_cycle_time_s, Some(4.0));
+        assert_eq!(r.total.oracle_cycle_time_s, None);
+        r.passes[1].oracle = Some(o);
+        r.summarize(&[-1.5, -3.0]);
+        assert_eq!(r.total.oracle_cycle_time_s, Some(8.0));
     }
 }

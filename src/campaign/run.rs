@@ -40,6 +40,10 @@ pub struct CampaignSettings {
     /// The optimizer may compute a pass for at most this many times the pass's conservative
     /// cycle time before the pass falls back to the conservative profile. Default 0.25.
     pub compute_budget_factor: f64,
+    /// Also compute each pass's oracle yardstick ([`super::oracle`]) for the report. It
+    /// runs the twin many more times per pass, for evaluation only, and changes nothing the
+    /// campaign does. Default None.
+    pub oracle: Option<super::oracle::OracleSettings>,
 }
 
 impl Default for CampaignSettings {
@@ -63,6 +67,7 @@ impl Default for CampaignSettings {
             write_plots: true,
             compute_budget_factor: 0.25,
             optimizer: Optimizer::Caps,
+            oracle: None,
         }
     }
 }
@@ -137,7 +142,10 @@ pub(super) struct Part {
 
 /// Reads the part. The tool diameter comes from the program's comments, else from the
 /// machine file's tool (what the user mounted).
-pub(super) fn load(input: &PartInput, machine_tool_diameter_mm: f64) -> Result<Part, CampaignError> {
+pub(super) fn load(
+    input: &PartInput,
+    machine_tool_diameter_mm: f64,
+) -> Result<Part, CampaignError> {
     let program = crate::syntax::parse(input.source);
     let it = interp::interpret(&program, &interp::Settings::default());
     if let Some(d) = it
@@ -211,26 +219,16 @@ pub(super) fn point_maxima(
 pub(super) fn optimize(
     pass: &Pass,
     limits: &Limits,
-    predictor: &dyn Predictor,
+    predictor: Option<&dyn Predictor>,
     optimizer: Optimizer,
     opt: &OptimSettings,
 ) -> Result<(optim::PassResult, usize), optim::OptimError> {
     match optimizer {
         Optimizer::Caps => optim::caps::optimize_caps(
-            &pass.path,
-            pass.z_mm,
-            pass.class,
-            limits,
-            Some(predictor),
-            opt.ts_s,
+            &pass.path, pass.z_mm, pass.class, limits, predictor, opt.ts_s,
         ),
         Optimizer::Slp => optim::optimize_pass(
-            &pass.path,
-            pass.z_mm,
-            pass.class,
-            limits,
-            Some(predictor),
-            opt,
+            &pass.path, pass.z_mm, pass.class, limits, predictor, opt,
         )
         .map(|r| {
             let b = r.backups();
@@ -377,7 +375,7 @@ pub fn run(
                 opt.max_compute_s = opt
                     .max_compute_s
                     .min(settings.compute_budget_factor * conservative_time_s);
-                let result = optimize(pass, &limits, p, settings.optimizer, &opt);
+                let result = optimize(pass, &limits, Some(p), settings.optimizer, &opt);
                 match result {
                     Ok((r, backups))
                         if kinematic_ratio(&r.check.max_ratio) <= 1.0 + KINEMATIC_TOL =>
@@ -508,7 +506,22 @@ pub fn run(
                 }
             }
         }
+        // The yardstick, after everything the campaign itself does with the pass.
+        let oracle = match &settings.oracle {
+            Some(os) if has_model => {
+                let bench = super::oracle::Bench {
+                    machine,
+                    work,
+                    geom: &geom,
+                    limits: &limits,
+                    spindle_rpm: part.spindle_rpm,
+                };
+                Some(super::oracle::yardstick(&bench, id, os)?.summary())
+            }
+            _ => None,
+        };
         reports.push(PassReport {
+            oracle,
             id,
             level: pass.level,
             index: pass.index,
