@@ -2,6 +2,7 @@
 
 use super::io;
 use anyhow::{Context, Result, bail};
+use feedopt::campaign::oracle::OracleSettings;
 use feedopt::campaign::report::{CampaignReport, SummaryRow, summary_table};
 use feedopt::campaign::run::{self, CampaignSettings, PartInput, PassDone};
 use feedopt::campaign::{Strategy, plots};
@@ -26,9 +27,10 @@ pub struct CampaignArgs<'a> {
     pub no_plots: bool,
     pub json: bool,
     pub optimizer: run::Optimizer,
+    pub oracle: bool,
 }
 
-fn read_machine(path: Option<&Path>) -> Result<Machine> {
+pub(super) fn read_machine(path: Option<&Path>) -> Result<Machine> {
     let (name, text) = match path {
         Some(p) => {
             let (name, bytes) = io::read_input(p)?;
@@ -123,6 +125,36 @@ fn print_report(report: &CampaignReport) {
             p.violations.total()
         );
     }
+    if let Some(total) = report.total.oracle_cycle_time_s {
+        println!(
+            "oracle yardstick (the optimizer fed by the twin's measured response; evaluation only):"
+        );
+        for p in &report.passes {
+            if let Some(o) = &p.oracle {
+                println!(
+                    "{:>4} oracle {:>8.2} s, campaign {:>8.2} s ({:+.1} %), kinematic only {:>8.2} s; twin on the oracle's plan: {:.1} µm, {:.4} N·m{}",
+                    p.id,
+                    o.oracle_cycle_time_s,
+                    p.cycle_time_s,
+                    100.0 * (p.cycle_time_s - o.oracle_cycle_time_s)
+                        / o.oracle_cycle_time_s.max(1e-12),
+                    o.kinematic_only_cycle_time_s,
+                    o.max_contour_error_um,
+                    o.max_torque_nm,
+                    if o.within_limits {
+                        ""
+                    } else {
+                        " (over a limit)"
+                    }
+                );
+            }
+        }
+        println!(
+            "total: oracle {total:.1} s, campaign {:.1} s ({:+.1} %)",
+            report.total.cycle_time_s,
+            100.0 * (report.total.cycle_time_s - total) / total.max(1e-12)
+        );
+    }
 }
 
 pub fn campaign(args: &CampaignArgs) -> Result<ExitCode> {
@@ -135,6 +167,11 @@ pub fn campaign(args: &CampaignArgs) -> Result<ExitCode> {
         write_csv: !args.no_csv,
         write_plots: !args.no_plots,
         optimizer: args.optimizer,
+        oracle: args.oracle.then(|| OracleSettings {
+            seed: args.seed,
+            optimizer: args.optimizer,
+            ..Default::default()
+        }),
         ..Default::default()
     };
     let multi = MultiProgress::new();

@@ -8,6 +8,7 @@ mod diff;
 mod io;
 mod learn;
 mod optimize;
+mod oracle;
 mod passes;
 mod repost;
 mod simulate;
@@ -159,6 +160,70 @@ enum Command {
         #[arg(long)]
         lenient: bool,
     },
+    /// The oracle yardstick: the optimizer fed by the twin's true response. Evaluation only.
+    ///
+    /// For each pass, runs the digital twin on the pass at several feed levels (--feeds, % of
+    /// the machine's kinematic limits; by default on the cap planner's kinematic-only plan at
+    /// those limits, see --run-profile), reads each log as the learning side reads any log,
+    /// and keeps per constraint point (the 101 sample points a learned model has) the
+    /// measured peak contour error and torque against the feed there. The oracle
+    /// interpolates them linearly in feed, never falling (σ = 0, or the spread of --repeats
+    /// runs per level), and takes the place of the learned model in the optimizer; the cycle
+    /// time it reaches is the yardstick for "close to optimal". The oracle is exact only at
+    /// its points and feeds, so the optimized trajectory is then run on the twin
+    /// (--confirm-runs times) and the measured maximum contour error and torque are reported
+    /// against E_max and T_max of the pass's class: the yardstick counts only where the twin
+    /// confirms it ("ok"). With one run per level the twin's noise (about ±1.5 µm in a
+    /// point's peak on the sample finishing passes) often breaks that by a few µm; with
+    /// --repeats 3 the optimizer keeps mean + 3σ of the repeats, as a learned model's bound.
+    ///
+    /// It is for evaluating the optimizer and the learning, never for machining: a real
+    /// machine has no oracle. Prints one line per pass on standard error while it runs and a
+    /// table on standard output; --report writes per pass `id`, `oracle_cycle_time_s`,
+    /// `conservative_cycle_time_s`, `kinematic_only_cycle_time_s`, the twin's
+    /// `max_contour_error_um` and `max_torque_nm`, their `contour_error_ratio` and
+    /// `torque_ratio` to the limits, `within_limits`, the runs and the compute time;
+    /// --trajectory the oracle-optimized 1 kHz trajectories. Both are written atomically.
+    Oracle {
+        /// The part program, G-code.
+        #[arg(long, value_name = "PART.nc")]
+        program: PathBuf,
+        /// Machine file of the twin (e.g. samples/nomad3.json); its `limits` apply.
+        #[arg(long, value_name = "MACHINE.json")]
+        machine: PathBuf,
+        /// A pass id (see `feedopt passes`) or `all` (every pass with a matching table).
+        #[arg(long, value_name = "ID|all", value_parser = optimize::parse_pass_sel)]
+        pass: optimize::PassSel,
+        /// The optimizer fed by the oracle (see `campaign --help`).
+        #[arg(long, value_enum, default_value = "caps")]
+        optimizer: feedopt::campaign::run::Optimizer,
+        /// Feed levels of the twin runs, % of the kinematic limits, comma-separated; levels
+        /// above 100 are clamped to 100 (F_max). Default 10,20,30,40,50,60,70,80,90,100.
+        #[arg(long, value_name = "P1,P2,...", value_delimiter = ',')]
+        feeds: Option<Vec<f64>>,
+        /// The runs' motion: `planner` (the cap planner without a model under the scaled
+        /// limits: the optimizer's own reference, within the exact jerk limits) or `along-path`
+        /// (the campaign's conservative profile scaled).
+        #[arg(long, value_enum, default_value = "planner")]
+        run_profile: feedopt::campaign::oracle::RunProfile,
+        /// Twin runs per feed level, each with its own noise: a node is their mean, and with
+        /// more than one the optimizer keeps mean + 3σ of them. 1 gives the σ = 0.
+        #[arg(long, value_name = "N", default_value_t = 1)]
+        repeats: usize,
+        /// Runs of the optimized trajectory on the twin, each with its own noise; the
+        /// reported maxima are the largest over them.
+        #[arg(long, value_name = "N", default_value_t = 1)]
+        confirm_runs: usize,
+        /// Seed of the twin (each run derives its own from it and the pass id).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output report (JSON), written atomically.
+        #[arg(long, value_name = "OUT.json")]
+        report: Option<PathBuf>,
+        /// The oracle-optimized trajectories (CSV, as `optimize` writes them), atomically.
+        #[arg(long, value_name = "OUT.csv")]
+        trajectory: Option<PathBuf>,
+    },
     /// Write one of the three sample parts (like the paper's Fig. 9) as G-code.
     ///
     /// `airfoil` (NACA profile), `tensile` (dog-bone test specimen) or `gear` (spur gear):
@@ -251,6 +316,11 @@ enum Command {
         /// time-optimal jerk-limited profile; fast) or `slp` (the paper's windowed SLP).
         #[arg(long, value_enum, default_value = "caps")]
         optimizer: feedopt::campaign::run::Optimizer,
+        /// Also report each pass's oracle yardstick (see `feedopt oracle --help`; default
+        /// settings, the campaign's seed and optimizer). For evaluation: it runs the twin ten
+        /// more times per pass and changes nothing the campaign does.
+        #[arg(long)]
+        oracle: bool,
     },
     /// The README's main command: the campaign for the three sample parts under both
     /// strategies, and the comparison table.
@@ -606,8 +676,10 @@ pub fn run() -> Result<ExitCode> {
             no_plots,
             json,
             optimizer,
+            oracle,
         } => campaign::campaign(&campaign::CampaignArgs {
             optimizer,
+            oracle,
             program: &program,
             machine: &machine,
             strategy,
@@ -689,6 +761,31 @@ pub fn run() -> Result<ExitCode> {
                 conservative_fraction,
             },
             lenient,
+        }),
+        Command::Oracle {
+            program,
+            machine,
+            pass,
+            optimizer,
+            feeds,
+            run_profile,
+            repeats,
+            confirm_runs,
+            seed,
+            report,
+            trajectory,
+        } => oracle::run(&oracle::Args {
+            run_profile,
+            repeats,
+            confirm_runs,
+            program: &program,
+            machine: &machine,
+            pass,
+            optimizer,
+            feeds: feeds.as_deref(),
+            seed,
+            report: report.as_deref(),
+            trajectory: trajectory.as_deref(),
         }),
         Command::Rewrite {
             file,

@@ -265,7 +265,13 @@ pub fn run(args: &Args) -> Result<ExitCode> {
 
 /// Appends one pass's trajectory, its time shifted by `t_offset`, keeping the extra columns
 /// both have.
-fn append(out: &mut Trajectory, pass_col: &mut Vec<f64>, t: &Trajectory, id: usize, t_offset: f64) {
+pub(super) fn append(
+    out: &mut Trajectory,
+    pass_col: &mut Vec<f64>,
+    t: &Trajectory,
+    id: usize,
+    t_offset: f64,
+) {
     if out.samples.is_empty() {
         out.extra = t
             .extra

@@ -10,6 +10,7 @@ mod interp_props;
 mod learn;
 mod learn_twin;
 mod optimize;
+mod oracle;
 mod passes;
 mod repost;
 mod rewrite;
