@@ -240,6 +240,20 @@ pub fn optimize_caps(
             "a constraint point or its cap is not finite".into(),
         ));
     }
+    // Points that share an arc length are one place of the path (s*_0 and s*_100 at the seam
+    // of a closed pass): the stretches on both sides are held by the lowest of their caps.
+    // Otherwise only the last of them would count, and s*_0's cap would never apply.
+    let mut caps = caps;
+    for i in 1..points.len() {
+        if points[i] == points[i - 1] {
+            caps[i] = caps[i].min(caps[i - 1]);
+        }
+    }
+    for i in (1..points.len()).rev() {
+        if points[i] == points[i - 1] {
+            caps[i - 1] = caps[i - 1].min(caps[i]);
+        }
+    }
     let cap_at = |s: f64| -> f64 {
         if points.is_empty() {
             return f64::INFINITY;
@@ -388,6 +402,55 @@ mod tests {
         let (free, _) =
             optimize_caps(&line, -1.0, PassClass::Finishing, &limits, None, 1e-3).unwrap();
         assert!(free.cycle_time_s < r.cycle_time_s);
+    }
+
+    /// Contour error 2 µm per mm/s at the first point only; the second point shares its s.
+    struct Seam;
+
+    impl Predictor for Seam {
+        fn points_s_mm(&self) -> &[f64] {
+            &[0.0, 0.0, 50.0, 100.0]
+        }
+        fn predict(&self, point: usize, feed_mm_s: f64) -> PointPrediction {
+            let k = if point == 0 { 2.0 } else { 0.0 };
+            PointPrediction {
+                contour_error_um: Band {
+                    mean: k * feed_mm_s,
+                    d_mean_d_feed: k,
+                    ..Default::default()
+                },
+                torque_nm: Band::default(),
+            }
+        }
+    }
+
+    #[test]
+    fn points_sharing_an_s_hold_the_stretch_by_the_lower_cap() {
+        let line = Path::new(
+            vec![Piece::line([0.0, 0.0], [100.0, 0.0])],
+            PathSettings::default(),
+        );
+        let limits = Limits::default();
+        // Finishing: E_max 15 µm, so the first point's cap is 7.5 mm/s (above the
+        // conservative 6 mm/s, below which a cap would be raised to it).
+        let (r, _) = optimize_caps(
+            &line,
+            -1.0,
+            PassClass::Finishing,
+            &limits,
+            Some(&Seam),
+            1e-3,
+        )
+        .unwrap();
+        let top = r
+            .samples
+            .iter()
+            .filter(|p| p.s_mm < 50.0)
+            .map(|p| p.feed_mm_s)
+            .fold(0.0, f64::max);
+        assert!(top <= 7.5 + 1e-6, "{top}");
+        let after = r.samples.iter().find(|p| p.s_mm >= 80.0).unwrap().feed_mm_s;
+        assert!((after - 15.0).abs() < 0.05, "{after}");
     }
 
     #[test]
