@@ -16,14 +16,15 @@
 //! so every run of a pass cuts the same material. Levels above 100 % are clamped to 100 %
 //! (F_max): the optimizer never exceeds the limits.
 //!
-//! The runs' motion is a setting ([`RunProfile`]). By default it is the cap planner's
-//! kinematic-only optimum under the scaled limits: the optimizer's own reference, within the
-//! exact jerk limits, and at 100 % pointwise no slower than any plan with more caps, so the
+//! The runs' motion is a setting ([`RunProfile`]). By default it is the yardstick's
+//! optimizer's own kinematic-only optimum under the scaled limits: its reference, within the
+//! exact jerk limits, and at 100 % almost nowhere slower than a plan with more caps, so the
 //! feeds the optimizer asks the oracle about lie inside the measured range. The campaign's
 //! conservative profile scaled (`traj::along_path`) is the other choice; it slows at chord
-//! junctions where the optimizer does not (there the oracle would extrapolate far beyond its
-//! data: on the airfoil's finishing pass, 7.4 µm extrapolated where the twin measured 13 µm)
-//! and follows the chords literally, with jerk spikes far above J_max at their vertices.
+//! junctions where the optimizer does not, so there the oracle extrapolates far beyond its
+//! data (on the airfoil's finishing pass one point's runs reach 6.6 mm/s, the plan runs it at
+//! 15 mm/s: 8.4 µm extrapolated, 13–14 µm measured), and it follows the chords literally, with
+//! jerk spikes far above J_max at their vertices.
 //!
 //! # The response at a constraint point
 //!
@@ -49,16 +50,29 @@
 //! ŷ(v) = Y_i + m_i (v − v_i)        on [v_i, v_{i+1}),  m_i = (Y_{i+1} − Y_i) / (v_{i+1} − v_i) ≥ 0
 //! ŷ(v) = Y_0 + m_0 (v − v_0)                    below v_0
 //! ŷ(v) = Y_n + m_{n−1} (v − v_n)                from v_n on
-//! ŷ(v) ← max(ŷ(v), 0);  σ = 0;  dŷ/dv = the slope of the piece used (0 where clamped at 0)
+//! ŷ(v) ← max(ŷ(v), 0);  dŷ/dv = the slope of the piece used (0 where clamped at 0)
 //! ```
 //!
 //! At a node the slope is that of the piece above it (the one a rising feed enters). One
 //! node gives a constant. The answer is exact at every node that is not a dip (Y_i = y_i).
 //!
+//! **σ.** With one run per level (the default, the issue's oracle) σ = 0. With
+//! [`OracleSettings::repeats`] R > 1 each level is run R times with its own seeds; a level's
+//! value at a point is the mean of its runs and its σ their sample standard deviation, and σ
+//! goes through the same merging, envelope and interpolation as the mean (dσ/dv the slope of
+//! its piece). The optimizer then keeps mean + 3σ under the limit, as it does a learned
+//! model's credible bound. This is the twin's own noise: a point's peak varies between runs
+//! of one trajectory by a few µm (σ ≈ 1.5 µm on the airfoil's finishing passes near
+//! 13.5 mm/s, from the encoders' 5 µm steps) and a few % of torque, and an oracle that holds
+//! its binding points exactly at the limit is, on most passes, confirmed by the twin only up
+//! to that noise. Repeats do not see every kind of it: on an axis-aligned straight the
+//! measured error takes only the values offset + 5k µm (on the tensile's, 3, 8, 13, 18), and
+//! near the limit a run reads 13 or, now and then, 18; three repeats that all read 13 give
+//! σ = 0.
+//!
 //! **Decision: never falling in feed.** In the twin, as on the rig, the peak contour error
 //! and torque grow with feed (METHOD.md); a node below one at a lower feed is the noise of one
-//! run (about ±1 µm at 15 µm on the airfoil, from the encoders' 5 µm steps and the current
-//! noise), not physics. The envelope reads such a dip on the safe side, beyond the measured
+//! run (see σ above), not physics. The envelope reads such a dip on the safe side, beyond the measured
 //! feeds too (a falling end slope would tell the optimizer that going faster than anything
 //! measured is safer). It also makes the feasible feeds of each point one interval [0, cap],
 //! which the cap planner assumes: with the raw curve, a dip at 15 mm/s below a peak at
@@ -79,9 +93,9 @@
 //! contour error and torque against the pass's E_max and T_max. The oracle's cycle time is a
 //! valid yardstick only where the twin confirms it ([`PassYardstick::within_limits`]).
 //!
-//! Every run is deterministic: run k of pass p uses the seed `seed + p + (k + 1)·2³²`,
-//! confirmation run r the seed `seed + p + r·2⁴⁸` (the first is the seed a campaign gives
-//! the pass).
+//! Every run is deterministic: repeat r of level k of pass p uses the seed
+//! `seed + p + (k + 1)·2³² + r·2⁴⁰`, confirmation run r the seed `seed + p + r·2⁴⁸` (the first
+//! is the seed a campaign gives the pass).
 
 use super::report::Violations;
 use super::run::{self, CampaignError, Optimizer, PartInput, pass_err};
@@ -106,7 +120,8 @@ pub struct OracleSettings {
     /// Runs per level, each with its own seed. With more than one, a node is the mean of the
     /// repeats and its σ their sample standard deviation (module docs). Default 1 (σ = 0).
     pub repeats: usize,
-    /// Which motion the runs use. Default [`RunProfile::Planner`].
+    /// Which motion the runs use. Default [`RunProfile::Optimizer`], the plans of
+    /// [`OracleSettings::optimizer`] without a model.
     pub profile: RunProfile,
     /// Pairs of one point closer in feed than this are merged into their mean, mm/s.
     /// Default 0.05.
@@ -115,8 +130,8 @@ pub struct OracleSettings {
     pub optimizer: Optimizer,
     /// Runs of the optimized trajectory on the twin, each with its own seed (module docs);
     /// the measured maxima are the largest over them. The twin's noise moves a single run's
-    /// peak contour error by about ±1 µm at 15 µm, so one run confirms the optimum only up
-    /// to that. Default 1.
+    /// peak by a few µm (module docs), so one run confirms the optimum only up to that.
+    /// Default 1.
     pub confirm_runs: usize,
     /// Settings of the SLP (with [`Optimizer::Slp`]) and the sampling time. Default the
     /// paper's.
@@ -129,7 +144,7 @@ impl Default for OracleSettings {
             levels_percent: (1..=10).map(|k| 10.0 * k as f64).collect(),
             seed: 1,
             repeats: 1,
-            profile: RunProfile::Planner,
+            profile: RunProfile::Optimizer,
             merge_tol_mm_s: 0.05,
             optimizer: Optimizer::Caps,
             confirm_runs: 1,
@@ -143,15 +158,18 @@ impl Default for OracleSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum RunProfile {
-    /// The cap planner without a model under the scaled limits: the optimizer's own
-    /// reference within the exact jerk limits, covering the feeds the optimizer will use.
+    /// The yardstick's optimizer without a model under the scaled limits: its own reference
+    /// within the exact jerk limits, covering the feeds it will use.
     ///
-    /// (`optim::caps::optimize_caps` with no predictor.) Its kinks are blended and its chord
-    /// runs followed along the smoothed tangent, as in every optimized plan. At 100 % it is
-    /// the kinematic-only optimum, which a plan under more caps exceeds almost nowhere (the
-    /// planner's re-planning around a kinematic violation can slow one stretch more at 100 %
-    /// than at 60 %), so the oracle is asked about feeds inside the measured range.
-    Planner,
+    /// (`campaign::run::Optimizer`, cap planner or SLP, with no predictor.) Its kinks are
+    /// blended and its chord runs followed along the smoothed tangent, as in every plan it
+    /// makes. At 100 % it is the kinematic-only optimum, which the same optimizer under more
+    /// caps exceeds almost nowhere (the cap planner's re-planning around a kinematic
+    /// violation can slow one stretch more at 100 % than at 60 %), so the oracle is asked
+    /// about feeds inside the measured range. The two optimizers need their own runs: on the
+    /// airfoil's finishing pass the SLP's kinematic-only plan takes 6.6 s, the cap planner's
+    /// 10.4 s, so the SLP fed by runs of the cap planner extrapolated and overshot E_max.
+    Optimizer,
     /// The campaign's conservative profile scaled: the programmed path literally, with its
     /// own junction caps (it slows where the optimizer does not; jerk spikes at chord vertices).
     ///
@@ -162,10 +180,10 @@ pub enum RunProfile {
 }
 
 impl RunProfile {
-    /// `planner` or `along-path`, as on the command line.
+    /// `optimizer` or `along-path`, as on the command line.
     pub fn name(self) -> &'static str {
         match self {
-            RunProfile::Planner => "planner",
+            RunProfile::Optimizer => "optimizer",
             RunProfile::AlongPath => "along-path",
         }
     }
@@ -672,17 +690,10 @@ fn run_profile(
 ) -> Result<Trajectory, CampaignError> {
     match settings.profile {
         RunProfile::AlongPath => run::percent_profile(p, bench.spindle_rpm, bench.limits, percent),
-        RunProfile::Planner => {
+        RunProfile::Optimizer => {
             let lim = bench.limits.scaled_kinematics(percent / 100.0);
-            let (r, _) = crate::optim::caps::optimize_caps(
-                &p.path,
-                p.z_mm,
-                p.class,
-                &lim,
-                None,
-                settings.optim.ts_s,
-            )
-            .map_err(|e| pass_err(p.id, format!("the run at {percent} %: {e}")))?;
+            let (r, _) = run::optimize(p, &lim, None, settings.optimizer, &settings.optim)
+                .map_err(|e| pass_err(p.id, format!("the run at {percent} %: {e}")))?;
             Ok(r.to_trajectory(bench.spindle_rpm))
         }
     }

@@ -163,8 +163,8 @@ enum Command {
     /// The oracle yardstick: the optimizer fed by the twin's true response. Evaluation only.
     ///
     /// For each pass, runs the digital twin on the pass at several feed levels (--feeds, % of
-    /// the machine's kinematic limits; by default on the cap planner's kinematic-only plan at
-    /// those limits, see --run-profile), reads each log as the learning side reads any log,
+    /// the machine's kinematic limits; by default on the kinematic-only plan of the chosen
+    /// optimizer at those limits, see --run-profile), reads each log as the learning side reads any log,
     /// and keeps per constraint point (the 101 sample points a learned model has) the
     /// measured peak contour error and torque against the feed there. The oracle
     /// interpolates them linearly in feed, never falling (σ = 0, or the spread of --repeats
@@ -173,7 +173,7 @@ enum Command {
     /// its points and feeds, so the optimized trajectory is then run on the twin
     /// (--confirm-runs times) and the measured maximum contour error and torque are reported
     /// against E_max and T_max of the pass's class: the yardstick counts only where the twin
-    /// confirms it ("ok"). With one run per level the twin's noise (about ±1.5 µm in a
+    /// confirms it ("ok"). With one run per level the twin's noise (σ ≈ 1.5 µm in a
     /// point's peak on the sample finishing passes) often breaks that by a few µm; with
     /// --repeats 3 the optimizer keeps mean + 3σ of the repeats, as a learned model's bound.
     ///
@@ -201,10 +201,9 @@ enum Command {
         /// above 100 are clamped to 100 (F_max). Default 10,20,30,40,50,60,70,80,90,100.
         #[arg(long, value_name = "P1,P2,...", value_delimiter = ',')]
         feeds: Option<Vec<f64>>,
-        /// The runs' motion: `planner` (the cap planner without a model under the scaled
-        /// limits: the optimizer's own reference, within the exact jerk limits) or `along-path`
-        /// (the campaign's conservative profile scaled).
-        #[arg(long, value_enum, default_value = "planner")]
+        /// The runs' motion: `optimizer` (the plans of --optimizer without a model under the
+        /// scaled limits) or `along-path` (the campaign's conservative profile scaled).
+        #[arg(long, value_enum, default_value = "optimizer")]
         run_profile: feedopt::campaign::oracle::RunProfile,
         /// Twin runs per feed level, each with its own noise: a node is their mean, and with
         /// more than one the optimizer keeps mean + 3σ of them. 1 gives the σ = 0.

@@ -31,9 +31,10 @@
 //! # Oracle mode
 //!
 //! [`optimize_pass`] takes any [`Predictor`]. The "oracle" yardstick is a `Predictor` whose
-//! bands are the twin's measured response (σ = 0) at the pass's points, interpolated between
-//! runs at several feeds; it is built by the campaign code from twin logs and passed here like
-//! a learned model. Nothing in this module knows the twin.
+//! bands are the twin's measured response at the pass's points (σ = 0, or the spread of
+//! repeated runs), interpolated between runs at several feeds; it is built from twin logs by
+//! `campaign::oracle` and passed here like a learned model. Nothing in this module knows the
+//! twin.
 
 pub mod backup;
 pub mod bspline;
