@@ -12,8 +12,9 @@
 //! optimal for the LP restricted to W). Each pivot adds the most violated constraint (by
 //! distance to its hyperplane) and drops the one the dual ratio test names, so the objective
 //! falls monotonically to the optimum of the full problem. Every row is priced at every pivot,
-//! so no row generation is needed. W is factored afresh (dense LU with partial pivoting,
-//! O(n³) ≈ 4 000 flops) at each pivot, which keeps it stable without update formulas.
+//! so no row generation is needed. The inverse of W's matrix is kept explicitly: inverted
+//! (Gauss–Jordan with partial pivoting) at the start and every 24 pivots, and updated by
+//! Sherman–Morrison in O(n²) at the pivots between.
 //!
 //! A start is a working set: the caller's (the previous SLP iteration's optimal set), used
 //! when it is nonsingular and dual feasible, or the box vertex (each variable at the bound its
@@ -127,21 +128,24 @@ pub enum Outcome {
 /// count as satisfied.
 const FEAS_TOL: f64 = 1e-9;
 
-/// The dense LU factors of the working set's matrix (rows = constraint normals).
-struct Lu {
+/// The inverse of the working set's matrix M (rows = constraint normals), row-major.
+struct Inv {
     n: usize,
-    a: Vec<f64>,
-    perm: Vec<usize>,
+    m: Vec<f64>,
 }
 
-impl Lu {
-    /// Factors `m` (row-major n×n); `None` when a pivot is below `1e-12` of the largest entry.
-    fn new(mut a: Vec<f64>, n: usize) -> Option<Lu> {
+impl Inv {
+    /// Inverts `a` (row-major n×n) by Gauss–Jordan with partial pivoting; `None` when a pivot
+    /// is below `1e-12` of the largest entry.
+    fn new(mut a: Vec<f64>, n: usize) -> Option<Inv> {
         let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         if !(scale > 0.0 && scale.is_finite()) {
             return None;
         }
-        let mut perm: Vec<usize> = (0..n).collect();
+        let mut inv = vec![0.0; n * n];
+        for i in 0..n {
+            inv[i * n + i] = 1.0;
+        }
         for k in 0..n {
             let (p, pv) = (k..n)
                 .map(|i| (i, a[i * n + k].abs()))
@@ -152,72 +156,69 @@ impl Lu {
             if p != k {
                 for j in 0..n {
                     a.swap(k * n + j, p * n + j);
+                    inv.swap(k * n + j, p * n + j);
                 }
-                perm.swap(k, p);
             }
-            let d = a[k * n + k];
-            for i in k + 1..n {
-                let f = a[i * n + k] / d;
-                if f == 0.0 {
+            let d = 1.0 / a[k * n + k];
+            for j in 0..n {
+                a[k * n + j] *= d;
+                inv[k * n + j] *= d;
+            }
+            for i in 0..n {
+                let f = a[i * n + k];
+                if i == k || f == 0.0 {
                     continue;
                 }
-                a[i * n + k] = f;
-                for j in k + 1..n {
+                for j in 0..n {
                     a[i * n + j] -= f * a[k * n + j];
+                    inv[i * n + j] -= f * inv[k * n + j];
                 }
             }
         }
-        Some(Lu { n, a, perm })
+        Some(Inv { n, m: inv })
     }
 
-    /// Solves M x = h.
+    /// M⁻¹ h.
     fn solve(&self, h: &[f64]) -> Vec<f64> {
         let n = self.n;
-        let a = &self.a;
-        let mut y: Vec<f64> = self.perm.iter().map(|&p| h[p]).collect();
-        for i in 0..n {
-            let mut s = y[i];
-            for j in 0..i {
-                s -= a[i * n + j] * y[j];
-            }
-            y[i] = s;
-        }
-        for i in (0..n).rev() {
-            let mut s = y[i];
-            for j in i + 1..n {
-                s -= a[i * n + j] * y[j];
-            }
-            y[i] = s / a[i * n + i];
-        }
-        y
+        (0..n)
+            .map(|i| (0..n).map(|j| self.m[i * n + j] * h[j]).sum())
+            .collect()
     }
 
-    /// Solves Mᵀ λ = c.
+    /// M⁻ᵀ c.
     fn solve_t(&self, c: &[f64]) -> Vec<f64> {
         let n = self.n;
-        let a = &self.a;
-        let mut z = c.to_vec();
-        for i in 0..n {
-            let mut s = z[i];
-            for j in 0..i {
-                s -= a[j * n + i] * z[j];
-            }
-            z[i] = s / a[i * n + i];
-        }
-        for i in (0..n).rev() {
-            let mut s = z[i];
-            for j in i + 1..n {
-                s -= a[j * n + i] * z[j];
-            }
-            z[i] = s;
-        }
         let mut out = vec![0.0; n];
-        for (k, &p) in self.perm.iter().enumerate() {
-            out[p] = z[k];
+        for (i, &ci) in c.iter().enumerate() {
+            if ci != 0.0 {
+                for j in 0..n {
+                    out[j] += self.m[i * n + j] * ci;
+                }
+            }
         }
         out
     }
+
+    /// The inverse after row `k` of M becomes the normal `a`, given `u = M⁻ᵀ a` (u_k ≠ 0):
+    /// M' = M + e_k (a − m_k)ᵀ, so M'⁻¹ = M⁻¹ − M⁻¹e_k (u − e_k)ᵀ / u_k (Sherman–Morrison).
+    fn replace(&mut self, k: usize, u: &[f64]) {
+        let n = self.n;
+        let col: Vec<f64> = (0..n).map(|i| self.m[i * n + k] / u[k]).collect();
+        for (i, &ci) in col.iter().enumerate() {
+            if ci == 0.0 {
+                continue;
+            }
+            for j in 0..n {
+                let w = if j == k { u[j] - 1.0 } else { u[j] };
+                self.m[i * n + j] -= ci * w;
+            }
+        }
+    }
 }
+
+/// Pivots between fresh inversions of the working set (the updates gather rounding).
+const REFACTOR_PIVOTS: usize = 24;
 
 /// The constraint's normal as a dense n-vector (into `out`) and its right-hand side.
 fn normal(p: &Problem, con: Con, out: &mut [f64]) -> f64 {
@@ -241,15 +242,15 @@ fn normal(p: &Problem, con: Con, out: &mut [f64]) -> f64 {
     }
 }
 
-/// Factors the working set: (LU, h).
-fn factor(p: &Problem, w: &[Con]) -> Option<(Lu, Vec<f64>)> {
+/// Inverts the working set's matrix: (M⁻¹, h).
+fn factor(p: &Problem, w: &[Con]) -> Option<(Inv, Vec<f64>)> {
     let n = p.c.len();
     let mut m = vec![0.0; n * n];
     let mut h = vec![0.0; n];
     for (k, &con) in w.iter().enumerate() {
         h[k] = normal(p, con, &mut m[k * n..(k + 1) * n]);
     }
-    Lu::new(m, n).map(|lu| (lu, h))
+    Inv::new(m, n).map(|inv| (inv, h))
 }
 
 /// The box vertex: each variable at the bound its objective coefficient points to.
@@ -324,12 +325,12 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
         if w.len() != n {
             return None;
         }
-        let (lu, h) = factor(p, w)?;
-        let lambda = lu.solve_t(p.c);
+        let (inv, h) = factor(p, w)?;
+        let lambda = inv.solve_t(p.c);
         lambda
             .iter()
             .all(|&l| l >= -dual_tol)
-            .then_some((lu, h, lambda))
+            .then_some((inv, h, lambda))
     };
     let (mut w, warm_used, mut state) = match warm
         .and_then(|w| crash(p, w))
@@ -358,8 +359,8 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
         (v > FEAS_TOL * (1.0 + p.rows.b[r].abs())).then_some(v)
     };
     for pivots in 0..=max_pivots {
-        let (lu, h, lambda) = &state;
-        let x = lu.solve(h);
+        let (inv, h, lambda) = &state;
+        let x = inv.solve(h);
         // The most violated constraint, by distance to its hyperplane.
         let mut enter: Option<(Con, f64)> = None;
         let better = |con: Con, score: f64, enter: &mut Option<(Con, f64)>| {
@@ -403,7 +404,7 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
         }
         // Dual ratio test: the entering normal a = Mᵀ u; the duals move as λ − t u.
         normal(p, con, &mut a_enter);
-        let u = lu.solve_t(&a_enter);
+        let u = inv.solve_t(&a_enter);
         let u_scale = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let piv_tol = 1e-9 * u_scale;
         let mut leave: Option<(usize, f64, f64)> = None;
@@ -433,11 +434,19 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
             Con::Lower(i) | Con::Upper(i) => bound_in_w[i] = Some(con),
         }
         w[k] = con;
-        let Some((lu, h)) = factor(p, &w) else {
-            return Outcome::Failed;
-        };
-        let lambda = lu.solve_t(p.c);
-        state = (lu, h, lambda);
+        let (inv, h, _) = &mut state;
+        if (pivots + 1) % REFACTOR_PIVOTS == 0 {
+            let Some((fresh, h)) = factor(p, &w) else {
+                return Outcome::Failed;
+            };
+            *inv = fresh;
+            state.1 = h;
+        } else {
+            inv.replace(k, &u);
+            h[k] = normal(p, con, &mut a_enter);
+        }
+        let lambda = state.0.solve_t(p.c);
+        state.2 = lambda;
     }
     Outcome::Failed
 }

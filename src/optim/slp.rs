@@ -573,13 +573,16 @@ pub(crate) fn solve_window(
     let mut prev_step = f64::INFINITY;
     // The best exactly feasible point seen: (progress, vars).
     let mut best: Option<(f64, Vec<f64>)> = None;
+    // Whether `cps` is exactly feasible; keeps the best such.
     let consider = |cps: &[f64], best: &mut Option<(f64, Vec<f64>)>| {
         let (ratio, progress) = exact(ctx, cps, k0, nw, first_allowed);
-        if ratio <= 1.0 + set.accept_tol && best.as_ref().is_none_or(|b| progress > b.0) {
+        let ok = ratio <= 1.0 + set.accept_tol;
+        if ok && best.as_ref().is_none_or(|b| progress > b.0) {
             *best = Some((progress, cps[first_var..].to_vec()));
         }
+        ok
     };
-    consider(cps, &mut best);
+    let mut eq_feasible = consider(cps, &mut best);
     let mut rows = Vec::with_capacity(13 * nw + 16);
     let mut status = WindowStatus::IterationLimit;
     let mut iterations = 0;
@@ -732,6 +735,7 @@ pub(crate) fn solve_window(
             }
         };
         // Step, kept monotone and within the end (the LP guarantees both up to its tolerance).
+        let before = cps[first_var..].to_vec();
         let mut prev_cp = cps.get(first_var.wrapping_sub(1)).copied().unwrap_or(0.0);
         for i in 0..n {
             let v = (cps[first_var + i] + delta[i])
@@ -742,7 +746,23 @@ pub(crate) fn solve_window(
         }
         sigma = delta[n].max(0.0);
         let rms = (ds[4..=nw + 3].iter().map(|d| d * d).sum::<f64>() / nw as f64).sqrt();
-        consider(cps, &mut best);
+        let step = delta[..n].iter().fold(0.0f64, |m, d| m.max(d.abs()));
+        let feasible = consider(cps, &mut best);
+        if set.trust_region && eq_feasible && !feasible && step > 0.0 {
+            // The linearization overshot from an exactly feasible equilibrium: back to it,
+            // with a smaller region. (Taken, the step would be the next equilibrium, often
+            // far over the limits, and the window would end infeasible on a plan that only
+            // creeps.)
+            cps.truncate(first_var);
+            cps.extend_from_slice(&before);
+            trust = 0.25 * trust.min(step);
+            if trust < 1e-9 * ctx.trust0_mm {
+                status = WindowStatus::Converged;
+                break;
+            }
+            continue;
+        }
+        eq_feasible = feasible;
         if rms / ctx.length_mm <= set.rms_tol {
             status = WindowStatus::Converged;
             break;
@@ -752,7 +772,6 @@ pub(crate) fn solve_window(
             status = WindowStatus::Infeasible;
             break;
         }
-        let step = delta[..n].iter().fold(0.0f64, |m, d| m.max(d.abs()));
         if set.trust_region {
             if sigma > set.accept_tol {
                 // Still violating: give the next step room to repair.
