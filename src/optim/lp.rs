@@ -192,9 +192,8 @@ impl Inv {
         let mut out = vec![0.0; n];
         for (i, &ci) in c.iter().enumerate() {
             if ci != 0.0 {
-                for j in 0..n {
-                    out[j] += self.m[i * n + j] * ci;
-                }
+                let row = &self.m[i * n..(i + 1) * n];
+                out.iter_mut().zip(row).for_each(|(o, m)| *o += m * ci);
             }
         }
         out
@@ -205,13 +204,12 @@ impl Inv {
     fn replace(&mut self, k: usize, u: &[f64]) {
         let n = self.n;
         let col: Vec<f64> = (0..n).map(|i| self.m[i * n + k] / u[k]).collect();
+        let mut w = u.to_vec();
+        w[k] -= 1.0;
         for (i, &ci) in col.iter().enumerate() {
-            if ci == 0.0 {
-                continue;
-            }
-            for j in 0..n {
-                let w = if j == k { u[j] - 1.0 } else { u[j] };
-                self.m[i * n + j] -= ci * w;
+            if ci != 0.0 {
+                let row = &mut self.m[i * n..(i + 1) * n];
+                row.iter_mut().zip(&w).for_each(|(m, wj)| *m -= ci * wj);
             }
         }
     }
