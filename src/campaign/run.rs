@@ -76,12 +76,12 @@ impl Default for CampaignSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Optimizer {
-    /// [`optim::caps`]: the model's feed cap per point, then the time-optimal jerk-limited
-    /// profile under the caps; fast. "Backups" count the points where the model allowed no
+    /// The cap planner (`optim::caps`): the model's feed cap per point, then the time-optimal
+    /// jerk-limited profile under the caps; fast. "Backups" count the points where the model allowed no
     /// feed (they get the conservative feed).
     Caps,
-    /// [`optim::optimize_pass`]: the paper's windowed SLP on clarabel. "Backups" count the
-    /// windows that fell back to the backup profile.
+    /// The paper's windowed SLP (`optim::optimize_pass`), its LPs by the active-set solver.
+    /// "Backups" count the windows that fell back to the backup profile.
     Slp,
 }
 

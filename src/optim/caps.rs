@@ -116,6 +116,24 @@ fn top_feasible(f_max: f64, ok: impl Fn(f64) -> bool) -> Option<f64> {
     Some(lo)
 }
 
+/// Per constraint point, the highest feed in (0, f_max] at which the model's bounds hold, or
+/// `None` when no scanned feed is feasible.
+pub(crate) fn model_feed_tops(
+    predictor: &dyn Predictor,
+    e_max_um: f64,
+    t_max_nm: f64,
+    f_max_mm_s: f64,
+) -> Vec<Option<f64>> {
+    (0..predictor.points_s_mm().len())
+        .map(|j| {
+            top_feasible(f_max_mm_s, |v: f64| {
+                let p = predictor.predict(j, v);
+                p.contour_error_um.bound() <= e_max_um && p.torque_nm.bound() <= t_max_nm
+            })
+        })
+        .collect()
+}
+
 /// Per constraint point, the highest feed the model allows (mm/s), and how many points
 /// allow none at or above the conservative `fallback_mm_s` (those get `fallback_mm_s`, the
 /// backup's feed).
@@ -127,20 +145,15 @@ pub fn point_caps(
     fallback_mm_s: f64,
 ) -> (Vec<f64>, usize) {
     let mut infeasible = 0;
-    let caps = (0..predictor.points_s_mm().len())
-        .map(|j| {
-            let ok = |v: f64| {
-                let p = predictor.predict(j, v);
-                p.contour_error_um.bound() <= e_max_um && p.torque_nm.bound() <= t_max_nm
-            };
-            // Below the conservative feed the model cannot certify anything the backup does
-            // not already guarantee: such points run at the backup's feed, as in the paper.
-            match top_feasible(f_max_mm_s, ok) {
-                Some(v) if v >= fallback_mm_s => v,
-                _ => {
-                    infeasible += 1;
-                    fallback_mm_s
-                }
+    let caps = model_feed_tops(predictor, e_max_um, t_max_nm, f_max_mm_s)
+        .into_iter()
+        // Below the conservative feed the model cannot certify anything the backup does not
+        // already guarantee: such points run at the backup's feed, as in the paper.
+        .map(|top| match top {
+            Some(v) if v >= fallback_mm_s => v,
+            _ => {
+                infeasible += 1;
+                fallback_mm_s
             }
         })
         .collect();

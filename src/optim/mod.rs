@@ -88,7 +88,7 @@ pub struct OptimSettings {
     /// Give the LP only rows that can bind, adding violated ones and re-solving. Default true.
     pub row_generation: bool,
     /// Rows at or above this share of their limit at the equilibrium are given to the LP
-    /// from the start. Default 0.5.
+    /// from the start (the violated others are added after each solve). Default 0.9.
     pub row_threshold: f64,
     /// Damp the SLP with a trust region that shrinks when steps stop shrinking. Default true.
     pub trust_region: bool,
@@ -128,7 +128,7 @@ impl Default for OptimSettings {
             backup_cutoff_hz: 10.0,
             warm_start: true,
             row_generation: true,
-            row_threshold: 0.5,
+            row_threshold: 0.9,
             trust_region: true,
             accept_tol: 1e-3,
             max_duration_factor: 50.0,
@@ -352,8 +352,36 @@ pub fn optimize_pass(
     let (nc, d, nw) = (set.cp_interval_samples, set.degree, set.window_samples);
     let basis = Basis::new(d, nc, set.ts_s);
     let model = predictor.map(|p| (p, limits.contour_error_um(class), limits.torque_nm));
-    let feed_caps = if set.feed_caps {
-        let cap = caps::geometric_caps(&reference, length, limits, set.ts_s);
+    // Feed caps on a grid along the path (see `slp::feed_cap_rows`): the reference's geometric
+    // caps and, with a model, between two constraint points the lower of the feeds the model
+    // allows there (its bound is checked only at the points, which the plan would otherwise
+    // pass slowly and speed up between), even below the conservative feed; where the model
+    // allows no feed at all, the conservative one (the paper's backup). The backup targets
+    // them too.
+    let feed_caps: Vec<(f64, f64)> = if set.feed_caps {
+        let floor = MIN_CAP_SHARE * limits.feed_mm_s;
+        let geometric = caps::geometric_caps(&reference, length, limits, set.ts_s);
+        let model_caps: Option<(&[f64], Vec<f64>)> = model.map(|(p, e_max, t_max)| {
+            let conservative = limits.feed_mm_s * limits.conservative_fraction;
+            let tops = caps::model_feed_tops(p, e_max, t_max, limits.feed_mm_s);
+            let caps = tops
+                .into_iter()
+                .map(|t| t.map_or(conservative, |v| v.max(floor)))
+                .collect();
+            (p.points_s_mm(), caps)
+        });
+        let model_cap = |s: f64| -> f64 {
+            let Some((pts, caps)) = &model_caps else {
+                return f64::INFINITY;
+            };
+            let k = pts.partition_point(|&p| p <= s);
+            match (k.checked_sub(1), caps.get(k)) {
+                (Some(a), Some(&b)) => caps[a].min(b),
+                (Some(a), None) => caps[a],
+                (None, Some(&b)) => b,
+                (None, None) => f64::INFINITY,
+            }
+        };
         let m = (length / caps::CAP_STEP_MM).ceil() as usize;
         (0..=m)
             .map(|i| {
@@ -361,29 +389,13 @@ pub fn optimize_pass(
                 // A kink's cap assumes the turn within one sample; the reference rounds it
                 // over 2 µm, which 2 % of F_max passes within the limits. A lower cap would
                 // make the backup crawl for ever.
-                (s, cap(s).max(MIN_CAP_SHARE * limits.feed_mm_s))
+                (s, geometric(s).max(floor).min(model_cap(s)))
             })
             .filter(|&(_, c)| c < limits.feed_mm_s)
             .collect()
     } else {
         Vec::new()
     };
-    // The backup keeps to the geometric caps and to the model's: the highest feed its bounds
-    // allow at each point, even below the conservative feed (the paper's backup runs at the
-    // conservative feed, which at a point the model rates over its limit there breaks it).
-    let mut backup_caps = feed_caps.clone();
-    if let (true, Some((p, e_max, t_max))) = (set.feed_caps, model) {
-        let floor = MIN_CAP_SHARE * limits.feed_mm_s;
-        let (pc, _) = caps::point_caps(p, e_max, t_max, limits.feed_mm_s, floor);
-        backup_caps.extend(
-            p.points_s_mm()
-                .iter()
-                .zip(pc)
-                .filter(|&(_, c)| c < limits.feed_mm_s)
-                .map(|(&s, c)| (s, c)),
-        );
-        backup_caps.sort_by(|a, b| a.0.total_cmp(&b.0));
-    }
     let ctx = slp::Ctx {
         feed_caps: &feed_caps,
         basis: &basis,
@@ -438,8 +450,8 @@ pub fn optimize_pass(
             // lower: the paper's backup knows only the path limits, and at the conservative
             // feed breaks the axis limits at a tight feature.
             let reach = state.s_mm + con.feed_mm_s * (nw + nc * d) as f64 * set.ts_s;
-            let first = backup_caps.partition_point(|p| p.0 < state.s_mm);
-            let target = backup_caps[first..]
+            let first = feed_caps.partition_point(|p| p.0 < state.s_mm);
+            let target = feed_caps[first..]
                 .iter()
                 .take_while(|p| p.0 <= reach)
                 .fold(blim.feed_mm_s, |m, p| m.min(p.1));
