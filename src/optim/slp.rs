@@ -363,6 +363,10 @@ pub(crate) struct LpStats {
     pub fallbacks: usize,
 }
 
+/// A step from an exactly feasible equilibrium to a point whose exact maximum ratio is over
+/// this is rejected (see `solve_window`).
+const REJECT_RATIO: f64 = 2.0;
+
 /// Upper bound of the elastic slack (a relative violation far beyond any repair).
 const SIGMA_MAX: f64 = 1e3;
 
@@ -573,16 +577,15 @@ pub(crate) fn solve_window(
     let mut prev_step = f64::INFINITY;
     // The best exactly feasible point seen: (progress, vars).
     let mut best: Option<(f64, Vec<f64>)> = None;
-    // Whether `cps` is exactly feasible; keeps the best such.
+    // The exact maximum ratio of `cps`; keeps the best exactly feasible point.
     let consider = |cps: &[f64], best: &mut Option<(f64, Vec<f64>)>| {
         let (ratio, progress) = exact(ctx, cps, k0, nw, first_allowed);
-        let ok = ratio <= 1.0 + set.accept_tol;
-        if ok && best.as_ref().is_none_or(|b| progress > b.0) {
+        if ratio <= 1.0 + set.accept_tol && best.as_ref().is_none_or(|b| progress > b.0) {
             *best = Some((progress, cps[first_var..].to_vec()));
         }
-        ok
+        ratio
     };
-    let mut eq_feasible = consider(cps, &mut best);
+    let mut eq_feasible = consider(cps, &mut best) <= 1.0 + set.accept_tol;
     let mut rows = Vec::with_capacity(13 * nw + 16);
     let mut status = WindowStatus::IterationLimit;
     let mut iterations = 0;
@@ -747,12 +750,13 @@ pub(crate) fn solve_window(
         sigma = delta[n].max(0.0);
         let rms = (ds[4..=nw + 3].iter().map(|d| d * d).sum::<f64>() / nw as f64).sqrt();
         let step = delta[..n].iter().fold(0.0f64, |m, d| m.max(d.abs()));
-        let feasible = consider(cps, &mut best);
-        if set.trust_region && eq_feasible && !feasible && step > 0.0 {
-            // The linearization overshot from an exactly feasible equilibrium: back to it,
-            // with a smaller region. (Taken, the step would be the next equilibrium, often
-            // far over the limits, and the window would end infeasible on a plan that only
-            // creeps.)
+        let ratio = consider(cps, &mut best);
+        let feasible = ratio <= 1.0 + set.accept_tol;
+        if set.trust_region && eq_feasible && ratio > REJECT_RATIO && step > 0.0 {
+            // The linearization overshot far from an exactly feasible equilibrium: back to
+            // it, with a smaller region. (Taken, the step would be the next equilibrium, far
+            // over the limits, and the window would often end infeasible on a plan that only
+            // creeps. A step less far over is kept: the next linearization repairs it.)
             cps.truncate(first_var);
             cps.extend_from_slice(&before);
             trust = 0.25 * trust.min(step);
@@ -768,13 +772,29 @@ pub(crate) fn solve_window(
             break;
         }
         if iterations >= 2 && sigma > 0.5 {
-            // Far from any feasible point: no use iterating.
-            status = WindowStatus::Infeasible;
-            break;
+            // Far from any feasible point. From the best exactly feasible one, with a smaller
+            // region: left here, the window would end infeasible, often on a warm start that
+            // only creeps (airfoil pass 4 crept for 45 s so).
+            match &best {
+                Some((_, v)) if set.trust_region && trust > 1e-6 * ctx.trust0_mm => {
+                    cps.truncate(first_var);
+                    cps.extend_from_slice(v);
+                    trust = 0.25 * trust.min(step);
+                    continue;
+                }
+                _ => {
+                    status = WindowStatus::Infeasible;
+                    break;
+                }
+            }
         }
         if set.trust_region {
             if sigma > set.accept_tol {
                 // Still violating: give the next step room to repair.
+                trust = (2.0 * trust).min(ctx.trust0_mm);
+            } else if feasible && step >= 0.5 * trust {
+                // A step to the region's edge that the exact check accepted: the region was
+                // too small (after a rejection); let it grow back.
                 trust = (2.0 * trust).min(ctx.trust0_mm);
             } else if iterations >= 3 && step > 0.9 * prev_step {
                 // Steps that stop shrinking are an oscillation between two vertices.
