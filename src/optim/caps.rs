@@ -93,6 +93,37 @@ pub(crate) fn geometric_caps<'a>(
     }
 }
 
+/// The feed cap along the path from caps at constraint points: between two points the lower
+/// of theirs, before the first and after the last theirs, none without points.
+///
+/// Points that share an arc length are one place of the path (s*_0 and s*_100 at the seam of
+/// a closed pass): the stretches on both sides are held by the lowest of their caps.
+/// Otherwise only the last of them would count, and s*_0's cap would never apply.
+pub(crate) fn stretch_caps(points: &[f64], mut caps: Vec<f64>) -> impl Fn(f64) -> f64 + '_ {
+    for i in 1..points.len() {
+        if points[i] == points[i - 1] {
+            caps[i] = caps[i].min(caps[i - 1]);
+        }
+    }
+    for i in (1..points.len()).rev() {
+        if points[i] == points[i - 1] {
+            caps[i - 1] = caps[i - 1].min(caps[i]);
+        }
+    }
+    move |s: f64| -> f64 {
+        if points.is_empty() {
+            return f64::INFINITY;
+        }
+        let k = points.partition_point(|&p| p <= s);
+        match (k.checked_sub(1), caps.get(k)) {
+            (Some(a), Some(&b)) => caps[a].min(b),
+            (Some(a), None) => caps[a],
+            (None, Some(&b)) => b,
+            (None, None) => f64::INFINITY,
+        }
+    }
+}
+
 /// Feed values scanned for the top of each point's feasible interval.
 const SCAN: usize = 48;
 
@@ -253,32 +284,7 @@ pub fn optimize_caps(
             "a constraint point or its cap is not finite".into(),
         ));
     }
-    // Points that share an arc length are one place of the path (s*_0 and s*_100 at the seam
-    // of a closed pass): the stretches on both sides are held by the lowest of their caps.
-    // Otherwise only the last of them would count, and s*_0's cap would never apply.
-    let mut caps = caps;
-    for i in 1..points.len() {
-        if points[i] == points[i - 1] {
-            caps[i] = caps[i].min(caps[i - 1]);
-        }
-    }
-    for i in (1..points.len()).rev() {
-        if points[i] == points[i - 1] {
-            caps[i - 1] = caps[i - 1].min(caps[i]);
-        }
-    }
-    let cap_at = |s: f64| -> f64 {
-        if points.is_empty() {
-            return f64::INFINITY;
-        }
-        let k = points.partition_point(|&p| p <= s);
-        match (k.checked_sub(1), caps.get(k)) {
-            (Some(a), Some(&b)) => caps[a].min(b),
-            (Some(a), None) => caps[a],
-            (None, Some(&b)) => b,
-            (None, None) => f64::INFINITY,
-        }
-    };
+    let cap_at = stretch_caps(&points, caps);
     let reference = Reference::new(path, CORNER_DEG, FINE_CHORD_MM);
     let to_ref = reference.length_mm() / length;
     let geometric = geometric_caps(&reference, length, limits, ts_s);

@@ -361,26 +361,17 @@ pub fn optimize_pass(
     let feed_caps: Vec<(f64, f64)> = if set.feed_caps {
         let floor = MIN_CAP_SHARE * limits.feed_mm_s;
         let geometric = caps::geometric_caps(&reference, length, limits, set.ts_s);
-        let model_caps: Option<(&[f64], Vec<f64>)> = model.map(|(p, e_max, t_max)| {
-            let conservative = limits.feed_mm_s * limits.conservative_fraction;
-            let tops = caps::model_feed_tops(p, e_max, t_max, limits.feed_mm_s);
-            let caps = tops
-                .into_iter()
-                .map(|t| t.map_or(conservative, |v| v.max(floor)))
-                .collect();
-            (p.points_s_mm(), caps)
-        });
-        let model_cap = |s: f64| -> f64 {
-            let Some((pts, caps)) = &model_caps else {
-                return f64::INFINITY;
-            };
-            let k = pts.partition_point(|&p| p <= s);
-            match (k.checked_sub(1), caps.get(k)) {
-                (Some(a), Some(&b)) => caps[a].min(b),
-                (Some(a), None) => caps[a],
-                (None, Some(&b)) => b,
-                (None, None) => f64::INFINITY,
+        let model_cap: Box<dyn Fn(f64) -> f64> = match model {
+            Some((p, e_max, t_max)) => {
+                let conservative = limits.feed_mm_s * limits.conservative_fraction;
+                let tops = caps::model_feed_tops(p, e_max, t_max, limits.feed_mm_s);
+                let caps = tops
+                    .into_iter()
+                    .map(|t| t.map_or(conservative, |v| v.max(floor)))
+                    .collect();
+                Box::new(caps::stretch_caps(p.points_s_mm(), caps))
             }
+            None => Box::new(|_| f64::INFINITY),
         };
         let m = (length / caps::CAP_STEP_MM).ceil() as usize;
         (0..=m)
