@@ -11,8 +11,9 @@
 //! nonsingular matrix M, with the vertex `x = M⁻¹ h` and the duals `λ = M⁻ᵀ c ≥ 0` (W is
 //! optimal for the LP restricted to W). Each pivot adds the most violated constraint (by
 //! distance to its hyperplane) and drops the one the dual ratio test names, so the objective
-//! falls monotonically to the optimum of the full problem. Every row is priced at every pivot,
-//! so no row generation is needed. The inverse of W's matrix is kept explicitly: inverted
+//! falls monotonically to the optimum of the full problem. Every row given is priced at every
+//! pivot (the SLP gives only the rows that can bind and adds the violated ones after, see
+//! `slp`). The inverse of W's matrix is kept explicitly: inverted
 //! (Gauss–Jordan with partial pivoting) at the start and every 24 pivots, and updated by
 //! Sherman–Morrison in O(n²) at the pivots between.
 //!
@@ -305,7 +306,7 @@ fn crash(p: &Problem, preferred: &[Con]) -> Option<Vec<Con>> {
 
 /// Solves the LP with at most `max_pivots` pivots. `warm` lists constraints likely active at
 /// the optimum, in order of preference (the previous SLP iteration's working set); the start
-/// is the working set [`crash`] makes of them when it is dual feasible, else the box vertex.
+/// is the working set `crash` makes of them when it is dual feasible, else the box vertex.
 pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
     let n = p.c.len();
     debug_assert!(p.lo.len() == n && p.hi.len() == n);

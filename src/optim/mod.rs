@@ -472,9 +472,9 @@ pub fn optimize_pass(
         // acceleration and jerk limits rather than the conservative ones; the first
         // hand-over the exact check passes is taken, else the least violating one.
         let safe_backup = |cps: &mut Vec<f64>| {
-            backup_fit(cps, &[]);
-            let allowed =
-                slp::first_interval_ratio(&ctx, &slp::sample(&ctx, cps, k0, nw)) + set.accept_tol;
+            // What the committed past fixes over the first control interval is allowed; the
+            // plain backup (the first option) sets it.
+            let mut allowed = None;
             let mut best: Option<(f64, Vec<f64>)> = None;
             let options = [0, 2, 4, 6, 8]
                 .into_iter()
@@ -482,6 +482,10 @@ pub fn optimize_pass(
                 .flat_map(|keep| [(keep, &blim), (keep, &hard)]);
             for (keep, lim) in options {
                 let v = backup_fit_with(cps, &tail[..keep], lim);
+                let allowed = *allowed.get_or_insert_with(|| {
+                    slp::first_interval_ratio(&ctx, &slp::sample(&ctx, cps, k0, nw))
+                        + set.accept_tol
+                });
                 let (ratio, _) = slp::exact(&ctx, cps, k0, nw, allowed);
                 let ok = ratio <= 1.0 + set.accept_tol;
                 if ok || best.as_ref().is_none_or(|b| ratio < b.0) {

@@ -22,8 +22,13 @@
 //! given to the solver: those at ≥ [`OptimSettings::row_threshold`] of their limit at the
 //! equilibrium; after each solve every candidate row is evaluated at the solution and the
 //! violated ones are added and the LP solved again, so the result is the optimum of the full
-//! linearized problem. A box trust region |δp| ≤ Δ, shrunk when steps stop shrinking, damps the
-//! SLP.
+//! linearized problem (re-solved from the optimal working set, so the extra rounds are cheap).
+//! Feed-cap rows (`feed_cap_rows`) guide it near tight features.
+//!
+//! A box trust region |δp| ≤ Δ damps the SLP: shrunk when steps stop shrinking, grown after
+//! an accepted step to its edge; a step from an exactly feasible equilibrium to more than
+//! `REJECT_RATIO` times the limits is rejected (Δ quartered), and a window whose slack stays
+//! above 0.5 restarts from its best exactly feasible point.
 
 use super::bspline::Basis;
 use super::check::{Scales, feed_at, kinematic_ratios};
