@@ -84,13 +84,149 @@ pub(crate) fn geometric_caps<'a>(
         }
         v
     };
-    let caps: Vec<f64> = (0..m).map(step_cap).collect();
+    let mut caps: Vec<f64> = (0..m).map(step_cap).collect();
+    // Where the formulas put the cap low, the feature is a kink or a cluster of tiny chords
+    // within a cell, which the reference smooths over a few µm: there the formulas are
+    // off both ways (a kink's turn is not within one sample at a crawl, but a smoothed
+    // run's curvature jumps at its table nodes). The feed the cell allows at constant speed,
+    // by sampling it as the check does, replaces them.
+    let (lo_v, hi_v) = (SIM_MIN_SHARE * limits.feed_mm_s, limits.feed_mm_s);
+    for (k, cap) in caps.iter_mut().enumerate() {
+        if *cap < SIM_SHARE * limits.feed_mm_s {
+            let span = (k as f64 * ds * to_ref, (k + 1) as f64 * ds * to_ref);
+            let ok = |v: f64| constant_feed_ok(reference, span, v, ts_s, a_max, j_max);
+            *cap = if ok(hi_v) {
+                hi_v
+            } else if !ok(lo_v) {
+                lo_v
+            } else {
+                let (mut lo, mut hi) = (lo_v.ln(), hi_v.ln());
+                for _ in 0..24 {
+                    let mid = 0.5 * (lo + hi);
+                    if ok(mid.exp()) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                lo.exp()
+            };
+        }
+    }
     move |s: f64| {
         let i = ((s / ds).floor().max(0.0) as usize).min(m - 1);
         caps[i]
             .min(caps[i.saturating_sub(1)])
             .min(caps[(i + 1).min(m - 1)])
     }
+}
+
+/// Distance (mm) a jerk-limited brake from `v` to `c` (mm/s, c ≤ v) takes, starting and
+/// ending at zero acceleration, under acceleration `a` (mm/s²) and jerk `j` (mm/s³).
+pub(crate) fn braking_distance_mm(v: f64, c: f64, a: f64, j: f64) -> f64 {
+    let dv = v - c;
+    if dv <= 0.0 {
+        0.0
+    } else if dv >= a * a / j {
+        0.5 * (v + c) * (dv / a + a / j)
+    } else {
+        (v + c) * (dv / j).sqrt()
+    }
+}
+
+/// Distance (mm) a jerk-limited brake to `c` (mm/s) takes from feed `v` and acceleration
+/// `acc` (mm/s²), under `a` and `j`: an acceleration is first brought to zero (its feed gain
+/// and the distance meanwhile added); a deceleration is taken as none, which overstates the
+/// distance.
+pub(crate) fn braking_distance_from_mm(v: f64, acc: f64, c: f64, a: f64, j: f64) -> f64 {
+    let acc = acc.max(0.0);
+    let t = acc / j;
+    let gain = 0.5 * acc * t;
+    (v + 0.5 * gain) * t + braking_distance_mm(v + gain, c, a, j)
+}
+
+/// Lowers caps on a grid of step `ds_mm` (mm/s) to the braking envelope: the highest feed at
+/// each cell from which a jerk-limited brake under `acc_mm_s2` and `jerk_mm_s3` meets every
+/// later cell's cap by the time it gets there. Caps at or above `f_max_mm_s` constrain
+/// nothing and start no envelope.
+///
+/// A window sees the caps over its own span only; given the envelope, its last samples know
+/// the features just past it, so it does not hand the next window a feed it cannot brake
+/// from.
+pub(crate) fn braking_envelope(
+    caps: &mut [f64],
+    ds_mm: f64,
+    f_max_mm_s: f64,
+    acc_mm_s2: f64,
+    jerk_mm_s3: f64,
+) {
+    let reach = braking_distance_mm(f_max_mm_s, 0.0, acc_mm_s2, jerk_mm_s3);
+    let cells = (reach / ds_mm).ceil() as usize;
+    let raw = caps.to_vec();
+    for (k, &c) in raw.iter().enumerate().filter(|p| *p.1 < f_max_mm_s) {
+        for back in 1..=cells.min(k) {
+            let d = back as f64 * ds_mm;
+            let i = k - back;
+            if caps[i] <= c {
+                continue;
+            }
+            // The highest v in [c, f_max] with braking_distance(v, c) ≤ d.
+            let (mut lo, mut hi) = (c, f_max_mm_s);
+            if braking_distance_mm(hi, c, acc_mm_s2, jerk_mm_s3) <= d {
+                continue;
+            }
+            for _ in 0..40 {
+                let mid = 0.5 * (lo + hi);
+                if braking_distance_mm(mid, c, acc_mm_s2, jerk_mm_s3) <= d {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            caps[i] = caps[i].min(lo);
+        }
+    }
+}
+
+/// Geometric caps under this share of F_max are found by sampling (see [`constant_feed_ok`]).
+const SIM_SHARE: f64 = 0.2;
+/// The least feed the sampling tries, as a share of F_max.
+const SIM_MIN_SHARE: f64 = 1e-3;
+/// Most samples one constant-feed trial takes.
+const SIM_MAX_SAMPLES: usize = 20_000;
+
+/// Whether the reference sampled every `ts_s` at a constant feed `v` (mm/s) through the
+/// reference arc lengths `span` (mm) stays within `a_max` and `j_max` on each axis (the
+/// check's finite differences), at two sampling phases.
+fn constant_feed_ok(
+    reference: &Reference,
+    span: (f64, f64),
+    v: f64,
+    ts_s: f64,
+    a_max: f64,
+    j_max: f64,
+) -> bool {
+    let h = v * ts_s;
+    // Three samples either side, but not past the ends (where `at` clamps: a standstill, not
+    // a feature of the path).
+    let from = (span.0 - 3.0 * h).max(0.0);
+    let to = (span.1 + 3.0 * h).min(reference.length_mm());
+    let n = (((to - from) / h).floor() as usize).min(SIM_MAX_SAMPLES);
+    let (a_lim, j_lim) = (a_max * ts_s * ts_s, j_max * ts_s * ts_s * ts_s);
+    [0.0, 0.5].into_iter().all(|phase| {
+        let mut p = [[0.0f64; 2]; 4];
+        (0..n).all(|k| {
+            let s = from + (k as f64 + phase) * h;
+            p.rotate_left(1);
+            p[3] = reference.at(s).0;
+            k < 3
+                || (0..2).all(|c| {
+                    let a = p[3][c] - 2.0 * p[2][c] + p[1][c];
+                    let j = p[3][c] - 3.0 * p[2][c] + 3.0 * p[1][c] - p[0][c];
+                    a.abs() <= a_lim && j.abs() <= j_lim
+                })
+        })
+    })
 }
 
 /// The feed cap along the path from caps at constraint points: between two points the lower
@@ -470,6 +606,141 @@ mod tests {
         assert!(top <= 7.5 + 1e-6, "{top}");
         let after = r.samples.iter().find(|p| p.s_mm >= 80.0).unwrap().feed_mm_s;
         assert!((after - 15.0).abs() < 0.05, "{after}");
+    }
+
+    /// The jerk-limited brake from `v` to `c` integrated in 1 µs steps: jerk −J until the
+    /// deceleration reaches A (or half the feed change is gone), hold, then +J back to zero.
+    fn brake_numerically(v: f64, c: f64, a: f64, j: f64) -> f64 {
+        let dv = v - c;
+        let t1 = (a / j).min((dv / j).sqrt());
+        let t2 = (dv / (j * t1) - t1).max(0.0);
+        let (dt, mut t, mut x, mut vel, mut acc) = (1e-6, 0.0, 0.0, v, 0.0);
+        while t < 2.0 * t1 + t2 {
+            let jerk = if t < t1 {
+                -j
+            } else if t < t1 + t2 {
+                0.0
+            } else {
+                j
+            };
+            x += vel * dt + 0.5 * acc * dt * dt;
+            vel += acc * dt + 0.5 * jerk * dt * dt;
+            acc += jerk * dt;
+            t += dt;
+        }
+        assert!((vel - c).abs() < 1e-3 * v, "{vel} vs {c}");
+        x
+    }
+
+    #[test]
+    fn braking_distance_is_that_of_the_jerk_limited_brake() {
+        // A²/J = 10 mm/s: a long brake (constant-deceleration phase) and a short one.
+        for (v, c) in [(15.0, 0.3), (15.0, 12.0), (6.0, 0.0)] {
+            let closed = braking_distance_mm(v, c, 500.0, 25_000.0);
+            let num = brake_numerically(v, c, 500.0, 25_000.0);
+            assert!((closed - num).abs() < 1e-4, "{v}→{c}: {closed} vs {num}");
+        }
+        assert_eq!(braking_distance_mm(5.0, 6.0, 500.0, 25_000.0), 0.0);
+        // An acceleration still rising costs distance: it is brought to zero first.
+        let from_rest = braking_distance_from_mm(10.0, 0.0, 1.0, 500.0, 25_000.0);
+        let rising = braking_distance_from_mm(10.0, 400.0, 1.0, 500.0, 25_000.0);
+        assert!(rising > from_rest + 0.1, "{rising} vs {from_rest}");
+    }
+
+    #[test]
+    fn braking_envelope_lets_every_cell_brake_to_the_caps_ahead() {
+        let (ds, f, a, j) = (0.02, 15.0, 400.0, 20_000.0);
+        let mut caps = vec![f64::INFINITY; 100];
+        caps[60] = 1.0;
+        caps[90] = 8.0;
+        let raw = caps.clone();
+        braking_envelope(&mut caps, ds, f, a, j);
+        for (i, (&c, &r)) in caps.iter().zip(&raw).enumerate() {
+            assert!(c <= r, "raised at {i}");
+            for k in [60, 90] {
+                if k > i && c < f {
+                    let d = braking_distance_mm(c, raw[k], a, j);
+                    assert!(d <= (k - i) as f64 * ds + 1e-9, "{i} → {k}: {d} mm");
+                }
+            }
+        }
+        // Far enough ahead, and past the cap, nothing is lowered.
+        let reach = braking_distance_mm(f, 1.0, a, j);
+        let clear = 60 - (reach / ds).ceil() as usize - 1;
+        assert!(caps[..clear].iter().all(|c| c.is_infinite()));
+        assert!(caps[61..66].iter().all(|c| c.is_infinite()));
+        // Just before the cap, the brake is the binding one: within a cell of it.
+        let d = braking_distance_mm(caps[50], 1.0, a, j);
+        assert!(d > 10.0 * ds - 2.0 * ds, "{d}");
+    }
+
+    /// A 130° turn between two lines, as the gear's inner tooth roots have.
+    fn sharp_corner() -> (Reference, Path) {
+        let turn = 130f64.to_radians();
+        let path = Path::new(
+            vec![
+                Piece::line([0.0, 0.0], [5.0, 0.0]),
+                Piece::line([5.0, 0.0], [5.0 + 5.0 * turn.cos(), 5.0 * turn.sin()]),
+            ],
+            PathSettings::default(),
+        );
+        (Reference::new(&path, CORNER_DEG, FINE_CHORD_MM), path)
+    }
+
+    #[test]
+    fn a_sharp_corner_is_capped_at_the_feed_its_blend_allows() {
+        let (reference, path) = sharp_corner();
+        let limits = Limits::default();
+        let caps = geometric_caps(&reference, path.length(), &limits, 1e-3);
+        let at_corner = caps(5.0);
+        // The turn within one sample would allow J·T²/(2 sin 65°) = 0.014 mm/s; the blend
+        // over a few µm allows more, but far less than on the straights.
+        assert!(at_corner > 0.05 && at_corner < 3.0, "{at_corner}");
+        assert_eq!(caps(2.0), f64::INFINITY);
+        assert_eq!(caps(8.0), f64::INFINITY);
+        let (a, j) = (limits.acc_mm_s2, JERK_MARGIN * limits.jerk_mm_s3);
+        // At the cap the corner passes within the margined jerk limit however the samples
+        // fall on it, up to the 5 % that two sampling phases leave; at twice it, not.
+        for span in [
+            (4.98, 5.02),
+            (4.99, 5.01),
+            (4.985, 5.015),
+            (4.96, 5.0),
+            (5.0, 5.04),
+        ] {
+            assert!(constant_feed_ok(
+                &reference,
+                span,
+                0.95 * at_corner,
+                1e-3,
+                a,
+                j
+            ));
+        }
+        let span = (4.98, 5.02);
+        assert!(!constant_feed_ok(
+            &reference,
+            span,
+            2.0 * at_corner,
+            1e-3,
+            a,
+            j
+        ));
+    }
+
+    #[test]
+    fn the_ends_of_a_path_are_no_feature() {
+        // Sampling clamps at the ends; a standstill there must not read as a corner.
+        let path = Path::new(
+            vec![Piece::arc([0.0, 0.0], 0.4, 0.0, std::f64::consts::TAU)],
+            PathSettings::default(),
+        );
+        let reference = Reference::new(&path, CORNER_DEG, FINE_CHORD_MM);
+        let caps = geometric_caps(&reference, path.length(), &Limits::default(), 1e-3);
+        let middle = caps(0.5 * path.length());
+        for s in [0.0, 0.01, path.length() - 0.01, path.length()] {
+            assert!(caps(s) >= 0.5 * middle, "{s}: {} vs {middle}", caps(s));
+        }
     }
 
     #[test]

@@ -59,8 +59,13 @@ use reference::Reference;
 use serde::Serialize;
 use std::time::Instant;
 
-/// Least geometric feed cap the SLP's rows and backup use, as a share of F_max.
+/// Least model feed cap the SLP's rows and backup use, as a share of F_max: lower, the
+/// backup would crawl past a point for seconds. (The geometric caps have their own floor,
+/// where they are found by sampling.)
 const MIN_CAP_SHARE: f64 = 0.02;
+
+/// Share of the machine's acceleration and jerk limits the caps' braking envelope assumes.
+const ENVELOPE_SHARE: f64 = 0.8;
 
 /// Optimizer settings; the defaults are the paper's (Sec. 4.2).
 #[derive(Debug, Clone, PartialEq)]
@@ -356,8 +361,9 @@ pub fn optimize_pass(
     // caps and, with a model, between two constraint points the lower of the feeds the model
     // allows there (its bound is checked only at the points, which the plan would otherwise
     // pass slowly and speed up between), even below the conservative feed; where the model
-    // allows no feed at all, the conservative one (the paper's backup). The backup targets
-    // them too.
+    // allows no feed at all, the conservative one (the paper's backup). They are then lowered
+    // to their braking envelope (`caps::braking_envelope`), so a window's last samples know
+    // the features past its end. The backup and the warm start target them too.
     let feed_caps: Vec<(f64, f64)> = if set.feed_caps {
         let floor = MIN_CAP_SHARE * limits.feed_mm_s;
         let geometric = caps::geometric_caps(&reference, length, limits, set.ts_s);
@@ -374,14 +380,20 @@ pub fn optimize_pass(
             None => Box::new(|_| f64::INFINITY),
         };
         let m = (length / caps::CAP_STEP_MM).ceil() as usize;
-        (0..=m)
-            .map(|i| {
-                let s = length * i as f64 / m as f64;
-                // A kink's cap assumes the turn within one sample; the reference rounds it
-                // over 2 µm, which 2 % of F_max passes within the limits. A lower cap would
-                // make the backup crawl for ever.
-                (s, geometric(s).max(floor).min(model_cap(s)))
-            })
+        let at = |i: usize| length * i as f64 / m as f64;
+        let mut grid: Vec<f64> = (0..=m)
+            .map(|i| geometric(at(i)).min(model_cap(at(i))))
+            .collect();
+        caps::braking_envelope(
+            &mut grid,
+            length / m as f64,
+            limits.feed_mm_s,
+            ENVELOPE_SHARE * limits.acc_mm_s2,
+            ENVELOPE_SHARE * limits.jerk_mm_s3,
+        );
+        grid.into_iter()
+            .enumerate()
+            .map(|(i, c)| (at(i), c))
             .filter(|&(_, c)| c < limits.feed_mm_s)
             .collect()
     } else {
@@ -424,6 +436,9 @@ pub fn optimize_pass(
     let mut k0 = 0usize;
     let mut windows = Vec::new();
     let mut tail: Vec<f64> = Vec::new();
+    // The state before the last window (points, k0, tail), while it may be backtracked to.
+    let mut previous: Option<(Vec<f64>, usize, Vec<f64>)> = None;
+    let mut forced_backup = false;
     let mut lp_time = 0.0;
     loop {
         let first_var = k0 / nc + d;
@@ -495,57 +510,110 @@ pub fn optimize_pass(
                     break;
                 }
             }
-            if let Some((_, v)) = best {
-                cps.truncate(first_var);
-                cps.extend_from_slice(&v);
+            match best {
+                Some((ratio, v)) => {
+                    cps.truncate(first_var);
+                    cps.extend_from_slice(&v);
+                    ratio
+                }
+                None => f64::INFINITY,
             }
         };
-        let init = if set.warm_start && !tail.is_empty() {
-            let mut v = tail.clone();
-            let last = *v.last().unwrap_or(&0.0);
-            let prev = if v.len() >= 2 { v[v.len() - 2] } else { last };
-            let inc = (last - prev).clamp(0.0, limits.feed_mm_s * nc as f64 * set.ts_s);
-            while v.len() < n_vars {
-                let next = (v.last().copied().unwrap_or(last) + inc).min(length);
-                v.push(next);
-            }
-            v.truncate(n_vars);
-            v
+        let start = (cps.clone(), k0, tail.clone());
+        let record =
+            |iterations, status, backup_used, stats: &slp::LpStats, cps: &[f64]| WindowRecord {
+                index: windows.len(),
+                t_start_s: k0 as f64 * set.ts_s,
+                s_start_mm: basis.eval(cps, 0, k0),
+                iterations,
+                status,
+                backup_used,
+                lp_solves: stats.solves,
+                lp_rows_max: stats.rows_max,
+                lp_time_s: stats.time_s,
+                lp_pivots: stats.pivots,
+                lp_fallbacks: stats.fallbacks,
+            };
+        let (ratio, rec) = if std::mem::take(&mut forced_backup) {
+            // Backtracked to: the next window found nothing within the limits from where this
+            // one's plan left it; the backup from here has more room.
+            let ratio = safe_backup(&mut cps);
+            let none = slp::LpStats::default();
+            (
+                ratio,
+                record(0, WindowStatus::Backtracked, true, &none, &cps),
+            )
         } else {
-            backup_fit(&mut cps, &[])
-        };
-        let out = slp::solve_window(&ctx, &mut cps, k0, first_var, init);
-        lp_time += out.stats.time_s;
-        // A window may end with a plan that stands still over the committed half (at rest
-        // before a feature whose linearization shows no way on, infeasible or converged
-        // there): it would stand there for ever, so the backup moves on instead.
-        let stands_still = |v: &[f64]| {
-            let mut c = cps[..first_var].to_vec();
-            c.extend_from_slice(v);
-            basis.eval(&c, 0, k0 + set.commit_samples) - basis.eval(&c, 0, k0) < 1e-6 * length
-        };
-        let plan = out.vars.as_ref().filter(|v| !stands_still(v));
-        let backup_used = plan.is_none();
-        match plan {
-            Some(v) => {
-                cps.truncate(first_var);
-                cps.extend_from_slice(v);
+            let warm = set.warm_start && !tail.is_empty();
+            let init = if warm {
+                // The last plan's tail, then on at its last feed, but no faster than the
+                // caps' braking envelope ahead: a start through a feature the window's end
+                // has just reached would take many iterations to repair.
+                let mut v = tail.clone();
+                let last = *v.last().unwrap_or(&0.0);
+                let prev = if v.len() >= 2 { v[v.len() - 2] } else { last };
+                let mut inc = (last - prev).clamp(0.0, limits.feed_mm_s * nc as f64 * set.ts_s);
+                while v.len() < n_vars {
+                    let here = v.last().copied().unwrap_or(last);
+                    let first = feed_caps.partition_point(|p| p.0 < here);
+                    let cap = feed_caps[first..]
+                        .iter()
+                        .take_while(|p| p.0 <= here + inc)
+                        .fold(f64::INFINITY, |m, p| m.min(p.1));
+                    inc = inc.min(cap * nc as f64 * set.ts_s);
+                    v.push((here + inc).min(length));
+                }
+                v.truncate(n_vars);
+                v
+            } else {
+                backup_fit(&mut cps, &[])
+            };
+            let mut out = slp::solve_window(&ctx, &mut cps, k0, first_var, init);
+            if out.vars.is_none() && warm {
+                // No plan from the warm start: again from the backup, the paper's start.
+                let init = backup_fit(&mut cps, &[]);
+                let mut again = slp::solve_window(&ctx, &mut cps, k0, first_var, init);
+                again.iterations += out.iterations;
+                again.stats.add(&out.stats);
+                out = again;
             }
-            None => safe_backup(&mut cps),
+            lp_time += out.stats.time_s;
+            // A window may end with a plan that stands still over the committed half (at
+            // rest before a feature whose linearization shows no way on, infeasible or
+            // converged there): it would stand there for ever, so the backup moves on.
+            let stands_still = |v: &[f64]| {
+                let mut c = cps[..first_var].to_vec();
+                c.extend_from_slice(v);
+                basis.eval(&c, 0, k0 + set.commit_samples) - basis.eval(&c, 0, k0) < 1e-6 * length
+            };
+            let plan = out.vars.as_ref().filter(|v| !stands_still(v));
+            let backup_used = plan.is_none();
+            let ratio = match plan {
+                Some(v) => {
+                    cps.truncate(first_var);
+                    cps.extend_from_slice(v);
+                    1.0
+                }
+                None => safe_backup(&mut cps),
+            };
+            (
+                ratio,
+                record(out.iterations, out.status, backup_used, &out.stats, &cps),
+            )
+        };
+        if ratio > 1.0 + set.accept_tol
+            && let Some(prev) = previous.take()
+        {
+            // No hand-over to the backup is within the limits here: the window before
+            // committed a state this one cannot recover from. Redo that one with the backup
+            // (once: a backtracked window is not backtracked to again).
+            (cps, k0, tail) = prev;
+            windows.pop();
+            forced_backup = true;
+            continue;
         }
-        windows.push(WindowRecord {
-            index: windows.len(),
-            t_start_s: k0 as f64 * set.ts_s,
-            s_start_mm: basis.eval(&cps, 0, k0),
-            iterations: out.iterations,
-            status: out.status,
-            backup_used,
-            lp_solves: out.stats.solves,
-            lp_rows_max: out.stats.rows_max,
-            lp_time_s: out.stats.time_s,
-            lp_pivots: out.stats.pivots,
-            lp_fallbacks: out.stats.fallbacks,
-        });
+        previous = (rec.status != WindowStatus::Backtracked).then_some(start);
+        windows.push(rec);
         let s_last = basis.eval(&cps, 0, k0 + nw);
         if s_last >= (1.0 - set.end_tol) * length {
             // End of contour: the rest of the points at L, so the spline comes to rest there.

@@ -62,6 +62,9 @@ pub enum WindowStatus {
     SolverFailure,
     /// No iterate met the exact constraints: backup.
     ExactCheckFailed,
+    /// Not solved: the next window found no plan and no hand-over to the backup within the
+    /// limits from where this one's plan left it, so this one was redone with the backup.
+    Backtracked,
 }
 
 /// Everything a window solve needs that does not change between windows.
@@ -245,20 +248,46 @@ fn model_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) -> Result
 /// once the equilibrium is there; so the plan slows down in time and fewer windows end
 /// infeasible. They cost time only where the caps are stricter than the exact constraints
 /// (the jerk caps keep a 20 % margin). The exact check does not include them.
+///
+/// A cap the window cannot brake to from its first sample's feed and acceleration (under the
+/// machine's limits) and that the equilibrium is over may keep its value there: the caps
+/// only guide. Every other cap holds, even where the equilibrium is over it.
 fn feed_cap_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) {
     let (lo, hi) = (eq.s[3], eq.s[nw + 3]);
+    let ts = ctx.scales.ts;
+    let v0 = (eq.s[4] - eq.s[2]) / (2.0 * ts);
+    let a0 = (eq.s[4] - 2.0 * eq.s[3] + eq.s[2]) / (ts * ts);
+    let (a_max, j_max) = (1.0 / ctx.scales.inv_acc, 1.0 / ctx.scales.inv_jerk);
     let caps = ctx.feed_caps;
     let first = caps.partition_point(|p| p.0 <= lo);
     for &(sj, cap) in caps[first..].iter().take_while(|p| p.0 <= hi) {
-        let (l, c) = feed_at_point(eq, nw, ctx.scales.ts, sj);
+        let (l, c) = feed_at_point(eq, nw, ts, sj);
+        let c = c.map(|ci| ci / cap);
+        let at_eq: f64 = (0..4).map(|i| c[i] * eq.s[l[i] as usize]).sum();
+        let reachable = super::caps::braking_distance_from_mm(v0, a0, cap, a_max, j_max) <= sj - lo;
         rows.push(Row {
             q: 0,
             n: 4,
             l,
-            c: c.map(|ci| ci / cap),
-            constant: 0.0,
+            c,
+            constant: if at_eq > 1.0 && !reachable {
+                1.0 - at_eq
+            } else {
+                0.0
+            },
         });
     }
+    // The caps' braking envelope assumes a brake that starts at zero acceleration: the
+    // window ends not accelerating, so the next one can brake for what lies past it.
+    let a = ctx.scales.inv_acc / (ctx.scales.ts * ctx.scales.ts);
+    let lm = (nw + 3) as u16;
+    rows.push(Row {
+        q: 0,
+        n: 3,
+        l: [lm, lm - 1, lm - 2, 0],
+        c: [a, -2.0 * a, a, 0.0],
+        constant: 1.0,
+    });
 }
 
 /// Per local sample, the variables it depends on: (variable, weight) pairs.
@@ -366,6 +395,17 @@ pub(crate) struct LpStats {
     pub pivots: usize,
     /// LPs the active-set solver gave up on and clarabel solved.
     pub fallbacks: usize,
+}
+
+impl LpStats {
+    /// Adds another solve's counts (a window solved twice).
+    pub fn add(&mut self, other: &LpStats) {
+        self.solves += other.solves;
+        self.rows_max = self.rows_max.max(other.rows_max);
+        self.time_s += other.time_s;
+        self.pivots += other.pivots;
+        self.fallbacks += other.fallbacks;
+    }
 }
 
 /// A step from an exactly feasible equilibrium to a point whose exact maximum ratio is over
@@ -613,7 +653,6 @@ pub(crate) fn solve_window(
             status = WindowStatus::SolverFailure;
             break;
         }
-        let n_modelled = rows.len();
         feed_cap_rows(ctx, &eq, nw, &mut rows);
         let n_kin = 13 * nw;
         // Fixed rows: monotone points (δ_{i−1} − δ_i ≤ p_i − p_{i−1}) and the end.
@@ -641,10 +680,9 @@ pub(crate) fn solve_window(
         // past (the first variable's weight there is at most N(1) = 1/24): what is already
         // over the limit there cannot be repaired, so those rows may keep their value.
         let nc = ctx.basis.samples_per_interval;
-        // Likewise a cap row already over its cap (the committed past, or a feature the cap
-        // grid sees sharper than the exact rows) may keep its value: the caps only guide.
+        // (Cap rows the window cannot meet are relaxed where they are made.)
         for (i, r) in rows.iter_mut().enumerate() {
-            if (i < n_kin && (r.l[0] as usize) < 3 + nc) || i >= n_modelled {
+            if i < n_kin && (r.l[0] as usize) < 3 + nc {
                 let v = r.value(&eq, &ds);
                 if v > 1.0 {
                     r.constant -= v - 1.0;
@@ -809,7 +847,10 @@ pub(crate) fn solve_window(
         prev_step = step;
     }
     let vars = match status {
-        WindowStatus::Converged | WindowStatus::IterationLimit => {
+        // Out of iterations: the best exactly feasible iterate, as documented (the last one
+        // may be feasible but slower).
+        WindowStatus::IterationLimit => best.map(|b| b.1),
+        WindowStatus::Converged => {
             let (ratio, _) = exact(ctx, cps, k0, nw, first_allowed);
             if ratio <= 1.0 + set.accept_tol {
                 Some(cps[first_var..].to_vec())

@@ -113,14 +113,13 @@ fn sample_passes(name: &str) -> Vec<feedopt::geom::passes::Pass> {
         .passes
 }
 
-/// Every pass of the airfoil's and the tensile specimen's first level (the other levels repeat
-/// the same contours): fine G1 chords, a tight leading and trailing edge, line–arc junctions.
-/// Each is valid and faster than the conservative 40 % feed everywhere would be. (The gear's
-/// tooth-root corners still break the jerk limit by up to 3.3× where the backup takes over;
-/// see ARCHITECTURE.md's open problems.)
+/// Every pass of each sample's first level (the other levels repeat the same contours):
+/// fine G1 chords, a tight leading and trailing edge, line–arc junctions, and the gear's
+/// tooth roots, where the inner passes turn by up to 130° within a few µm. Each is valid and
+/// faster than the conservative 40 % feed everywhere would be.
 #[test]
-fn every_airfoil_and_tensile_pass_meets_the_exact_constraints() {
-    for part in ["airfoil", "tensile"] {
+fn every_sample_pass_meets_the_exact_constraints() {
+    for part in ["airfoil", "tensile", "gear"] {
         let passes = sample_passes(part);
         for p in passes.iter().filter(|p| p.level == 0) {
             let r = run(&p.path, None, p.class);
