@@ -1,6 +1,7 @@
 //! Optimizer throughput: machining seconds optimized per compute second (the real-time
 //! factor), single thread, on passes of the three sample parts, with and without a model:
-//! the SLP on three passes, the cap planner on all 54.
+//! the SLP on three passes (airfoil and tensile) and, apart, on the gear's first pass,
+//! whose tooth roots make it the hardest; the cap planner on all 54.
 //!
 //! Criterion's throughput is in "elements": one element is one millisecond of machining, so
 //! `Kelem/s` is the real-time factor. Before measuring, one run per case prints the factor,
@@ -191,5 +192,33 @@ fn bench_caps(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_caps, bench);
+/// The SLP on the gear's first pass, kinematic only: its 24 tooth-root corners (130° within
+/// a few µm on the inner passes) take the most SLP iterations per window of any sample.
+fn bench_gear(c: &mut Criterion) {
+    let limits = Limits::default();
+    let settings = OptimSettings::default();
+    let pass = passes_of("gear").swap_remove(0);
+    let run = || {
+        optim::optimize_pass(&pass.path, pass.z_mm, pass.class, &limits, None, &settings).unwrap()
+    };
+    let r = run();
+    eprintln!(
+        "gear/0: cycle {:.3} s, compute {:.3} s ({:.0}x real time), {} windows, {:.2} iterations/window, {} backups, LP {:.0} % of compute, max ratio {:.4}",
+        r.cycle_time_s,
+        r.compute_time_s,
+        r.cycle_time_s / r.compute_time_s,
+        r.windows.len(),
+        r.slp_iterations() as f64 / r.windows.len() as f64,
+        r.backups(),
+        100.0 * r.lp_time_s / r.compute_time_s,
+        r.check.max_ratio.max()
+    );
+    let mut g = c.benchmark_group("optimize_gear_kinematic");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements((r.cycle_time_s * 1000.0) as u64));
+    g.bench_function("pass_0", |b| b.iter(|| std::hint::black_box(run())));
+    g.finish();
+}
+
+criterion_group!(benches, bench_caps, bench, bench_gear);
 criterion_main!(benches);

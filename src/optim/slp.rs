@@ -809,8 +809,15 @@ pub(crate) fn solve_window(
             }
             continue;
         }
+        let was_feasible = eq_feasible;
         eq_feasible = feasible;
-        if rms / ctx.length_mm <= set.rms_tol {
+        // The paper's test, or (ours) a step between exactly feasible points that the LP
+        // itself expects to gain less than that tolerance in mean progress: the iterates
+        // would only cycle between vertices of the same linearized optimum.
+        let gain: f64 = (0..n).map(|v| obj[v] * delta[v]).sum();
+        if rms / ctx.length_mm <= set.rms_tol
+            || (was_feasible && feasible && gain / ctx.length_mm <= set.rms_tol)
+        {
             status = WindowStatus::Converged;
             break;
         }
