@@ -485,12 +485,15 @@ pub fn optimize_pass(
         // speed can break the jerk limit. Handing over after a few points of the last plan
         // (exactly feasible there) often does not, nor does braking under the machine's
         // acceleration and jerk limits rather than the conservative ones; the first
-        // hand-over the exact check passes is taken, else the least violating one.
+        // hand-over the exact check passes is taken, else the least violating one. Returns
+        // its kinematic ratio (at least 1).
         let safe_backup = |cps: &mut Vec<f64>| {
             // What the committed past fixes over the first control interval is allowed; the
             // plain backup (the first option) sets it.
             let mut allowed = None;
-            let mut best: Option<(f64, Vec<f64>)> = None;
+            // The least violating option: within the kinematic limits first, then the lowest
+            // model ratio (a model over its limit at any feed leaves every option over it).
+            let mut best: Option<((f64, f64), Vec<f64>)> = None;
             let options = [0, 2, 4, 6, 8]
                 .into_iter()
                 .filter(|&keep| keep <= tail.len() && keep < n_vars)
@@ -501,20 +504,21 @@ pub fn optimize_pass(
                     slp::first_interval_ratio(&ctx, &slp::sample(&ctx, cps, k0, nw))
                         + set.accept_tol
                 });
-                let (ratio, _) = slp::exact(&ctx, cps, k0, nw, allowed);
-                let ok = ratio <= 1.0 + set.accept_tol;
-                if ok || best.as_ref().is_none_or(|b| ratio < b.0) {
-                    best = Some((ratio, v));
+                let (kinematic, model, _) = slp::exact_parts(&ctx, cps, k0, nw, allowed);
+                let within = |r: f64| r <= 1.0 + set.accept_tol;
+                let score = (if within(kinematic) { 0.0 } else { kinematic }, model);
+                if best.as_ref().is_none_or(|b| score < b.0) {
+                    best = Some((score, v));
                 }
-                if ok {
+                if within(kinematic) && within(model) {
                     break;
                 }
             }
             match best {
-                Some((ratio, v)) => {
+                Some(((kinematic, _), v)) => {
                     cps.truncate(first_var);
                     cps.extend_from_slice(&v);
-                    ratio
+                    kinematic.max(1.0)
                 }
                 None => f64::INFINITY,
             }
@@ -604,7 +608,8 @@ pub fn optimize_pass(
         if ratio > 1.0 + set.accept_tol
             && let Some(prev) = previous.take()
         {
-            // No hand-over to the backup is within the limits here: the window before
+            // No hand-over to the backup is within the kinematic limits here (a model over
+            // its limit is not for backtracking to mend): the window before
             // committed a state this one cannot recover from. Redo that one with the backup
             // (once: a backtracked window is not backtracked to again).
             (cps, k0, tail) = prev;

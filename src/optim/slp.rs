@@ -548,6 +548,18 @@ pub(crate) fn exact(
     nw: usize,
     first_allowed: f64,
 ) -> (f64, f64) {
+    let (kinematic, model, progress) = exact_parts(ctx, cps, k0, nw, first_allowed);
+    (kinematic.max(model), progress)
+}
+
+/// [`exact`]'s kinematic and model ratios apart, and the progress.
+pub(crate) fn exact_parts(
+    ctx: &Ctx,
+    cps: &[f64],
+    k0: usize,
+    nw: usize,
+    first_allowed: f64,
+) -> (f64, f64, f64) {
     let sm = sample(ctx, cps, k0, nw);
     let first = first_interval_ratio(ctx, &sm);
     let mut worst = if first > first_allowed.max(1.0) + 1e-9 {
@@ -564,6 +576,7 @@ pub(crate) fn exact(
             };
         }
     }
+    let mut model = 0.0f64;
     if let Some((pred, e_max, t_max)) = ctx.model {
         let (lo, hi) = (sm.s[3], sm.s[nw + 3]);
         for (j, &sj) in pred.points_s_mm().iter().enumerate() {
@@ -575,15 +588,15 @@ pub(crate) fn exact(
                 p.contour_error_um.bound() / e_max,
                 p.torque_nm.bound() / t_max,
             ] {
-                worst = if r.is_nan() {
+                model = if r.is_nan() {
                     f64::INFINITY
                 } else {
-                    worst.max(r)
+                    model.max(r)
                 };
             }
         }
     }
-    (worst, sm.s[4..=nw + 3].iter().sum())
+    (worst, model, sm.s[4..=nw + 3].iter().sum())
 }
 
 /// Runs the SLP on the window starting after sample `k0`, whose variables are control points

@@ -250,13 +250,26 @@ fn infeasible_model_falls_back_to_the_backup() {
             .iter()
             .any(|w| w.status == optim::WindowStatus::Infeasible)
     );
+    // A model over its limit at any feed is not for backtracking to mend: the windows
+    // before it keep their plans.
+    assert!(
+        r.windows
+            .iter()
+            .all(|w| w.status != optim::WindowStatus::Backtracked)
+    );
     let c = &r.check;
     assert!(c.monotone && c.end_error_mm == 0.0);
-    assert!(
-        c.max_ratio.feed <= 1.01 && c.max_ratio.acc_path <= 1.01,
-        "{:?}",
-        c.max_ratio
-    );
+    let m = &c.max_ratio;
+    let kinematic = [
+        m.feed,
+        m.acc_x,
+        m.acc_y,
+        m.acc_path,
+        m.jerk_x,
+        m.jerk_y,
+        m.jerk_path,
+    ];
+    assert!(kinematic.iter().all(|&r| r <= 1.01), "{m:?}");
     // The model's bound is over its limit there whatever the feed: reported, not hidden.
     assert!(c.violations.iter().any(|v| v.constraint == "contour_error"));
 }
