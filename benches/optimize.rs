@@ -92,16 +92,7 @@ fn bench(c: &mut Criterion) {
             lp += r.lp_time_s;
             iters += r.slp_iterations();
             windows += r.windows.len();
-            eprintln!(
-                "{label} {name}: cycle {:.3} s, compute {:.3} s ({:.0}x real time), {} windows, {:.2} iterations/window, {} backups, max ratio {:.4}",
-                r.cycle_time_s,
-                r.compute_time_s,
-                r.cycle_time_s / r.compute_time_s,
-                r.windows.len(),
-                r.slp_iterations() as f64 / r.windows.len() as f64,
-                r.backups(),
-                r.check.max_ratio.max()
-            );
+            describe(&format!("{label} {name}"), &r);
         }
         eprintln!(
             "{label}: {:.0}x real time, {:.2} SLP iterations/window, LP {:.0} % of compute",
@@ -192,18 +183,11 @@ fn bench_caps(c: &mut Criterion) {
     }
 }
 
-/// The SLP on the gear's first pass, kinematic only: its 24 tooth-root corners (130° within
-/// a few µm on the inner passes) take the most SLP iterations per window of any sample.
-fn bench_gear(c: &mut Criterion) {
-    let limits = Limits::default();
-    let settings = OptimSettings::default();
-    let pass = passes_of("gear").swap_remove(0);
-    let run = || {
-        optim::optimize_pass(&pass.path, pass.z_mm, pass.class, &limits, None, &settings).unwrap()
-    };
-    let r = run();
+/// One line on a pass's optimization: cycle and compute time, windows, SLP iterations per
+/// window, backups, the LP's share of the compute and the exact check's maximum ratio.
+fn describe(what: &str, r: &optim::PassResult) {
     eprintln!(
-        "gear/0: cycle {:.3} s, compute {:.3} s ({:.0}x real time), {} windows, {:.2} iterations/window, {} backups, LP {:.0} % of compute, max ratio {:.4}",
+        "{what}: cycle {:.3} s, compute {:.3} s ({:.0}x real time), {} windows, {:.2} iterations/window, {} backups, LP {:.0} % of compute, max ratio {:.4}",
         r.cycle_time_s,
         r.compute_time_s,
         r.cycle_time_s / r.compute_time_s,
@@ -213,6 +197,19 @@ fn bench_gear(c: &mut Criterion) {
         100.0 * r.lp_time_s / r.compute_time_s,
         r.check.max_ratio.max()
     );
+}
+
+/// The SLP on the gear's first pass, kinematic only: its tooth-root corners make it the
+/// hardest sample for the SLP (the most iterations per window).
+fn bench_gear(c: &mut Criterion) {
+    let limits = Limits::default();
+    let settings = OptimSettings::default();
+    let pass = passes_of("gear").swap_remove(0);
+    let run = || {
+        optim::optimize_pass(&pass.path, pass.z_mm, pass.class, &limits, None, &settings).unwrap()
+    };
+    let r = run();
+    describe("kinematic gear/0", &r);
     let mut g = c.benchmark_group("optimize_gear_kinematic");
     g.sample_size(10);
     g.throughput(Throughput::Elements((r.cycle_time_s * 1000.0) as u64));

@@ -42,6 +42,12 @@ pub(crate) const CAP_STEP_MM: f64 = 0.02;
 ///   v ≤ √(J·Ts/Δκ);
 /// - a kink (a turn much larger than the curvature explains) turns the velocity within one
 ///   sample, a jerk of 2v·sin(θ/2)/Ts²: v ≤ J·Ts²/(2 sin(θ/2)).
+///
+/// Where these put a cell's cap under [`SIM_SHARE`] of F_max, the cap is instead the highest
+/// constant feed at which the reference, sampled as the exact check samples it, stays within
+/// the limits over the cell ([`constant_feed_ok`]): a sharp corner is blended over a few µm,
+/// which a crawl passes in many samples, and a smoothed run of µm chords has curvature jumps
+/// at its table nodes that no formula here sees.
 pub(crate) fn geometric_caps<'a>(
     reference: &'a Reference,
     length_mm: f64,
@@ -145,7 +151,7 @@ pub(crate) fn braking_distance_from_mm(v: f64, acc: f64, c: f64, a: f64, j: f64)
     (v + 0.5 * gain) * t + braking_distance_mm(v + gain, c, a, j)
 }
 
-/// Lowers caps on a grid of step `ds_mm` (mm/s) to the braking envelope: the highest feed at
+/// Lowers caps (mm/s) on a grid of step `ds_mm` (mm) to their braking envelope: the highest feed at
 /// each cell from which a jerk-limited brake under `acc_mm_s2` and `jerk_mm_s3` meets every
 /// later cell's cap by the time it gets there. Caps at or above `f_max_mm_s` constrain
 /// nothing and start no envelope.

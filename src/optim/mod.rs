@@ -436,8 +436,9 @@ pub fn optimize_pass(
     let mut k0 = 0usize;
     let mut windows = Vec::new();
     let mut tail: Vec<f64> = Vec::new();
-    // The state before the last window (points, k0, tail), while it may be backtracked to.
-    let mut previous: Option<(Vec<f64>, usize, Vec<f64>)> = None;
+    // The state before the last window (k0 and tail; the points then were those before its
+    // first variable), while it may be backtracked to.
+    let mut previous: Option<(usize, Vec<f64>)> = None;
     let mut forced_backup = false;
     let mut lp_time = 0.0;
     loop {
@@ -523,7 +524,8 @@ pub fn optimize_pass(
                 None => f64::INFINITY,
             }
         };
-        let start = (cps.clone(), k0, tail.clone());
+        debug_assert_eq!(cps.len(), first_var);
+        let start = (k0, tail.clone());
         let record =
             |iterations, status, backup_used, stats: &slp::LpStats, cps: &[f64]| WindowRecord {
                 index: windows.len(),
@@ -609,10 +611,11 @@ pub fn optimize_pass(
             && let Some(prev) = previous.take()
         {
             // No hand-over to the backup is within the kinematic limits here (a model over
-            // its limit is not for backtracking to mend): the window before
-            // committed a state this one cannot recover from. Redo that one with the backup
-            // (once: a backtracked window is not backtracked to again).
-            (cps, k0, tail) = prev;
+            // its limit is not for backtracking to mend): the window before committed a
+            // state this one cannot recover from. Redo that one with the backup (once: a
+            // backtracked window is not backtracked to again).
+            (k0, tail) = prev;
+            cps.truncate(k0 / nc + d);
             windows.pop();
             forced_backup = true;
             continue;

@@ -364,3 +364,34 @@ fn active_set_with_row_generation_matches_the_clarabel_reference() {
         assert!(slow.windows.iter().all(|w| w.lp_pivots == 0), "{what}");
     }
 }
+
+/// Without the feed caps (`feed_caps: false`) the windows see a sharp corner only when their
+/// equilibrium is there, and one commits a feed the next cannot brake from: that one is
+/// redone with the backup (backtracked), and the pass stays within the limits.
+#[test]
+fn a_window_that_leaves_no_way_on_is_redone_with_the_backup() {
+    for deg in [90.0f64, 130.0] {
+        let turn = deg.to_radians();
+        let path = Path::new(
+            vec![
+                Piece::line([0.0, 0.0], [5.0, 0.0]),
+                Piece::line([5.0, 0.0], [5.0 + 5.0 * turn.cos(), 5.0 * turn.sin()]),
+            ],
+            PathSettings::default(),
+        );
+        let s = OptimSettings {
+            feed_caps: false,
+            ..OptimSettings::default()
+        };
+        let r = optim::optimize_pass(&path, -1.5, PassClass::Other, &Limits::default(), None, &s)
+            .expect("optimizes");
+        let what = format!("{deg}° corner");
+        assert_valid(&r, &what);
+        assert!(
+            r.windows
+                .iter()
+                .any(|w| w.status == optim::WindowStatus::Backtracked && w.backup_used),
+            "{what}"
+        );
+    }
+}
