@@ -106,16 +106,7 @@ pub(crate) fn geometric_caps<'a>(
             } else if !ok(lo_v) {
                 lo_v
             } else {
-                let (mut lo, mut hi) = (lo_v.ln(), hi_v.ln());
-                for _ in 0..24 {
-                    let mid = 0.5 * (lo + hi);
-                    if ok(mid.exp()) {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                }
-                lo.exp()
+                bisect_top(lo_v.ln(), hi_v.ln(), 24, |x| ok(x.exp())).exp()
             };
         }
     }
@@ -177,19 +168,11 @@ pub(crate) fn braking_envelope(
                 continue;
             }
             // The highest v in [c, f_max] with braking_distance(v, c) ≤ d.
-            let (mut lo, mut hi) = (c, f_max_mm_s);
-            if braking_distance_mm(hi, c, acc_mm_s2, jerk_mm_s3) <= d {
+            let brakes = |v: f64| braking_distance_mm(v, c, acc_mm_s2, jerk_mm_s3) <= d;
+            if brakes(f_max_mm_s) {
                 continue;
             }
-            for _ in 0..40 {
-                let mid = 0.5 * (lo + hi);
-                if braking_distance_mm(mid, c, acc_mm_s2, jerk_mm_s3) <= d {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-            caps[i] = caps[i].min(lo);
+            caps[i] = caps[i].min(bisect_top(c, f_max_mm_s, 40, brakes));
         }
     }
 }
@@ -266,6 +249,20 @@ pub(crate) fn stretch_caps(points: &[f64], mut caps: Vec<f64>) -> impl Fn(f64) -
     }
 }
 
+/// The top of `ok`'s interval within [lo, hi], by `steps` halvings: `ok(lo)` is taken to
+/// hold and `ok(hi)` not; the last `lo` where it held is returned.
+fn bisect_top(mut lo: f64, mut hi: f64, steps: usize, ok: impl Fn(f64) -> bool) -> f64 {
+    for _ in 0..steps {
+        let mid = 0.5 * (lo + hi);
+        if ok(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
 /// Feed values scanned for the top of each point's feasible interval.
 const SCAN: usize = 48;
 
@@ -277,16 +274,7 @@ fn top_feasible(f_max: f64, ok: impl Fn(f64) -> bool) -> Option<f64> {
     if i == SCAN {
         return Some(f_max);
     }
-    let (mut lo, mut hi) = (grid(i), grid(i + 1));
-    for _ in 0..30 {
-        let mid = 0.5 * (lo + hi);
-        if ok(mid) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    Some(lo)
+    Some(bisect_top(grid(i), grid(i + 1), 30, ok))
 }
 
 /// Per constraint point, the highest feed in (0, f_max] at which the model's bounds hold, or
