@@ -178,7 +178,7 @@ pub(crate) fn braking_envelope(
 }
 
 /// Geometric caps under this share of F_max are found by sampling (see [`constant_feed_ok`]).
-const SIM_SHARE: f64 = 0.2;
+pub(crate) const SIM_SHARE: f64 = 0.2;
 /// The least feed the sampling tries, as a share of F_max.
 const SIM_MIN_SHARE: f64 = 1e-3;
 /// Most samples one constant-feed trial takes.

@@ -364,6 +364,9 @@ pub fn optimize_pass(
     // allows no feed at all, the conservative one (the paper's backup). They are then lowered
     // to their braking envelope (`caps::braking_envelope`), so a window's last samples know
     // the features past its end. The backup and the warm start target them too.
+    // Arc lengths (mm) of the grid cells whose geometric cap is under SIM_SHARE of F_max:
+    // kinks and tiny-chord clusters, near which the SLP's linearization holds only over µm.
+    let mut tight_mm: Vec<f64> = Vec::new();
     let feed_caps: Vec<(f64, f64)> = if set.feed_caps {
         let floor = MIN_CAP_SHARE * limits.feed_mm_s;
         let geometric = caps::geometric_caps(&reference, length, limits, set.ts_s);
@@ -382,7 +385,13 @@ pub fn optimize_pass(
         let m = (length / caps::CAP_STEP_MM).ceil() as usize;
         let at = |i: usize| length * i as f64 / m as f64;
         let mut grid: Vec<f64> = (0..=m)
-            .map(|i| geometric(at(i)).min(model_cap(at(i))))
+            .map(|i| {
+                let g = geometric(at(i));
+                if g < caps::SIM_SHARE * limits.feed_mm_s {
+                    tight_mm.push(at(i));
+                }
+                g.min(model_cap(at(i)))
+            })
             .collect();
         caps::braking_envelope(
             &mut grid,
@@ -401,6 +410,7 @@ pub fn optimize_pass(
     };
     let ctx = slp::Ctx {
         feed_caps: &feed_caps,
+        tight_mm: &tight_mm,
         basis: &basis,
         reference: &reference,
         scales: Scales {

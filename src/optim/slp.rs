@@ -23,12 +23,18 @@
 //! equilibrium; after each solve every candidate row is evaluated at the solution and the
 //! violated ones are added and the LP solved again, so the result is the optimum of the full
 //! linearized problem (re-solved from the optimal working set, so the extra rounds are cheap).
-//! Feed-cap rows (`feed_cap_rows`) guide it near tight features.
+//! Feed-cap rows (`feed_cap_rows`) guide it near tight features. They are soft, with a slack
+//! of their own priced at [`GUIDE_PRICE`], far under the exact rows' [`SLACK_PRICE`]: a cap
+//! the window cannot meet within its trust region costs progress, never an exact limit, and
+//! does not make the window look infeasible.
 //!
-//! A box trust region |δp| ≤ Δ damps the SLP: shrunk when steps stop shrinking, grown after
-//! an accepted step to its edge; a step from an exactly feasible equilibrium to more than
-//! `REJECT_RATIO` times the limits is rejected (Δ quartered), and a window whose slack stays
-//! above 0.5 restarts from its best exactly feasible point.
+//! A box trust region |δp_i| ≤ Δ_i, one half-width per control point, damps the SLP: shrunk
+//! when steps stop shrinking, grown where an accepted step reached its edge; a step from an
+//! exactly feasible equilibrium to more than `REJECT_RATIO` times the limits is rejected (Δ
+//! quartered), and a window whose slack stays above 0.5 restarts from its best exactly
+//! feasible point. Near a tight feature (a kink) the Taylor rows of x and y hold only over a
+//! step shorter than the distance to it, so the points there start with a region of half that
+//! distance (at least [`TIGHT_TRUST_MM`]) instead of waiting for rejections to quarter it.
 
 use super::bspline::Basis;
 use super::check::{Scales, feed_at, kinematic_ratios};
@@ -77,6 +83,9 @@ pub(crate) struct Ctx<'a> {
     /// Feed caps from the reference's geometry, (s mm, cap mm/s) ascending in s, where the cap
     /// is under F_max (see [`feed_cap_rows`]).
     pub feed_caps: &'a [(f64, f64)],
+    /// Arc lengths (mm, ascending) of the tight features: grid cells whose geometric cap is
+    /// under a fifth of F_max (kinks, clusters of tiny chords).
+    pub tight_mm: &'a [f64],
     pub length_mm: f64,
     pub settings: &'a OptimSettings,
     /// Initial trust-region half-width, mm.
@@ -342,12 +351,12 @@ struct Scratch {
 }
 
 /// Appends candidate row `r` in the LP's variables, `Σ c_i (q_eq + g δs) ≤ 1 − constant + σ`,
-/// with δs = Σ_v B_v δ_v and σ the variable `n`.
+/// with δs = Σ_v B_v δ_v and σ the variable `slack`.
 fn push_row(
     r: &Row,
     eq: &Samples,
     dep: &[Vec<(usize, f64)>],
-    n: usize,
+    slack: usize,
     sc: &mut Scratch,
     out: &mut lp::Rows,
 ) {
@@ -368,7 +377,7 @@ fn push_row(
         sc.touched
             .iter()
             .map(|&v| (v, sc.coef[v]))
-            .chain(std::iter::once((n, -1.0))),
+            .chain(std::iter::once((slack, -1.0))),
         rhs,
     );
     for &v in &sc.touched {
@@ -411,6 +420,14 @@ impl LpStats {
 /// A step from an exactly feasible equilibrium to a point whose exact maximum ratio is over
 /// this is rejected (see `solve_window`).
 const REJECT_RATIO: f64 = 2.0;
+
+/// Price of the guide rows' slack per unit of relative excess (see `solve_window`), against
+/// progress in mm of the window's mean: far under [`SLACK_PRICE`], so that no exact limit is
+/// ever given up for a guide, yet enough that a reachable cap is met.
+const GUIDE_PRICE: f64 = 10.0;
+
+/// The least initial trust-region half-width near a tight feature, mm (see `solve_window`).
+const TIGHT_TRUST_MM: f64 = 1e-3;
 
 /// Upper bound of the elastic slack (a relative violation far beyond any repair).
 const SIGMA_MAX: f64 = 1e3;
@@ -561,21 +578,30 @@ pub(crate) fn exact_parts(
     first_allowed: f64,
 ) -> (f64, f64, f64) {
     let sm = sample(ctx, cps, k0, nw);
-    let first = first_interval_ratio(ctx, &sm);
-    let mut worst = if first > first_allowed.max(1.0) + 1e-9 {
+    let nc = ctx.basis.samples_per_interval;
+    // One pass: the first control interval (local samples 4..3 + nc, as
+    // `first_interval_ratio`) apart from the rest.
+    let (mut first, mut worst) = (0.0f64, 0.0f64);
+    for lm in 4..=nw + 3 {
+        let mut here = 0.0f64;
+        for r in kinematic_ratios(&sm.s, &sm.x, &sm.y, lm, &ctx.scales) {
+            here = if r.is_nan() {
+                f64::INFINITY
+            } else {
+                here.max(r)
+            };
+        }
+        if lm < 3 + nc {
+            first = first.max(here);
+        } else {
+            worst = worst.max(here);
+        }
+    }
+    worst = worst.max(if first > first_allowed.max(1.0) + 1e-9 {
         first
     } else {
         first.min(1.0)
-    };
-    for lm in 3 + ctx.basis.samples_per_interval..=nw + 3 {
-        for r in kinematic_ratios(&sm.s, &sm.x, &sm.y, lm, &ctx.scales) {
-            worst = if r.is_nan() {
-                f64::INFINITY
-            } else {
-                worst.max(r)
-            };
-        }
-    }
+    });
     let mut model = 0.0f64;
     if let Some((pred, e_max, t_max)) = ctx.model {
         let (lo, hi) = (sm.s[3], sm.s[nw + 3]);
@@ -616,7 +642,10 @@ pub(crate) fn solve_window(
     // cannot be met exactly (a row fixed by the committed past, a model over its limit) still
     // returns the least violating step; σ above the acceptance tolerance at the end is
     // infeasibility.
-    let nv = n + 1;
+    // Variable n + 1 is the guide rows' own slack (feed caps, the window's end): they only
+    // guide, so meeting them never costs an exact limit, and they never make a window
+    // infeasible.
+    let nv = n + 2;
     let mut stats = LpStats::default();
     cps.truncate(first_var);
     cps.extend_from_slice(&init);
@@ -630,8 +659,33 @@ pub(crate) fn solve_window(
         }
     }
     obj[n] = -SLACK_PRICE;
+    obj[n + 1] = -GUIDE_PRICE;
     let mut sigma = 0.0;
-    let mut trust = ctx.trust0_mm;
+    // The box trust region, a half-width per variable (mm): small from the start for the
+    // points near a tight feature, grown back only where a step reached its edge, so the
+    // rest of the window keeps its pace.
+    let mut trust = vec![ctx.trust0_mm; n];
+    if !ctx.tight_mm.is_empty() && set.trust_region {
+        // Near a tight feature the Taylor rows of x and y hold only over a step shorter than
+        // the distance to it: a point's region starts at half the least distance from the
+        // samples it moves to the nearest such feature (at least TIGHT_TRUST_MM).
+        let eq = sample(ctx, cps, k0, nw);
+        for (l, d) in dep.iter().enumerate() {
+            let s = eq.s[l];
+            let i = ctx.tight_mm.partition_point(|&p| p < s);
+            let mut dist = f64::INFINITY;
+            if i < ctx.tight_mm.len() {
+                dist = dist.min(ctx.tight_mm[i] - s);
+            }
+            if i > 0 {
+                dist = dist.min(s - ctx.tight_mm[i - 1]);
+            }
+            let t = (0.5 * dist).max(TIGHT_TRUST_MM);
+            for &(v, _) in d {
+                trust[v] = trust[v].min(t);
+            }
+        }
+    }
     let mut prev_step = f64::INFINITY;
     // The best exactly feasible point seen: (progress, vars).
     let mut best: Option<(f64, Vec<f64>)> = None;
@@ -666,6 +720,7 @@ pub(crate) fn solve_window(
             status = WindowStatus::SolverFailure;
             break;
         }
+        let first_guide = rows.len();
         feed_cap_rows(ctx, &eq, nw, &mut rows);
         let n_kin = 13 * nw;
         // Fixed rows: monotone points (δ_{i−1} − δ_i ≤ p_i − p_{i−1}) and the end.
@@ -716,13 +771,17 @@ pub(crate) fn solve_window(
         for (i, r) in rows.iter().enumerate() {
             if !set.row_generation || wanted[i] || r.value(&eq, &ds) >= set.row_threshold {
                 in_lp[i] = Some(lp_rows.len());
-                push_row(r, &eq, &dep, n, &mut scratch, &mut lp_rows);
+                let slack = if i < first_guide { n } else { n + 1 };
+                push_row(r, &eq, &dep, slack, &mut scratch, &mut lp_rows);
             }
         }
-        let mut lo = vec![-trust; nv];
-        let mut hi = vec![trust; nv];
-        lo[n] = 0.0;
+        let mut lo: Vec<f64> = trust.iter().map(|t| -t).collect();
+        let mut hi = trust.clone();
+        lo.push(0.0);
+        hi.push(0.0);
         hi[n] = SIGMA_MAX;
+        lo.push(0.0);
+        hi.push(SIGMA_MAX);
         let mut warm: Option<Vec<Con>> = warm_keys.as_ref().map(|keys| {
             keys.iter()
                 .filter_map(|k| match *k {
@@ -749,12 +808,12 @@ pub(crate) fn solve_window(
             for (l, d) in dep.iter().enumerate() {
                 ds[l] = d.iter().map(|&(v, w)| w * delta[v]).sum();
             }
-            let bound = 1.0 + delta[n].max(0.0) + 1e-9;
             let mut added = 0;
             for (i, r) in rows.iter().enumerate() {
-                if in_lp[i].is_none() && r.value(&eq, &ds) > bound {
+                let slack = if i < first_guide { n } else { n + 1 };
+                if in_lp[i].is_none() && r.value(&eq, &ds) > 1.0 + delta[slack].max(0.0) + 1e-9 {
                     in_lp[i] = Some(lp_rows.len());
-                    push_row(r, &eq, &dep, n, &mut scratch, &mut lp_rows);
+                    push_row(r, &eq, &dep, slack, &mut scratch, &mut lp_rows);
                     added += 1;
                 }
             }
@@ -815,8 +874,8 @@ pub(crate) fn solve_window(
             // creeps. A step less far over is kept: the next linearization repairs it.)
             cps.truncate(first_var);
             cps.extend_from_slice(&before);
-            trust = 0.25 * trust.min(step);
-            if trust < 1e-9 * ctx.trust0_mm {
+            trust.iter_mut().for_each(|t| *t = 0.25 * t.min(step));
+            if trust.iter().all(|&t| t < 1e-9 * ctx.trust0_mm) {
                 status = WindowStatus::Converged;
                 break;
             }
@@ -839,10 +898,12 @@ pub(crate) fn solve_window(
             // region: left here, the window would end infeasible, often on a warm start that
             // only creeps (airfoil pass 4 crept for 45 s so).
             match &best {
-                Some((_, v)) if set.trust_region && trust > 1e-6 * ctx.trust0_mm => {
+                Some((_, v))
+                    if set.trust_region && trust.iter().any(|&t| t > 1e-6 * ctx.trust0_mm) =>
+                {
                     cps.truncate(first_var);
                     cps.extend_from_slice(v);
-                    trust = 0.25 * trust.min(step);
+                    trust.iter_mut().for_each(|t| *t = 0.25 * t.min(step));
                     continue;
                 }
                 _ => {
@@ -854,14 +915,21 @@ pub(crate) fn solve_window(
         if set.trust_region {
             if sigma > set.accept_tol {
                 // Still violating: give the next step room to repair.
-                trust = (2.0 * trust).min(ctx.trust0_mm);
-            } else if feasible && step >= 0.5 * trust {
+                trust
+                    .iter_mut()
+                    .for_each(|t| *t = (2.0 * *t).min(ctx.trust0_mm));
+            } else if feasible && (0..n).any(|v| delta[v].abs() >= 0.5 * trust[v]) {
                 // A step to the region's edge that the exact check accepted: the region was
-                // too small (after a rejection); let it grow back.
-                trust = (2.0 * trust).min(ctx.trust0_mm);
+                // too small (after a rejection); let it grow back where the step reached it.
+                for v in 0..n {
+                    if delta[v].abs() >= 0.5 * trust[v] {
+                        trust[v] = (2.0 * trust[v]).min(ctx.trust0_mm);
+                    }
+                }
             } else if iterations >= 3 && step > 0.9 * prev_step {
                 // Steps that stop shrinking are an oscillation between two vertices.
-                trust = (0.5 * step).max(1e-3 * ctx.trust0_mm);
+                let t = (0.5 * step).max(1e-3 * ctx.trust0_mm);
+                trust.iter_mut().for_each(|v| *v = v.min(t));
             }
         }
         prev_step = step;
