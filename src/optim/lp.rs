@@ -179,38 +179,44 @@ impl Inv {
         Some(Inv { n, m: inv })
     }
 
-    /// M⁻¹ h.
-    fn solve(&self, h: &[f64]) -> Vec<f64> {
+    /// M⁻¹ h, into `out`.
+    fn solve(&self, h: &[f64], out: &mut [f64]) {
         let n = self.n;
-        (0..n)
-            .map(|i| (0..n).map(|j| self.m[i * n + j] * h[j]).sum())
-            .collect()
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = self.m[i * n..(i + 1) * n]
+                .iter()
+                .zip(h)
+                .map(|(m, hj)| m * hj)
+                .sum();
+        }
     }
 
-    /// M⁻ᵀ c.
-    fn solve_t(&self, c: &[f64]) -> Vec<f64> {
+    /// M⁻ᵀ c, into `out`.
+    fn solve_t(&self, c: &[f64], out: &mut [f64]) {
         let n = self.n;
-        let mut out = vec![0.0; n];
+        out.iter_mut().for_each(|o| *o = 0.0);
         for (i, &ci) in c.iter().enumerate() {
             if ci != 0.0 {
                 let row = &self.m[i * n..(i + 1) * n];
                 out.iter_mut().zip(row).for_each(|(o, m)| *o += m * ci);
             }
         }
-        out
     }
 
     /// The inverse after row `k` of M becomes the normal `a`, given `u = M⁻ᵀ a` (u_k ≠ 0):
     /// M' = M + e_k (a − m_k)ᵀ, so M'⁻¹ = M⁻¹ − M⁻¹e_k (u − e_k)ᵀ / u_k (Sherman–Morrison).
-    fn replace(&mut self, k: usize, u: &[f64]) {
+    /// `w` is scratch of length n.
+    fn replace(&mut self, k: usize, u: &[f64], w: &mut [f64]) {
         let n = self.n;
-        let col: Vec<f64> = (0..n).map(|i| self.m[i * n + k] / u[k]).collect();
-        let mut w = u.to_vec();
+        w.copy_from_slice(u);
         w[k] -= 1.0;
-        for (i, &ci) in col.iter().enumerate() {
+        for i in 0..n {
+            let ci = self.m[i * n + k] / u[k];
             if ci != 0.0 {
                 let row = &mut self.m[i * n..(i + 1) * n];
-                row.iter_mut().zip(&w).for_each(|(m, wj)| *m -= ci * wj);
+                row.iter_mut()
+                    .zip(w.iter())
+                    .for_each(|(m, wj)| *m -= ci * wj);
             }
         }
     }
@@ -325,7 +331,8 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
             return None;
         }
         let (inv, h) = factor(p, w)?;
-        let lambda = inv.solve_t(p.c);
+        let mut lambda = vec![0.0; n];
+        inv.solve_t(p.c, &mut lambda);
         lambda
             .iter()
             .all(|&l| l >= -dual_tol)
@@ -353,13 +360,14 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
         }
     }
     let mut a_enter = vec![0.0; n];
+    let (mut x, mut u, mut scratch) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let violation = |r: usize, x: &[f64]| {
         let v = p.rows.dot(r, x) - p.rows.b[r];
         (v > FEAS_TOL * (1.0 + p.rows.b[r].abs())).then_some(v)
     };
+    state.0.solve(&state.1, &mut x);
     for pivots in 0..=max_pivots {
-        let (inv, h, lambda) = &state;
-        let x = inv.solve(h);
+        let (inv, _, lambda) = &state;
         // The most violated constraint, by distance to its hyperplane.
         let mut enter: Option<(Con, f64)> = None;
         let better = |con: Con, score: f64, enter: &mut Option<(Con, f64)>| {
@@ -403,7 +411,7 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
         }
         // Dual ratio test: the entering normal a = Mᵀ u; the duals move as λ − t u.
         normal(p, con, &mut a_enter);
-        let u = inv.solve_t(&a_enter);
+        inv.solve_t(&a_enter, &mut u);
         let u_scale = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let piv_tol = 1e-9 * u_scale;
         let mut leave: Option<(usize, f64, f64)> = None;
@@ -424,6 +432,7 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
         let Some((k, _, _)) = leave else {
             return Outcome::Infeasible;
         };
+        let entering_excess = a_enter.iter().zip(&x).map(|(a, xi)| a * xi).sum::<f64>();
         match w[k] {
             Con::Row(r) => in_w_row[r] = false,
             Con::Lower(i) | Con::Upper(i) => bound_in_w[i] = None,
@@ -433,19 +442,30 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
             Con::Lower(i) | Con::Upper(i) => bound_in_w[i] = Some(con),
         }
         w[k] = con;
-        let (inv, h, _) = &mut state;
+        let (inv, h, lambda) = &mut state;
         if (pivots + 1) % REFACTOR_PIVOTS == 0 {
-            let Some((fresh, h)) = factor(p, &w) else {
+            let Some((fresh, fresh_h)) = factor(p, &w) else {
                 return Outcome::Failed;
             };
             *inv = fresh;
-            state.1 = h;
+            *h = fresh_h;
+            inv.solve(h, &mut x);
+            inv.solve_t(p.c, lambda);
         } else {
-            inv.replace(k, &u);
-            h[k] = normal(p, con, &mut a_enter);
+            // Rank-one updates between refactorizations: with col = M⁻¹e_k (before the
+            // change), x' = x + col (b − a·x) / u_k; the duals λ'_k = λ_k / u_k = t and
+            // λ'_i = λ_i − t u_i.
+            let b = normal(p, con, &mut a_enter);
+            let f = (b - entering_excess) / u[k];
+            for (i, xi) in x.iter_mut().enumerate() {
+                *xi += f * inv.m[i * n + k];
+            }
+            inv.replace(k, &u, &mut scratch);
+            h[k] = b;
+            let t = lambda[k] / u[k];
+            lambda.iter_mut().zip(&u).for_each(|(l, ui)| *l -= t * ui);
+            lambda[k] = t;
         }
-        let lambda = state.0.solve_t(p.c);
-        state.2 = lambda;
     }
     Outcome::Failed
 }
