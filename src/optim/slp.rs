@@ -577,7 +577,11 @@ pub(crate) fn exact_parts(
     nw: usize,
     first_allowed: f64,
 ) -> (f64, f64, f64) {
-    let sm = sample(ctx, cps, k0, nw);
+    exact_of(ctx, &sample(ctx, cps, k0, nw), nw, first_allowed)
+}
+
+/// [`exact_parts`] of a candidate already sampled.
+fn exact_of(ctx: &Ctx, sm: &Samples, nw: usize, first_allowed: f64) -> (f64, f64, f64) {
     let nc = ctx.basis.samples_per_interval;
     // One pass: the first control interval (local samples 4..3 + nc, as
     // `first_interval_ratio`) apart from the rest.
@@ -649,7 +653,8 @@ pub(crate) fn solve_window(
     let mut stats = LpStats::default();
     cps.truncate(first_var);
     cps.extend_from_slice(&init);
-    let first_allowed = first_interval_ratio(ctx, &sample(ctx, cps, k0, nw)) + set.accept_tol;
+    let sm0 = sample(ctx, cps, k0, nw);
+    let first_allowed = first_interval_ratio(ctx, &sm0) + set.accept_tol;
     let dep = dependence(ctx, k0, nw, first_var, n);
     // Objective: Σ over the window's new samples of s.
     let mut obj = vec![0.0; nv];
@@ -665,13 +670,28 @@ pub(crate) fn solve_window(
     // points near a tight feature, grown back only where a step reached its edge, so the
     // rest of the window keeps its pace.
     let mut trust = vec![ctx.trust0_mm; n];
+    let mut prev_step = f64::INFINITY;
+    // The best exactly feasible point seen: (progress, vars).
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    // The exact maximum ratio of `cps` and its samples (the next iteration's equilibrium when
+    // the point is kept); keeps the best exactly feasible point.
+    let consider = |cps: &[f64], best: &mut Option<(f64, Vec<f64>)>, sm: Option<Samples>| {
+        let sm = sm.unwrap_or_else(|| sample(ctx, cps, k0, nw));
+        let (kinematic, model, progress) = exact_of(ctx, &sm, nw, first_allowed);
+        let ratio = kinematic.max(model);
+        if ratio <= 1.0 + set.accept_tol && best.as_ref().is_none_or(|b| progress > b.0) {
+            *best = Some((progress, cps[first_var..].to_vec()));
+        }
+        (ratio, sm)
+    };
+    let (ratio0, sm0) = consider(cps, &mut best, Some(sm0));
+    let mut eq_feasible = ratio0 <= 1.0 + set.accept_tol;
     if !ctx.tight_mm.is_empty() && set.trust_region {
         // Near a tight feature the Taylor rows of x and y hold only over a step shorter than
         // the distance to it: a point's region starts at half the least distance from the
         // samples it moves to the nearest such feature (at least TIGHT_TRUST_MM).
-        let eq = sample(ctx, cps, k0, nw);
         for (l, d) in dep.iter().enumerate() {
-            let s = eq.s[l];
+            let s = sm0.s[l];
             let i = ctx.tight_mm.partition_point(|&p| p < s);
             let mut dist = f64::INFINITY;
             if i < ctx.tight_mm.len() {
@@ -686,18 +706,8 @@ pub(crate) fn solve_window(
             }
         }
     }
-    let mut prev_step = f64::INFINITY;
-    // The best exactly feasible point seen: (progress, vars).
-    let mut best: Option<(f64, Vec<f64>)> = None;
-    // The exact maximum ratio of `cps`; keeps the best exactly feasible point.
-    let consider = |cps: &[f64], best: &mut Option<(f64, Vec<f64>)>| {
-        let (ratio, progress) = exact(ctx, cps, k0, nw, first_allowed);
-        if ratio <= 1.0 + set.accept_tol && best.as_ref().is_none_or(|b| progress > b.0) {
-            *best = Some((progress, cps[first_var..].to_vec()));
-        }
-        ratio
-    };
-    let mut eq_feasible = consider(cps, &mut best) <= 1.0 + set.accept_tol;
+    // The samples of `cps` as it is, when known.
+    let mut sampled = Some(sm0);
     let mut rows = Vec::with_capacity(13 * nw + 16);
     let mut status = WindowStatus::IterationLimit;
     let mut iterations = 0;
@@ -713,7 +723,7 @@ pub(crate) fn solve_window(
     let mut outcome = Lp::Failed;
     while iterations < set.max_slp_iterations {
         iterations += 1;
-        let eq = sample(ctx, cps, k0, nw);
+        let eq = sampled.take().unwrap_or_else(|| sample(ctx, cps, k0, nw));
         rows.clear();
         kinematic_rows(ctx, nw, &mut rows);
         if model_rows(ctx, &eq, nw, &mut rows).is_err() {
@@ -865,7 +875,8 @@ pub(crate) fn solve_window(
         sigma = delta[n].max(0.0);
         let rms = (ds[4..=nw + 3].iter().map(|d| d * d).sum::<f64>() / nw as f64).sqrt();
         let step = delta[..n].iter().fold(0.0f64, |m, d| m.max(d.abs()));
-        let ratio = consider(cps, &mut best);
+        let (ratio, sm) = consider(cps, &mut best, None);
+        sampled = Some(sm);
         let feasible = ratio <= 1.0 + set.accept_tol;
         if set.trust_region && eq_feasible && ratio > REJECT_RATIO && step > 0.0 {
             // The linearization overshot far from an exactly feasible equilibrium: back to
@@ -874,6 +885,7 @@ pub(crate) fn solve_window(
             // creeps. A step less far over is kept: the next linearization repairs it.)
             cps.truncate(first_var);
             cps.extend_from_slice(&before);
+            sampled = Some(eq);
             trust.iter_mut().for_each(|t| *t = 0.25 * t.min(step));
             if trust.iter().all(|&t| t < 1e-9 * ctx.trust0_mm) {
                 status = WindowStatus::Converged;
@@ -903,6 +915,7 @@ pub(crate) fn solve_window(
                 {
                     cps.truncate(first_var);
                     cps.extend_from_slice(v);
+                    sampled = None;
                     trust.iter_mut().for_each(|t| *t = 0.25 * t.min(step));
                     continue;
                 }
