@@ -150,14 +150,26 @@ struct Row {
 }
 
 impl Row {
-    fn value(&self, eq: &Samples, ds: &[f64]) -> f64 {
+    /// The row's value given the linearized quantities (see [`linearize`]).
+    fn value(&self, lin: &[Vec<f64>; 3]) -> f64 {
+        let q = &lin[self.q as usize];
         let mut v = self.constant;
         for i in 0..self.n as usize {
-            let l = self.l[i] as usize;
-            let (q, g) = eq.quantity(self.q, l);
-            v += self.c[i] * (q + g * ds[l]);
+            v += self.c[i] * q[self.l[i] as usize];
         }
         v
+    }
+}
+
+/// The linearized s, x and y at each local sample for the sample changes `ds`:
+/// `q_eq + q′ ds` (s′ = 1).
+fn linearize(eq: &Samples, ds: &[f64], lin: &mut [Vec<f64>; 3]) {
+    for (q, out) in lin.iter_mut().enumerate() {
+        out.clear();
+        out.extend((0..ds.len()).map(|l| {
+            let (v, g) = eq.quantity(q as u8, l);
+            v + g * ds[l]
+        }));
     }
 }
 
@@ -709,6 +721,12 @@ pub(crate) fn solve_window(
     // The samples of `cps` as it is, when known.
     let mut sampled = Some(sm0);
     let mut rows = Vec::with_capacity(13 * nw + 16);
+    // The kinematic rows are the same in every iteration (only the first interval's
+    // constants change, below): made once.
+    kinematic_rows(ctx, nw, &mut rows);
+    let n_kin = rows.len();
+    let nc = ctx.basis.samples_per_interval;
+    let mut lin: [Vec<f64>; 3] = Default::default();
     let mut status = WindowStatus::IterationLimit;
     let mut iterations = 0;
     let mut ds = vec![0.0; nw + 5];
@@ -724,15 +742,16 @@ pub(crate) fn solve_window(
     while iterations < set.max_slp_iterations {
         iterations += 1;
         let eq = sampled.take().unwrap_or_else(|| sample(ctx, cps, k0, nw));
-        rows.clear();
-        kinematic_rows(ctx, nw, &mut rows);
+        rows.truncate(n_kin);
+        for r in &mut rows[..(13 * nc).min(n_kin)] {
+            r.constant = 0.0;
+        }
         if model_rows(ctx, &eq, nw, &mut rows).is_err() {
             status = WindowStatus::SolverFailure;
             break;
         }
         let first_guide = rows.len();
         feed_cap_rows(ctx, &eq, nw, &mut rows);
-        let n_kin = 13 * nw;
         // Fixed rows: monotone points (δ_{i−1} − δ_i ≤ p_i − p_{i−1}) and the end.
         lp_rows.clear();
         for i in 0..n {
@@ -754,14 +773,14 @@ pub(crate) fn solve_window(
         );
         let n_fixed = lp_rows.len();
         ds.iter_mut().for_each(|v| *v = 0.0);
+        linearize(&eq, &ds, &mut lin);
         // Rows of the window's first control interval are all but fixed by the committed
         // past (the first variable's weight there is at most N(1) = 1/24): what is already
         // over the limit there cannot be repaired, so those rows may keep their value.
-        let nc = ctx.basis.samples_per_interval;
         // (Cap rows the window cannot meet are relaxed where they are made.)
         for (i, r) in rows.iter_mut().enumerate() {
             if i < n_kin && (r.l[0] as usize) < 3 + nc {
-                let v = r.value(&eq, &ds);
+                let v = r.value(&lin);
                 if v > 1.0 {
                     r.constant -= v - 1.0;
                 }
@@ -779,7 +798,7 @@ pub(crate) fn solve_window(
         }
         let mut in_lp: Vec<Option<usize>> = vec![None; rows.len()];
         for (i, r) in rows.iter().enumerate() {
-            if !set.row_generation || wanted[i] || r.value(&eq, &ds) >= set.row_threshold {
+            if !set.row_generation || wanted[i] || r.value(&lin) >= set.row_threshold {
                 in_lp[i] = Some(lp_rows.len());
                 let slack = if i < first_guide { n } else { n + 1 };
                 push_row(r, &eq, &dep, slack, &mut scratch, &mut lp_rows);
@@ -818,10 +837,11 @@ pub(crate) fn solve_window(
             for (l, d) in dep.iter().enumerate() {
                 ds[l] = d.iter().map(|&(v, w)| w * delta[v]).sum();
             }
+            linearize(&eq, &ds, &mut lin);
             let mut added = 0;
             for (i, r) in rows.iter().enumerate() {
                 let slack = if i < first_guide { n } else { n + 1 };
-                if in_lp[i].is_none() && r.value(&eq, &ds) > 1.0 + delta[slack].max(0.0) + 1e-9 {
+                if in_lp[i].is_none() && r.value(&lin) > 1.0 + delta[slack].max(0.0) + 1e-9 {
                     in_lp[i] = Some(lp_rows.len());
                     push_row(r, &eq, &dep, slack, &mut scratch, &mut lp_rows);
                     added += 1;
