@@ -106,7 +106,7 @@ pub(crate) fn geometric_caps<'a>(
             } else if !ok(lo_v) {
                 lo_v
             } else {
-                bisect_top(lo_v.ln(), hi_v.ln(), 24, |x| ok(x.exp())).exp()
+                bisect_top(lo_v.ln(), hi_v.ln(), 14, |x| ok(x.exp())).exp()
             };
         }
     }
@@ -172,7 +172,7 @@ pub(crate) fn braking_envelope(
             if brakes(f_max_mm_s) {
                 continue;
             }
-            caps[i] = caps[i].min(bisect_top(c, f_max_mm_s, 40, brakes));
+            caps[i] = caps[i].min(bisect_top(c, f_max_mm_s, 30, brakes));
         }
     }
 }

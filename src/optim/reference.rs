@@ -311,15 +311,18 @@ fn tabulate(path: &Path, a: f64, b: f64, end: [f64; 2]) -> Table {
     let mut t = Vec::with_capacity(n + 1);
     let mut cur = path.position(a);
     p.push(cur);
-    t.push(tan(a));
+    let mut t0 = tan(a);
+    t.push(t0);
     for k in 0..n {
         let s0 = a + k as f64 * h;
-        let (t0, tm, t1) = (tan(s0), tan(s0 + 0.5 * h), tan(s0 + h));
+        // (The tangent at a node serves both intervals it ends and starts.)
+        let (tm, t1) = (tan(s0 + 0.5 * h), tan(a + (k + 1) as f64 * h));
         for c in 0..2 {
             cur[c] += h * (t0[c] + 4.0 * tm[c] + t1[c]) / 6.0;
         }
         p.push(cur);
         t.push(t1);
+        t0 = t1;
     }
     let e = [end[0] - cur[0], end[1] - cur[1]];
     let len = b - a;
