@@ -173,22 +173,24 @@ fn linearize(eq: &Samples, ds: &[f64], lin: &mut [Vec<f64>; 3]) {
     }
 }
 
+/// The control interval T_c, s.
+fn nc_interval_s(ctx: &Ctx) -> f64 {
+    ctx.basis.samples_per_interval as f64 * ctx.scales.ts
+}
+
+/// Kinematic rows per sample: the acceleration and jerk of s, x and y, each both ways.
+const ROWS_PER_SAMPLE: usize = 12;
+
+/// The acceleration and jerk rows of every new sample of the window. (The feed rows are on
+/// the control points, see `solve_window`.)
 fn kinematic_rows(ctx: &Ctx, nw: usize, rows: &mut Vec<Row>) {
     let sc = &ctx.scales;
-    let (f, a, j) = (
-        sc.inv_feed / sc.ts,
+    let (a, j) = (
         sc.inv_acc / (sc.ts * sc.ts),
         sc.inv_jerk / (sc.ts * sc.ts * sc.ts),
     );
     for lm in 4..=nw + 3 {
         let l = |k: usize| (lm - k) as u16;
-        rows.push(Row {
-            q: 0,
-            n: 2,
-            l: [l(0), l(1), 0, 0],
-            c: [f, -f, 0.0, 0.0],
-            constant: 0.0,
-        });
         for q in 0..3u8 {
             for sign in [1.0, -1.0] {
                 rows.push(Row {
@@ -720,7 +722,9 @@ pub(crate) fn solve_window(
     }
     // The samples of `cps` as it is, when known.
     let mut sampled = Some(sm0);
-    let mut rows = Vec::with_capacity(13 * nw + 16);
+    // F_max T_c: the most progress between two control points, mm.
+    let step_cap_mm = nc_interval_s(ctx) / ctx.scales.inv_feed;
+    let mut rows = Vec::with_capacity(ROWS_PER_SAMPLE * nw + 16);
     // The kinematic rows are the same in every iteration (only the first interval's
     // constants change, below): made once.
     kinematic_rows(ctx, nw, &mut rows);
@@ -743,7 +747,7 @@ pub(crate) fn solve_window(
         iterations += 1;
         let eq = sampled.take().unwrap_or_else(|| sample(ctx, cps, k0, nw));
         rows.truncate(n_kin);
-        for r in &mut rows[..(13 * nc).min(n_kin)] {
+        for r in &mut rows[..(ROWS_PER_SAMPLE * nc).min(n_kin)] {
             r.constant = 0.0;
         }
         if model_rows(ctx, &eq, nw, &mut rows).is_err() {
@@ -752,7 +756,10 @@ pub(crate) fn solve_window(
         }
         let first_guide = rows.len();
         feed_cap_rows(ctx, &eq, nw, &mut rows);
-        // Fixed rows: monotone points (δ_{i−1} − δ_i ≤ p_i − p_{i−1}) and the end.
+        // Fixed rows: monotone points (δ_{i−1} − δ_i ≤ p_i − p_{i−1}), the feed on the points
+        // (δ_i − δ_{i−1} ≤ F_max T_c − (p_i − p_{i−1}), or 0 where the past already left
+        // more: s′ is the spline of the differences over T_c, so this bounds the feed at
+        // every instant, each sample's backward difference included) and the end.
         lp_rows.clear();
         for i in 0..n {
             let prev = if i == 0 {
@@ -760,11 +767,13 @@ pub(crate) fn solve_window(
             } else {
                 cps[first_var + i - 1]
             };
-            let rhs = (cps[first_var + i] - prev).max(0.0);
+            let d = cps[first_var + i] - prev;
             if i == 0 {
-                lp_rows.push([(0, -1.0)], rhs);
+                lp_rows.push([(0, -1.0)], d.max(0.0));
+                lp_rows.push([(0, 1.0)], (step_cap_mm - d).max(0.0));
             } else {
-                lp_rows.push([(i, -1.0), (i - 1, 1.0)], rhs);
+                lp_rows.push([(i, -1.0), (i - 1, 1.0)], d.max(0.0));
+                lp_rows.push([(i, 1.0), (i - 1, -1.0)], (step_cap_mm - d).max(0.0));
             }
         }
         lp_rows.push(
