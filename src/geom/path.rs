@@ -319,6 +319,12 @@ impl Path {
         }
     }
 
+    /// Unit tangent at `s` (smoothed on fine runs): [`Path::at`]'s `t` alone.
+    pub fn tangent(&self, s: f64) -> [f64; 2] {
+        let th = self.theta(s);
+        [th.cos(), th.sin()]
+    }
+
     /// Everything at arc length `s`.
     pub fn at(&self, s: f64) -> PathPoint {
         let th = self.theta(s);

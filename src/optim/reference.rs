@@ -306,7 +306,7 @@ impl Reference {
 fn tabulate(path: &Path, a: f64, b: f64, end: [f64; 2]) -> Table {
     let n = (((b - a) / TABLE_STEP_MM).ceil() as usize).max(1);
     let h = (b - a) / n as f64;
-    let tan = |s: f64| path.at(s).t;
+    let tan = |s: f64| path.tangent(s);
     let mut p = Vec::with_capacity(n + 1);
     let mut t = Vec::with_capacity(n + 1);
     let mut cur = path.position(a);
