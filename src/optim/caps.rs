@@ -204,10 +204,11 @@ fn constant_feed_ok(
     let (a_lim, j_lim) = (a_max * ts_s * ts_s, j_max * ts_s * ts_s * ts_s);
     [0.0, 0.5].into_iter().all(|phase| {
         let mut p = [[0.0f64; 2]; 4];
+        let mut seg = usize::MAX;
         (0..n).all(|k| {
             let s = from + (k as f64 + phase) * h;
             p.rotate_left(1);
-            p[3] = reference.at(s).0;
+            p[3] = reference.at_from(s, &mut seg).0;
             k < 3
                 || (0..2).all(|c| {
                     let a = p[3][c] - 2.0 * p[2][c] + p[1][c];

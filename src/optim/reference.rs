@@ -218,13 +218,31 @@ impl Reference {
 
     /// Position (mm) and tangent dx/ds at arc length `s_mm`, clamped to [0, L].
     pub fn at(&self, s_mm: f64) -> ([f64; 2], [f64; 2]) {
+        let mut seg = usize::MAX;
+        self.at_from(s_mm, &mut seg)
+    }
+
+    /// [`Reference::at`], starting the segment search at `*seg` (the segment of the last
+    /// call, for arc lengths in order; `usize::MAX` for none) and leaving the segment there.
+    pub fn at_from(&self, s_mm: f64, seg: &mut usize) -> ([f64; 2], [f64; 2]) {
         if self.segs.is_empty() {
             return ([0.0; 2], [1.0, 0.0]);
         }
         let s = s_mm.clamp(0.0, self.length_mm);
-        let i = self.cum[..self.segs.len()]
-            .partition_point(|&c| c <= s)
-            .saturating_sub(1);
+        let m = self.segs.len();
+        // The last segment whose start is at or before s (the first when none is).
+        let mut i = *seg;
+        if i >= m {
+            i = self.cum[..m].partition_point(|&c| c <= s).saturating_sub(1);
+        } else {
+            while i + 1 < m && self.cum[i + 1] <= s {
+                i += 1;
+            }
+            while i > 0 && self.cum[i] > s {
+                i -= 1;
+            }
+        }
+        *seg = i;
         let u = s - self.cum[i];
         let (mut p, mut t) = self.seg_at(i, u);
         let (g, b) = self.gaps[i];
@@ -424,5 +442,38 @@ mod tests {
         assert_eq!(r.at(0.0).0, pts[0]);
         let end = r.at(r.length_mm()).0;
         assert!((end[0] - pts[n][0]).abs() < 1e-9 && (end[1] - pts[n][1]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_search_from_a_hint_finds_what_the_bisection_finds() {
+        // Lines, an arc and a fine chord run, so that there are segments of every kind.
+        let mut pieces = vec![Piece::line([0.0, 0.0], [5.0, 0.0])];
+        // A quarter circle of radius 2 about (5, 2), from (5, 0) to (7, 2).
+        pieces.push(Piece::arc(
+            [5.0, 2.0],
+            2.0,
+            -std::f64::consts::FRAC_PI_2,
+            std::f64::consts::FRAC_PI_2,
+        ));
+        let mut last = [7.0, 2.0];
+        for k in 1..=40 {
+            let a = k as f64 * 0.02;
+            let p = [7.0 + 3.0 * a.sin(), 2.0 + 10.0 * a];
+            pieces.push(Piece::line(last, p));
+            last = p;
+        }
+        let path = Path::new(pieces, PathSettings::default());
+        let r = Reference::new(&path, 15.0, 0.2);
+        assert!(r.segs.len() >= 3, "{} segments", r.segs.len());
+        let l = r.length_mm();
+        // In order, backwards, in jumps, and past both ends.
+        let mut seq: Vec<f64> = (0..=400).map(|k| l * k as f64 / 400.0).collect();
+        seq.extend((0..=400).rev().map(|k| l * k as f64 / 400.0));
+        seq.extend((0..200).map(|k| l * ((k * 37) % 200) as f64 / 200.0));
+        seq.extend([-1.0, l + 1.0, 0.0, l]);
+        let mut seg = usize::MAX;
+        for &s in &seq {
+            assert_eq!(r.at_from(s, &mut seg), r.at(s), "at s = {s}");
+        }
     }
 }

@@ -122,6 +122,7 @@ pub(crate) fn sample(ctx: &Ctx, cps: &[f64], k0: usize, nw: usize) -> Samples {
         tx: Vec::with_capacity(n),
         ty: Vec::with_capacity(n),
     };
+    let mut seg = usize::MAX;
     for l in 0..n {
         let k = k0 as isize - 3 + l as isize;
         let s = if k < 0 {
@@ -129,7 +130,7 @@ pub(crate) fn sample(ctx: &Ctx, cps: &[f64], k0: usize, nw: usize) -> Samples {
         } else {
             ctx.basis.eval(cps, 0, k as usize).clamp(0.0, ctx.length_mm)
         };
-        let (p, t) = ctx.reference.at(s);
+        let (p, t) = ctx.reference.at_from(s, &mut seg);
         out.s.push(s);
         out.x.push(p[0]);
         out.y.push(p[1]);
