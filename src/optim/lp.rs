@@ -18,7 +18,8 @@
 //! Sherman–Morrison in O(n²) at the pivots between.
 //!
 //! A start is a working set: the caller's (the previous SLP iteration's optimal set), used
-//! when it is nonsingular and dual feasible, or the box vertex (each variable at the bound its
+//! when it is nonsingular and dual feasible (as it is when it is n distinct constraints,
+//! else as `crash` completes it), or the box vertex (each variable at the bound its
 //! objective coefficient points to), which always is, since the bounds are finite. The result
 //! reports the pivots and how it started. clarabel stays the reference ([`super::LpSolver`]):
 //! when this solver fails (pivot limit, singular working set) the caller solves the same LP
@@ -338,9 +339,20 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
             .all(|&l| l >= -dual_tol)
             .then_some((inv, h, lambda))
     };
+    // A warm list that is already a working set (n distinct valid constraints) is tried as
+    // it is before `crash` sorts out a dependent or short one.
+    let as_is = |w: &[Con]| {
+        let valid = w.len() == n
+            && w.iter().enumerate().all(|(k, c)| {
+                (match *c {
+                    Con::Lower(i) | Con::Upper(i) => i < n,
+                    Con::Row(r) => r < p.rows.len(),
+                }) && !w[..k].contains(c)
+            });
+        valid.then(|| usable(w).map(|s| (w.to_vec(), s))).flatten()
+    };
     let (mut w, warm_used, mut state) = match warm
-        .and_then(|w| crash(p, w))
-        .and_then(|w| usable(&w).map(|s| (w, s)))
+        .and_then(|w| as_is(w).or_else(|| crash(p, w).and_then(|w| usable(&w).map(|s| (w, s)))))
     {
         Some((w, s)) => (w, true, s),
         None => {
