@@ -15,7 +15,8 @@
 //! pivot (the SLP gives only the rows that can bind and adds the violated ones after, see
 //! `slp`). The inverse of W's matrix is kept explicitly: inverted
 //! (Gauss–Jordan with partial pivoting) at the start and every 24 pivots, and updated by
-//! Sherman–Morrison in O(n²) at the pivots between.
+//! Sherman–Morrison in O(n²) at the pivots between, where the vertex and the duals follow by
+//! rank-one updates in O(n).
 //!
 //! A start is a working set: the caller's (the previous SLP iteration's optimal set), used
 //! when it is nonsingular and dual feasible (as it is when it is n distinct constraints,
