@@ -1,7 +1,7 @@
 //! Optimizer throughput: machining seconds optimized per compute second (the real-time
 //! factor), single thread, on passes of the three sample parts, with and without a model:
-//! the SLP on three passes (airfoil and tensile) and, apart, on the gear's first pass,
-//! whose tooth roots make it the hardest; the cap planner on all 54.
+//! the SLP on three passes (airfoil and tensile) and, apart, on the gear's roughing pass 0
+//! and finishing pass 5, whose tooth roots make them the hardest; the cap planner on all 54.
 //!
 //! Criterion's throughput is in "elements": one element is one millisecond of machining, so
 //! `Kelem/s` is the real-time factor. Before measuring, one run per case prints the factor,
@@ -72,8 +72,7 @@ fn bench(c: &mut Criterion) {
     let settings = OptimSettings::default();
     let mut cases = Vec::new();
     // The airfoil's roughing and finishing passes and the tensile specimen's finishing pass.
-    // (The gear's passes are left out: their tooth corners make the optimizer crawl, see the
-    // README.)
+    // (The gear's passes are measured apart, in `bench_gear`.)
     for (name, id) in [("airfoil", 0), ("airfoil", 5), ("tensile", 5)] {
         let ps = passes_of(name);
         cases.push((format!("{name}/{id}"), ps[id].clone()));
@@ -199,22 +198,49 @@ fn describe(what: &str, r: &optim::PassResult) {
     );
 }
 
-/// The SLP on the gear's first pass, kinematic only: its tooth-root corners make it the
-/// hardest sample for the SLP (the most iterations per window).
+/// The SLP on the gear's roughing pass 0 and finishing pass 5 apart, without and with the
+/// synthetic model: its tooth-root corners make it the hardest sample for the SLP (the most
+/// iterations per window). Without a model, the reference solve's cycle times too.
 fn bench_gear(c: &mut Criterion) {
     let limits = Limits::default();
     let settings = OptimSettings::default();
-    let pass = passes_of("gear").swap_remove(0);
-    let run = || {
-        optim::optimize_pass(&pass.path, pass.z_mm, pass.class, &limits, None, &settings).unwrap()
+    let reference = OptimSettings {
+        lp_solver: optim::LpSolver::Clarabel,
+        row_generation: false,
+        ..OptimSettings::default()
     };
-    let r = run();
-    describe("kinematic gear/0", &r);
-    let mut g = c.benchmark_group("optimize_gear_kinematic");
-    g.sample_size(10);
-    g.throughput(Throughput::Elements((r.cycle_time_s * 1000.0) as u64));
-    g.bench_function("pass_0", |b| b.iter(|| std::hint::black_box(run())));
-    g.finish();
+    let all = passes_of("gear");
+    let passes = [(0, &all[0]), (5, &all[5])];
+    for with_model in [false, true] {
+        let label = if with_model { "model" } else { "kinematic" };
+        let run = |p: &Pass, set: &OptimSettings| {
+            let m = Model::new(p);
+            let pred: Option<&dyn Predictor> = if with_model { Some(&m) } else { None };
+            optim::optimize_pass(&p.path, p.z_mm, p.class, &limits, pred, set).unwrap()
+        };
+        let mut g = c.benchmark_group(format!("optimize_gear_{label}"));
+        g.sample_size(10);
+        for (id, p) in passes {
+            let r = run(p, &settings);
+            describe(&format!("{label} gear/{id}"), &r);
+            if !with_model {
+                let slow = run(p, &reference);
+                eprintln!(
+                    "reference gear/{id}: cycle {:.3} s (default {:.3} s, {:+.3} %), compute {:.2} s (default {:.3} s)",
+                    slow.cycle_time_s,
+                    r.cycle_time_s,
+                    100.0 * (r.cycle_time_s - slow.cycle_time_s) / slow.cycle_time_s,
+                    slow.compute_time_s,
+                    r.compute_time_s
+                );
+            }
+            g.throughput(Throughput::Elements((r.cycle_time_s * 1000.0) as u64));
+            g.bench_function(format!("pass_{id}"), |b| {
+                b.iter(|| std::hint::black_box(run(p, &settings)))
+            });
+        }
+        g.finish();
+    }
 }
 
 criterion_group!(benches, bench_caps, bench, bench_gear);
