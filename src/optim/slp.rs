@@ -33,8 +33,8 @@
 //! exactly feasible equilibrium to more than `REJECT_RATIO` times the limits is rejected (Δ
 //! quartered), and a window whose slack stays above 0.5 restarts from its best exactly
 //! feasible point. Near a tight feature (a kink) the Taylor rows of x and y hold only over a
-//! step shorter than the distance to it, so the points there start with a region of half that
-//! distance (at least [`TIGHT_TRUST_MM`]) instead of waiting for rejections to quarter it.
+//! step that does not reach it, so the points there start with a region of that distance
+//! (at least [`TIGHT_TRUST_MM`]) instead of waiting for rejections to quarter it.
 
 use super::bspline::Basis;
 use super::check::{Scales, feed_at, kinematic_ratios};
@@ -702,9 +702,10 @@ pub(crate) fn solve_window(
     let (ratio0, sm0) = consider(cps, &mut best, Some(sm0));
     let mut eq_feasible = ratio0 <= 1.0 + set.accept_tol;
     if !ctx.tight_mm.is_empty() && set.trust_region {
-        // Near a tight feature the Taylor rows of x and y hold only over a step shorter than
-        // the distance to it: a point's region starts at half the least distance from the
-        // samples it moves to the nearest such feature (at least TIGHT_TRUST_MM).
+        // Near a tight feature the Taylor rows of x and y hold only over a step that does not
+        // reach it: a point's region starts at the least distance from the samples it moves
+        // to the nearest such feature (at least TIGHT_TRUST_MM). (Half that distance, or
+        // twice, took 8 % more and 1 % fewer SLP iterations on the gear's level 0.)
         for (l, d) in dep.iter().enumerate() {
             let s = sm0.s[l];
             let i = ctx.tight_mm.partition_point(|&p| p < s);
@@ -715,7 +716,7 @@ pub(crate) fn solve_window(
             if i > 0 {
                 dist = dist.min(s - ctx.tight_mm[i - 1]);
             }
-            let t = (0.5 * dist).max(TIGHT_TRUST_MM);
+            let t = dist.max(TIGHT_TRUST_MM);
             for &(v, _) in d {
                 trust[v] = trust[v].min(t);
             }
