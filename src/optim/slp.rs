@@ -16,7 +16,10 @@
 //!
 //! Monotone progress is imposed on the control points (non-decreasing points give a
 //! non-decreasing spline, a slightly stronger condition than Eq. 19's per-sample one), which
-//! also makes 0 ≤ feed; the last point is at most L, so s never passes the end.
+//! also makes 0 ≤ feed; so is feed ≤ F_max: s′ is the B-spline of the point differences over
+//! T_c, so consecutive points at most F_max T_c apart bound the feed at every instant, each
+//! sample's backward difference included (the same bound as the per-sample rows in cruise,
+//! with a twentieth of the rows). The last point is at most L, so s never passes the end.
 //!
 //! Rows are scaled by their limits (a row is `value / limit ≤ 1`). Only rows that can bind are
 //! given to the solver: those at ≥ [`OptimSettings::row_threshold`] of their limit at the
@@ -172,11 +175,6 @@ fn linearize(eq: &Samples, ds: &[f64], lin: &mut [Vec<f64>; 3]) {
             v + g * ds[l]
         }));
     }
-}
-
-/// The control interval T_c, s.
-fn nc_interval_s(ctx: &Ctx) -> f64 {
-    ctx.basis.samples_per_interval as f64 * ctx.scales.ts
 }
 
 /// Kinematic rows per sample: the acceleration and jerk of s, x and y, each both ways.
@@ -724,14 +722,14 @@ pub(crate) fn solve_window(
     }
     // The samples of `cps` as it is, when known.
     let mut sampled = Some(sm0);
+    let nc = ctx.basis.samples_per_interval;
     // F_max T_c: the most progress between two control points, mm.
-    let step_cap_mm = nc_interval_s(ctx) / ctx.scales.inv_feed;
+    let step_cap_mm = nc as f64 * ctx.scales.ts / ctx.scales.inv_feed;
     let mut rows = Vec::with_capacity(ROWS_PER_SAMPLE * nw + 16);
     // The kinematic rows are the same in every iteration (only the first interval's
     // constants change, below): made once.
     kinematic_rows(ctx, nw, &mut rows);
     let n_kin = rows.len();
-    let nc = ctx.basis.samples_per_interval;
     let mut lin: [Vec<f64>; 3] = Default::default();
     let mut status = WindowStatus::IterationLimit;
     let mut iterations = 0;
@@ -758,6 +756,8 @@ pub(crate) fn solve_window(
         }
         let first_guide = rows.len();
         feed_cap_rows(ctx, &eq, nw, &mut rows);
+        // The slack variable of candidate row i.
+        let slack_of = |i: usize| if i < first_guide { n } else { n + 1 };
         // Fixed rows: monotone points (δ_{i−1} − δ_i ≤ p_i − p_{i−1}), the feed on the points
         // (δ_i − δ_{i−1} ≤ F_max T_c − (p_i − p_{i−1}), or 0 where the past already left
         // more: s′ is the spline of the differences over T_c, so this bounds the feed at
@@ -811,17 +811,14 @@ pub(crate) fn solve_window(
         for (i, r) in rows.iter().enumerate() {
             if !set.row_generation || wanted[i] || r.value(&lin) >= set.row_threshold {
                 in_lp[i] = Some(lp_rows.len());
-                let slack = if i < first_guide { n } else { n + 1 };
-                push_row(r, &eq, &dep, slack, &mut scratch, &mut lp_rows);
+                push_row(r, &eq, &dep, slack_of(i), &mut scratch, &mut lp_rows);
             }
         }
+        // The trust region, then the two slacks.
         let mut lo: Vec<f64> = trust.iter().map(|t| -t).collect();
         let mut hi = trust.clone();
-        lo.push(0.0);
-        hi.push(0.0);
-        hi[n] = SIGMA_MAX;
-        lo.push(0.0);
-        hi.push(SIGMA_MAX);
+        lo.extend([0.0, 0.0]);
+        hi.extend([SIGMA_MAX, SIGMA_MAX]);
         let mut warm: Option<Vec<Con>> = warm_keys.as_ref().map(|keys| {
             keys.iter()
                 .filter_map(|k| match *k {
@@ -851,7 +848,7 @@ pub(crate) fn solve_window(
             linearize(&eq, &ds, &mut lin);
             let mut added = 0;
             for (i, r) in rows.iter().enumerate() {
-                let slack = if i < first_guide { n } else { n + 1 };
+                let slack = slack_of(i);
                 if in_lp[i].is_none() && r.value(&lin) > 1.0 + delta[slack].max(0.0) + 1e-9 {
                     in_lp[i] = Some(lp_rows.len());
                     push_row(r, &eq, &dep, slack, &mut scratch, &mut lp_rows);
