@@ -159,4 +159,42 @@ mod tests {
             assert!((fd - v).abs() < 1e-3 * (1.0 + v.abs()), "{k} {fd} {v}");
         }
     }
+
+    /// The optimizer's feed rows rest on this: points at most F T_c apart (and in order)
+    /// keep every sample's backward-difference feed within [0, F], however they vary.
+    #[test]
+    fn point_steps_under_f_tc_keep_every_sampled_feed_under_f() {
+        let (b, f_max, tc) = (Basis::new(4, 10, 0.001), 15.0, 0.01);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut rand = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut worst = 0.0f64;
+        for _ in 0..50 {
+            // Steps anywhere in [0, F T_c], often at either end.
+            let mut cps = vec![0.0];
+            for _ in 0..40 {
+                let u = rand();
+                let step = if u < 0.3 {
+                    1.0
+                } else if u < 0.4 {
+                    0.0
+                } else {
+                    rand()
+                };
+                cps.push(cps[cps.len() - 1] + step * f_max * tc);
+            }
+            for k in 1..400 {
+                let feed = (b.eval(&cps, 0, k) - b.eval(&cps, 0, k - 1)) / 0.001;
+                assert!(feed >= -1e-9, "{feed} at {k}");
+                worst = worst.max(feed);
+            }
+        }
+        assert!(worst <= f_max * (1.0 + 1e-9), "{worst}");
+        // The bound is reached: runs of full steps give the full feed.
+        assert!(worst > 0.999 * f_max, "{worst}");
+    }
 }

@@ -357,6 +357,9 @@ pub fn optimize_pass(
     let (nc, d, nw) = (set.cp_interval_samples, set.degree, set.window_samples);
     let basis = Basis::new(d, nc, set.ts_s);
     let model = predictor.map(|p| (p, limits.contour_error_um(class), limits.torque_nm));
+    // Arc lengths (mm) of the grid cells whose geometric cap is under SIM_SHARE of F_max:
+    // kinks and tiny-chord clusters, near which the SLP's linearization holds only over µm.
+    let mut tight_mm: Vec<f64> = Vec::new();
     // Feed caps on a grid along the path (see `slp::feed_cap_rows`): the reference's geometric
     // caps and, with a model, between two constraint points the lower of the feeds the model
     // allows there (its bound is checked only at the points, which the plan would otherwise
@@ -364,9 +367,6 @@ pub fn optimize_pass(
     // allows no feed at all, the conservative one (the paper's backup). They are then lowered
     // to their braking envelope (`caps::braking_envelope`), so a window's last samples know
     // the features past its end. The backup and the warm start target them too.
-    // Arc lengths (mm) of the grid cells whose geometric cap is under SIM_SHARE of F_max:
-    // kinks and tiny-chord clusters, near which the SLP's linearization holds only over µm.
-    let mut tight_mm: Vec<f64> = Vec::new();
     let feed_caps: Vec<(f64, f64)> = if set.feed_caps {
         let floor = MIN_CAP_SHARE * limits.feed_mm_s;
         let geometric = caps::geometric_caps(&reference, length, limits, set.ts_s);
