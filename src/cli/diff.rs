@@ -130,11 +130,7 @@ pub(crate) fn run(args: &Args<'_>) -> Result<ExitCode> {
                         "percent": c.percent(),
                     })).collect::<Vec<_>>(),
                     "time": {"a": times(&report.a_time, &from_a), "b": times(&report.b_time, &from_b)},
-                    "planner": {
-                        "acc_mm_s2": args.planner.acc_mm_s2,
-                        "rapid_mm_min": args.planner.rapid_mm_min,
-                        "junction_deviation_mm": args.planner.junction_deviation_mm,
-                    },
+                    "planner": args.planner.to_json(),
                 });
                 writeln!(out, "{v}")?;
             } else {
@@ -159,13 +155,7 @@ pub(crate) fn run(args: &Args<'_>) -> Result<ExitCode> {
                         c.percent()
                     )?;
                 }
-                writeln!(
-                    out,
-                    "cycle time (planner: acceleration {:?} mm/s^2, junction deviation {} mm, rapids {} mm/min):",
-                    args.planner.acc_mm_s2,
-                    args.planner.junction_deviation_mm,
-                    args.planner.rapid_mm_min
-                )?;
+                writeln!(out, "cycle time ({}):", args.planner.describe())?;
                 let (ta, tb) = (&report.a_time, &report.b_time);
                 if ta.passes.len() == tb.passes.len() && !ta.passes.is_empty() {
                     writeln!(

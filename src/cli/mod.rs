@@ -17,6 +17,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use feedopt::diag::Diagnostic;
 use feedopt::interp::{self, Interpretation, Segment};
+use feedopt::post::planner::ControllerKind;
 use feedopt::syntax::{self, Program};
 use std::io::Write;
 use std::path::PathBuf;
@@ -499,15 +500,24 @@ enum Command {
         /// Largest distance between the two paths, mm.
         #[arg(long, value_name = "T", default_value_t = 0.001)]
         tol_mm: f64,
-        /// Acceleration limit of every axis, mm/s^2.
-        #[arg(long, value_name = "A", default_value_t = 500.0)]
-        acc_mm_s2: f64,
-        /// Rapid rate, mm/min.
-        #[arg(long, value_name = "MM_PER_MIN", default_value_t = 3000.0)]
-        rapid_mm_min: f64,
-        /// Junction deviation, mm (grbl's `$11`).
-        #[arg(long, value_name = "MM", default_value_t = 0.01)]
-        junction_deviation_mm: f64,
+        /// Machine file whose `controller` section (kind, per-axis limits, junction deviation,
+        /// arc tolerance, planner depth) times both programs; grbl's defaults without one.
+        #[arg(long, value_name = "M.json")]
+        machine: Option<PathBuf>,
+        /// The controller that runs the programs: grbl (chords, junction deviation, 16-block
+        /// look-ahead) or linuxcnc (arc blends). Default: the machine file's, else grbl.
+        #[arg(long, value_name = "grbl|linuxcnc", value_parser = parse_controller)]
+        controller: Option<ControllerKind>,
+        /// Acceleration limit of every axis, mm/s^2 (replaces the machine file's).
+        #[arg(long, value_name = "A")]
+        acc_mm_s2: Option<f64>,
+        /// Maximum rate of every axis, mm/min: rapids run at it, F is clamped to it (replaces
+        /// the machine file's).
+        #[arg(long, value_name = "MM_PER_MIN")]
+        rapid_mm_min: Option<f64>,
+        /// Junction deviation, mm (grbl's `$11`; replaces the machine file's).
+        #[arg(long, value_name = "MM")]
+        junction_deviation_mm: Option<f64>,
         /// Time a pass by an optimizer trajectory instead of the planner:
         /// `A:PASS=FILE` or `B:PASS=FILE` (its last minus first `t_s`). Repeatable.
         #[arg(long = "trajectory", value_name = "A|B:PASS=FILE", value_parser = parse_traj_arg)]
@@ -601,6 +611,10 @@ impl PartArgs {
             tool_diameter_mm: self.tool_diameter,
         }
     }
+}
+
+fn parse_controller(s: &str) -> Result<ControllerKind, String> {
+    ControllerKind::parse(s).ok_or_else(|| format!("expected `grbl` or `linuxcnc`, got `{s}`"))
 }
 
 fn parse_strategy(s: &str) -> Result<feedopt::learn::Strategy, String> {
@@ -869,25 +883,35 @@ pub fn run() -> Result<ExitCode> {
             b,
             json,
             tol_mm,
+            machine,
+            controller,
             acc_mm_s2,
             rapid_mm_min,
             junction_deviation_mm,
             trajectories,
-        } => diff::run(&diff::Args {
-            trajectories: &trajectories,
-            a: &a,
-            b: &b,
-            json,
-            diff: feedopt::post::DiffSettings {
-                tol_mm,
-                ..Default::default()
-            },
-            planner: feedopt::post::PlannerSettings {
-                acc_mm_s2: [acc_mm_s2; 3],
-                rapid_mm_min,
-                junction_deviation_mm,
-            },
-        }),
+        } => {
+            let mut planner = optimize::machine_planner(machine.as_deref(), controller)?;
+            if let Some(a) = acc_mm_s2 {
+                planner.acc_mm_s2 = [a; 3];
+            }
+            if let Some(r) = rapid_mm_min {
+                planner.max_rate_mm_min = [r; 3];
+            }
+            if let Some(d) = junction_deviation_mm {
+                planner.junction_deviation_mm = d;
+            }
+            diff::run(&diff::Args {
+                trajectories: &trajectories,
+                a: &a,
+                b: &b,
+                json,
+                diff: feedopt::post::DiffSettings {
+                    tol_mm,
+                    ..Default::default()
+                },
+                planner,
+            })
+        }
     }
 }
 

@@ -8,6 +8,7 @@ use feedopt::geom::passes::{self, Analysis, Pass};
 use feedopt::learn::{Geometry, Predictor, Store};
 use feedopt::limits::Limits;
 use feedopt::optim::{self, OptimSettings, PassResult};
+use feedopt::post::planner::{ControllerKind, PlannerSettings};
 use feedopt::post::{FeedChange, FeedProfile, ProfileSettings};
 use feedopt::traj::Trajectory;
 use std::path::Path;
@@ -65,6 +66,25 @@ pub(super) fn machine_limits(machine: Option<&Path>) -> Result<Limits> {
         }
         None => Ok(Limits::default()),
     }
+}
+
+/// The controller model of a machine file's `controller` section (grbl's defaults without a
+/// file or section); `kind` replaces the section's controller.
+pub(super) fn machine_planner(
+    machine: Option<&Path>,
+    kind: Option<ControllerKind>,
+) -> Result<PlannerSettings> {
+    let v = match machine {
+        Some(path) => {
+            let (name, bytes) = io::read_input(path)?;
+            let v: serde_json::Value = serde_json::from_slice(&bytes)
+                .with_context(|| format!("cannot read machine file {name}"))?;
+            PlannerSettings::from_machine_json(&v, kind)
+                .map_err(|e| anyhow::anyhow!("machine file {name}: {e}"))?
+        }
+        None => PlannerSettings::for_controller(kind.unwrap_or_default()),
+    };
+    Ok(v)
 }
 
 /// The limits: the machine file's `limits` section (the paper's defaults where it has none),

@@ -1,0 +1,184 @@
+//! grbl 1.1's planner, as its documentation and settings describe it.
+//!
+//! - **Arcs** become chords: `n = ⌊(½ |Δθ| r) / √(ε (2r − ε))⌋` chords of equal angle, ε the
+//!   arc tolerance (`$12`), so that no chord strays more than ε from the arc; an arc too small
+//!   for one chord is one line to its end.
+//! - **Cruise speed** of a line or chord with unit direction `u`: F clamped to the per-axis
+//!   maximum rates projected on `u`, `min_i R_i / |u_i|` (rapids run at that rate: a diagonal
+//!   rapid is faster than either axis alone).
+//! - **Acceleration** along `u`: `min_i A_i / |u_i|`.
+//! - **Junction speed** between a move leaving along `t₁` and the next entering along `t₂`:
+//!   with `cos θ = −t₁·t₂`, the junction direction `ĵ = (t₂ − t₁)/|t₂ − t₁|`, its acceleration
+//!   `A_j = min_i A_i / |ĵ_i|` and δ the junction deviation (`$11`),
+//!   `v_j² = A_j δ sin(θ/2) / (1 − sin(θ/2))`; a reversal stops, a straight continuation has no
+//!   limit.
+//! - **Look-ahead**: the planner buffer holds `BLOCK_BUFFER_SIZE − 1` blocks (one ring slot
+//!   always free) and plans the newest to stop; while a move runs the buffer holds it and the
+//!   next `BLOCK_BUFFER_SIZE − 2`, so the speed entering a move must let the controller stop
+//!   within it and the `BLOCK_BUFFER_SIZE − 3` after it. The host is assumed to keep the
+//!   buffer full (streaming faster than the motion).
+//!
+//! Not modelled: the step-segment discretization (100 Hz acceleration updates), feed and rapid
+//! overrides, the stepper's own speed floor.
+
+use super::{Move, PlannerSettings, TINY_MM, along, feed_mm_s, unit};
+use crate::interp::Segment;
+use crate::post::diff::point_at;
+
+/// The moves of a segment list: lines as they are, arcs as chords.
+pub fn moves(segments: &[Segment], settings: &PlannerSettings) -> Vec<Move> {
+    let rate_mm_s = settings.max_rate_mm_min.map(|r| r / 60.0);
+    let mut out = Vec::with_capacity(segments.len());
+    let mut last_dir: Option<[f64; 3]> = None;
+    for (i, s) in segments.iter().enumerate() {
+        let length = s.length_mm();
+        if length <= TINY_MM {
+            continue;
+        }
+        let feed = feed_mm_s(s);
+        let points = chord_points(s, length, settings.arc_tolerance_mm);
+        let mut u0 = 0.0;
+        for w in points.windows(2) {
+            let d = [w[1][0] - w[0][0], w[1][1] - w[0][1], w[1][2] - w[0][2]];
+            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            if l <= TINY_MM {
+                continue;
+            }
+            let dir = unit(d);
+            let rate = along(&rate_mm_s, dir);
+            out.push(Move {
+                segment: i,
+                u0_mm: u0,
+                length_mm: l,
+                v_max_mm_s: feed.map_or(rate, |f| f.min(rate)),
+                acc_mm_s2: along(&settings.acc_mm_s2, dir),
+                junction_mm_s: last_dir.map_or(0.0, |t1| {
+                    junction_mm_s(t1, dir, &settings.acc_mm_s2, settings.junction_deviation_mm)
+                }),
+            });
+            u0 += l;
+            last_dir = Some(dir);
+        }
+        // Chords are shorter than their arc: scale their starts to the arc's length.
+        if let Some(first) = out.iter().position(|m| m.segment == i) {
+            let chord_total: f64 = out[first..].iter().map(|m| m.length_mm).sum();
+            if chord_total > 0.0 {
+                let k = length / chord_total;
+                for m in &mut out[first..] {
+                    m.u0_mm *= k;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The points a segment is cut into: its ends for a line, the chord ends for an arc.
+fn chord_points(s: &Segment, length: f64, tolerance_mm: f64) -> Vec<[f64; 3]> {
+    let Some(arc) = s.arc else {
+        return vec![s.start, s.end];
+    };
+    let r = arc.radius_mm;
+    let half_chord = (tolerance_mm * (2.0 * r - tolerance_mm)).max(0.0).sqrt();
+    let n = if half_chord > 0.0 {
+        (0.5 * arc.sweep_rad.abs() * r / half_chord).floor()
+    } else {
+        0.0
+    };
+    // A bound that keeps a huge arc at a tiny tolerance from exhausting memory: grbl counts
+    // chords in 16 bits.
+    let n = n.clamp(1.0, 65_535.0) as usize;
+    let mut p: Vec<[f64; 3]> = (0..n)
+        .map(|k| point_at(s, length * k as f64 / n as f64))
+        .collect();
+    p.push(s.end);
+    p
+}
+
+/// grbl's junction-deviation speed limit between directions `t1` (leaving) and `t2`
+/// (entering), mm/s.
+pub(crate) fn junction_mm_s(t1: [f64; 3], t2: [f64; 3], acc: &[f64; 3], delta_mm: f64) -> f64 {
+    let cos_theta = -(t1[0] * t2[0] + t1[1] * t2[1] + t1[2] * t2[2]);
+    if cos_theta > 0.999_999 {
+        return 0.0;
+    }
+    if cos_theta < -0.999_999 {
+        return f64::INFINITY;
+    }
+    let j = unit([t2[0] - t1[0], t2[1] - t1[1], t2[2] - t1[2]]);
+    let a = along(acc, j);
+    let sin_half = (0.5 * (1.0 - cos_theta)).sqrt();
+    (a * delta_mm * sin_half / (1.0 - sin_half)).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::tests::plan_text;
+    use super::*;
+
+    #[test]
+    fn arcs_become_chords_within_the_tolerance() {
+        let s = PlannerSettings::default();
+        // r = 10, a half circle: n = ⌊½ π 10 / √(0.002 (20 − 0.002))⌋ = ⌊79.0⌋ = 78 chords.
+        let p = plan_text("G21 G17 G1 X10 F600\nG3 X-10 Y0 I-10 J0\n", &s);
+        let n = p.moves_of(1).len();
+        let want = (0.5 * std::f64::consts::PI * 10.0 / (0.002f64 * 19.998).sqrt()).floor();
+        assert_eq!(n as f64, want);
+        // Rounding the count down makes each chord a little longer than the tolerance's:
+        // its midpoint strays at most ((n + 1)/n)² ε from the arc.
+        let allowed = 0.002 * ((n as f64 + 1.0) / n as f64).powi(2);
+        for m in p.moves_of(1) {
+            let angle = 2.0 * (0.5 * m.mv.length_mm / 10.0).asin();
+            let sagitta = 10.0 * (1.0 - (0.5 * angle).cos());
+            assert!(sagitta <= allowed && sagitta > 0.9 * 0.002, "{sagitta}");
+        }
+    }
+
+    #[test]
+    fn small_fast_arcs_run_at_the_feed_where_junction_deviation_allows_it() {
+        // r = 0.5 mm at F1200: chords of 0.089 mm turn 0.18 rad each, v_j ≈ 35 mm/s > 20 mm/s,
+        // so grbl keeps the full feed on the circle (it bounds no normal acceleration).
+        let p = plan_text(
+            "G21 G17 G1 X0.5 F1200\nG3 X0.5 Y0 I-0.5 J0\nG1 X1\n",
+            &PlannerSettings::default(),
+        );
+        let mid = p.moves_of(1).len() / 2;
+        assert!((p.moves_of(1)[mid].v_entry_mm_s - 20.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn junction_deviation_matches_the_formula_on_a_right_angle() {
+        let p = plan_text("G21 G1 X50 F600\nY50\n", &PlannerSettings::default());
+        // 90°: sin(θ/2) = √½, the junction direction (−1, 1)/√2 gives A_j = 500 √2.
+        let sh = 0.5f64.sqrt();
+        let a = 500.0 * 2f64.sqrt();
+        let v = p.blocks[0].v_exit_mm_s;
+        assert!(
+            (v - (a * 0.01 * sh / (1.0 - sh)).sqrt()).abs() < 1e-9,
+            "{v}"
+        );
+    }
+
+    #[test]
+    fn a_short_buffer_limits_speed_on_fine_chords() {
+        // 400 chords of 0.05 mm along a line at F6000 (100 mm/s, clamped to 50 mm/s): with 14
+        // moves of 0.05 mm ahead to stop in, v ≤ √(2 · 500 · 0.7) = 26.5 mm/s.
+        let mut src = String::from("G21 G1 F6000\n");
+        for k in 1..=400 {
+            src.push_str(&format!("X{:.2}\n", k as f64 * 0.05));
+        }
+        let p = plan_text(&src, &PlannerSettings::default());
+        let v = p.moves[200].v_entry_mm_s;
+        assert!(
+            (v - (2.0f64 * 500.0 * 0.05 * 14.0).sqrt()).abs() < 1e-9,
+            "{v}"
+        );
+        let deep = PlannerSettings {
+            planner_blocks: 1000,
+            ..PlannerSettings::default()
+        };
+        let p2 = plan_text(&src, &deep);
+        assert!(p2.total_s < p.total_s);
+        assert!((p2.moves[200].v_entry_mm_s - 50.0).abs() < 1e-9);
+    }
+}
