@@ -455,13 +455,11 @@ pub fn entry_speeds(moves: &[Move], window: Option<usize>) -> Vec<f64> {
     match window {
         Some(w) if w < n => {
             // Stop at the end of move k + w − 1, the last one the buffer held.
-            for k in 1..n {
+            for (k, e) in entry.iter_mut().enumerate().take(n).skip(1) {
                 let end = (k + w).min(n);
-                let mut v = 0.0;
-                for m in (k..end).rev() {
-                    v = limit[m].min(reach(v, &moves[m]));
-                }
-                entry[k] = v;
+                *e = (k..end)
+                    .rev()
+                    .fold(0.0, |v, m| limit[m].min(reach(v, &moves[m])));
             }
         }
         _ => {
