@@ -170,6 +170,18 @@ enum Command {
         /// Read feed moves without a feed rate and arcs whose end radius is off, with a warning.
         #[arg(long)]
         lenient: bool,
+        /// The controller that runs the re-posted program, whose planner the F words are fitted
+        /// to: grbl or linuxcnc (default: the machine file's `controller` section, else grbl).
+        #[arg(long, value_name = "grbl|linuxcnc", value_parser = parse_controller)]
+        controller: Option<ControllerKind>,
+        /// Without --model, raise feeds above the program's own, up to F_max. Only the
+        /// kinematic limits are then checked, not torque or contour error.
+        #[arg(long)]
+        raise_feeds: bool,
+        /// Exit with status 1 when the re-posted program's planned motion breaks a learned
+        /// bound or F_max anywhere (each is listed on standard error either way).
+        #[arg(long)]
+        strict: bool,
     },
     /// The oracle yardstick: the optimizer fed by the twin's true response. Evaluation only.
     ///
@@ -767,7 +779,13 @@ pub fn run() -> Result<ExitCode> {
             lp,
             optimizer,
             lenient,
+            controller,
+            raise_feeds,
+            strict,
         } => optimize::run(&optimize::Args {
+            controller,
+            raise_feeds,
+            strict,
             lp_solver: lp,
             optimizer,
             program: &program_flag

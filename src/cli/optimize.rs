@@ -8,8 +8,8 @@ use feedopt::geom::passes::{self, Analysis, Pass};
 use feedopt::learn::{Geometry, Predictor, Store};
 use feedopt::limits::Limits;
 use feedopt::optim::{self, OptimSettings, PassResult};
+use feedopt::post::fit::{FeedCaps, FitSettings, ProgramFit, fit_program};
 use feedopt::post::planner::{ControllerKind, PlannerSettings};
-use feedopt::post::{FeedChange, FeedProfile, ProfileSettings};
 use feedopt::traj::Trajectory;
 use std::path::Path;
 use std::process::ExitCode;
@@ -53,6 +53,12 @@ pub struct Args<'a> {
     pub report: Option<&'a Path>,
     pub limits: LimitFlags,
     pub lenient: bool,
+    /// The controller that runs the re-posted program (default: the machine file's).
+    pub controller: Option<ControllerKind>,
+    /// Without a model, raise feeds above the program's own (up to F_max).
+    pub raise_feeds: bool,
+    /// Exit non-zero when the re-posted program breaks a bound anywhere.
+    pub strict: bool,
 }
 
 /// The `limits` section of a machine file (the paper's defaults without a file or section).
@@ -156,6 +162,7 @@ fn load_model<'a>(
 
 pub fn run(args: &Args) -> Result<ExitCode> {
     let limits = limits(args)?;
+    let planner = machine_planner(args.machine, args.controller)?;
     let settings = feedopt::interp::Settings {
         lenient: args.lenient,
         ..Default::default()
@@ -181,7 +188,8 @@ pub fn run(args: &Args) -> Result<ExitCode> {
             analysis.passes.len() - 1
         ),
     };
-    if args.trajectory.is_none() && args.gcode.is_none() && args.report.is_none() {
+    let to_stdout = args.trajectory.is_none() && args.gcode.is_none() && args.report.is_none();
+    if to_stdout {
         eprintln!(
             "note: no --trajectory or --gcode: the re-posted program goes to standard output"
         );
@@ -195,9 +203,93 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         )?),
         None => None,
     };
-    let to_stdout = args.trajectory.is_none() && args.gcode.is_none() && args.report.is_none();
-    let want_gcode = args.gcode.is_some() || to_stdout;
-    let mut changes: Vec<FeedChange> = Vec::new();
+    let optimized = if args.trajectory.is_some() || args.report.is_some() {
+        Some(optimize_trajectories(
+            args,
+            &l,
+            &analysis,
+            &ids,
+            model.as_ref(),
+            &limits,
+        )?)
+    } else {
+        None
+    };
+    let fitted = if args.gcode.is_some() || to_stdout {
+        let f = fit_gcode(
+            args,
+            &l,
+            &settings,
+            &analysis,
+            &ids,
+            model.as_ref(),
+            &limits,
+            &planner,
+        )?;
+        print_fit(&f, &planner);
+        Some(f)
+    } else {
+        None
+    };
+    if let (Some(path), Some(o)) = (args.trajectory, &optimized) {
+        io::write_atomically(path, o.trajectory.to_csv().as_bytes())?;
+    }
+    if let Some(f) = &fitted {
+        match args.gcode {
+            Some(p) if p.as_os_str() != "-" => io::write_atomically(p, &f.text)?,
+            _ => {
+                use std::io::Write;
+                let mut so = std::io::stdout().lock();
+                so.write_all(&f.text)?;
+                so.flush()?;
+            }
+        }
+    }
+    if let Some(path) = args.report {
+        let v = serde_json::json!({
+            "program": l.name,
+            "limits": limits,
+            "passes": optimized.as_ref().map(|o| o.reports.clone()),
+            "controller": fitted.as_ref().map(|f| fit_json(f, &planner)),
+        });
+        let mut text = serde_json::to_string_pretty(&v)?;
+        text.push('\n');
+        io::write_atomically(path, text.as_bytes())?;
+    }
+    if let Some(o) = &optimized
+        && o.violations > 0
+    {
+        eprintln!(
+            "warning: {} constraint violation{} of the optimized trajectory (see the report)",
+            o.violations,
+            if o.violations == 1 { "" } else { "s" }
+        );
+    }
+    let broken = fitted.as_ref().map_or(0, |f| f.excesses.len());
+    if args.strict && broken > 0 {
+        eprintln!(
+            "feedopt: error: --strict: {broken} block(s) of the re-posted program break a bound"
+        );
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The optimizer's trajectories of the chosen passes, one after the other, and their reports.
+struct Optimized {
+    trajectory: Trajectory,
+    reports: Vec<serde_json::Value>,
+    violations: usize,
+}
+
+fn optimize_trajectories(
+    args: &Args,
+    l: &Loaded,
+    analysis: &Analysis,
+    ids: &[usize],
+    model: Option<&(Store, Geometry)>,
+    limits: &Limits,
+) -> Result<Optimized> {
     let opt = OptimSettings {
         lp_solver: args.lp_solver,
         // The reference solve gives clarabel every candidate row.
@@ -209,15 +301,15 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let mut reports = Vec::new();
     let mut t_offset = 0.0;
     let mut violations = 0usize;
-    for &id in &ids {
+    for &id in ids {
         let pass = &analysis.passes[id];
-        let predictor = predictor_for(model.as_ref(), pass)?;
+        let predictor = predictor_for(model, pass)?;
         let result = match args.optimizer {
             Optimizer::Slp => optim::optimize_pass(
                 &pass.path,
                 pass.z_mm,
                 pass.class,
-                &limits,
+                limits,
                 predictor.as_deref(),
                 &opt,
             ),
@@ -225,7 +317,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
                 &pass.path,
                 pass.z_mm,
                 pass.class,
-                &limits,
+                limits,
                 predictor.as_deref(),
                 opt.ts_s,
             )
@@ -238,7 +330,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
             .get(pass.segments.start)
             .map_or(0.0, |s| s.spindle_rpm.abs());
         eprintln!(
-            "pass {id} ({}, {:.1} mm): cycle {:.3} s, computed in {:.3} s, {} windows, {} SLP iterations, {} backups, max ratio {:.3}",
+            "pass {id} ({}, {:.1} mm): trajectory {:.3} s, computed in {:.3} s, {} windows, {} SLP iterations, {} backups, max ratio {:.3}",
             pass.class,
             pass.path.length(),
             result.cycle_time_s,
@@ -250,56 +342,129 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         );
         violations += result.check.violations.len();
         let pass_traj = result.to_trajectory(rpm);
-        if want_gcode {
-            let profile = FeedProfile::from_trajectory(&pass_traj, pass.path.length())
-                .with_context(|| format!("feed profile of pass {id}"))?;
-            let settings = ProfileSettings {
-                max_feed_mm_s: limits.feed_mm_s,
-                ..Default::default()
-            };
-            changes.extend(
-                feedopt::post::feeds_from_profile(&l.interp.segments, pass, &profile, &settings)
-                    .with_context(|| format!("feeds of pass {id}"))?,
-            );
-        }
         append(&mut traj, &mut pass_col, &pass_traj, id, t_offset);
         t_offset = traj.samples.last().map_or(0.0, |s| s.t_s) + opt.ts_s;
         reports.push(report_json(pass, &result));
     }
     traj.extra.push(("pass_id".to_string(), pass_col));
-    if let Some(path) = args.trajectory {
-        io::write_atomically(path, traj.to_csv().as_bytes())?;
+    Ok(Optimized {
+        trajectory: traj,
+        reports,
+        violations,
+    })
+}
+
+/// The F words of the chosen passes fitted to the controller (see `post::fit`).
+#[allow(clippy::too_many_arguments)]
+fn fit_gcode(
+    args: &Args,
+    l: &Loaded,
+    settings: &feedopt::interp::Settings,
+    analysis: &Analysis,
+    ids: &[usize],
+    model: Option<&(Store, Geometry)>,
+    limits: &Limits,
+    planner: &PlannerSettings,
+) -> Result<ProgramFit> {
+    let fallback = limits.feed_mm_s * limits.conservative_fraction;
+    let mut caps = Vec::with_capacity(ids.len());
+    for &id in ids {
+        let pass = &analysis.passes[id];
+        caps.push(match predictor_for(model, pass)? {
+            Some(p) => Some(FeedCaps::from_model(
+                p.as_ref(),
+                limits.contour_error_um(pass.class),
+                limits.torque_nm,
+                limits.feed_mm_s,
+                fallback,
+            )?),
+            None => None,
+        });
     }
-    if want_gcode {
-        let text = feedopt::post::rewrite_feeds(&l.program, &settings, &changes)
-            .with_context(|| format!("cannot re-post {}", l.name))?;
-        match args.gcode {
-            Some(p) if p.as_os_str() != "-" => io::write_atomically(p, &text)?,
-            _ => {
-                use std::io::Write;
-                let mut so = std::io::stdout().lock();
-                so.write_all(&text)?;
-                so.flush()?;
-            }
+    if model.is_none() {
+        if args.raise_feeds {
+            eprintln!(
+                "note: no --model: feeds raised up to F_max = {} mm/min; only the kinematic limits were checked, not torque or contour error",
+                limits.feed_mm_s * 60.0
+            );
+        } else {
+            eprintln!(
+                "note: no --model: only the kinematic limits were checked, so no block runs faster than the program's own feed (clamped to F_max = {} mm/min); --raise-feeds raises feeds up to F_max",
+                limits.feed_mm_s * 60.0
+            );
         }
     }
-    if let Some(path) = args.report {
-        let v = serde_json::json!({
-            "program": l.name,
-            "limits": limits,
-            "passes": reports,
-        });
-        let mut text = serde_json::to_string_pretty(&v)?;
-        text.push('\n');
-        io::write_atomically(path, text.as_bytes())?;
+    let passes: Vec<(&Pass, Option<&FeedCaps>)> = ids
+        .iter()
+        .zip(&caps)
+        .map(|(&id, c)| (&analysis.passes[id], c.as_ref()))
+        .collect();
+    let fit = FitSettings {
+        max_feed_mm_s: limits.feed_mm_s,
+        raise_feeds: args.raise_feeds,
+        ..FitSettings::default()
+    };
+    fit_program(
+        &l.program,
+        settings,
+        &l.interp.segments,
+        &passes,
+        planner,
+        &fit,
+    )
+    .with_context(|| format!("cannot re-post {}", l.name))
+}
+
+/// One line per pass with the controller's planned times, and the bounds broken.
+fn print_fit(f: &ProgramFit, planner: &PlannerSettings) {
+    let name = planner.controller.name();
+    for p in &f.passes {
+        let change = 100.0 * (p.fitted_time_s / p.baseline_time_s.max(1e-12) - 1.0);
+        if p.kept_original {
+            eprintln!(
+                "pass {}: {name} {:.3} s, kept the program's feeds (the fit planned no faster)",
+                p.pass, p.baseline_time_s
+            );
+        } else {
+            eprintln!(
+                "pass {}: {name} {:.3} s -> {:.3} s ({change:+.1} %)",
+                p.pass, p.baseline_time_s, p.fitted_time_s
+            );
+        }
     }
-    if violations > 0 {
+    let total = 100.0 * (f.reposted_total_s / f.baseline_total_s.max(1e-12) - 1.0);
+    eprintln!(
+        "program on the {name} model: {:.3} s -> {:.3} s ({total:+.1} %), against the original with its feeds clamped to F_max",
+        f.baseline_total_s, f.reposted_total_s
+    );
+    if f.clamped_blocks > 0 {
         eprintln!(
-            "warning: {violations} constraint violation{} (see the report)",
-            if violations == 1 { "" } else { "s" }
+            "note: {} block(s) outside the passes had a feed above F_max and were clamped to it",
+            f.clamped_blocks
         );
     }
-    Ok(ExitCode::SUCCESS)
+    for e in &f.excesses {
+        eprintln!(
+            "warning: pass {} line {}: the controller runs {:.2} mm/s at s = {:.2} mm where {} allows {:.2} mm/s",
+            e.pass,
+            e.line,
+            e.speed_mm_s,
+            e.s_mm,
+            e.constraint.name(),
+            e.cap_mm_s
+        );
+    }
+}
+
+fn fit_json(f: &ProgramFit, planner: &PlannerSettings) -> serde_json::Value {
+    serde_json::json!({
+        "planner": planner.to_json(),
+        "baseline_time_s": f.baseline_total_s,
+        "reposted_time_s": f.reposted_total_s,
+        "clamped_blocks": f.clamped_blocks,
+        "passes": f.passes,
+        "excesses": f.excesses,
+    })
 }
 
 /// Appends one pass's trajectory, its time shifted by `t_offset`, keeping the extra columns

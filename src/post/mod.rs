@@ -8,6 +8,7 @@
 
 pub mod diff;
 pub mod feeds;
+pub mod fit;
 pub mod fwords;
 pub mod planner;
 pub mod profile;
