@@ -263,9 +263,12 @@ enum Command {
     ///
     /// Adds each log (the pass from its name: `pass_<id>.csv`, or `pass_<id>/log.csv` as
     /// `feedopt campaign` writes it; a DIR stands for the logs in it) to the model store
-    /// (created if absent; a log already in it is skipped), optimizes every pass after the
-    /// last one logged with the store's model, and writes the program with those passes' F
-    /// words re-posted (all else byte for byte) and the updated store, both atomically.
+    /// (created if absent; a log already in it is skipped), and fits the F words of every pass
+    /// after the last one logged to the controller's own motion under the store's model (the
+    /// feed each point allows by the learned bounds; see `optimize --help`). A pass whose fit
+    /// plans no faster on the controller keeps the program's feeds. Writes the program with
+    /// those passes' F words re-posted (all else byte for byte) and the updated store, both
+    /// atomically, and prints each pass's planned time on the controller model.
     /// With --batch, a JSON list of {"program", "model", "logs": [...], "out"} runs many
     /// programs at once, in parallel across files.
     Repost {
@@ -296,6 +299,14 @@ enum Command {
         /// One JSON object per program.
         #[arg(long)]
         json: bool,
+        /// The controller that runs the re-posted programs: grbl or linuxcnc (default: the
+        /// machine file's `controller` section, else grbl).
+        #[arg(long, value_name = "grbl|linuxcnc", value_parser = parse_controller)]
+        controller: Option<ControllerKind>,
+        /// Exit with status 2 when a re-posted program's planned motion breaks a learned bound
+        /// anywhere (each is listed on standard error either way).
+        #[arg(long)]
+        strict: bool,
     },
     /// The paper's experiment on the digital twin, for one part and one strategy.
     ///
@@ -677,6 +688,8 @@ pub fn run() -> Result<ExitCode> {
             strategy,
             tool_diameter,
             json,
+            controller,
+            strict,
         } => {
             let jobs = match (batch, program, model, out) {
                 (Some(b), ..) => {
@@ -696,6 +709,8 @@ pub fn run() -> Result<ExitCode> {
             repost::run(&repost::Args {
                 jobs,
                 machine: machine.as_deref(),
+                controller,
+                strict,
                 strategy,
                 json,
             })

@@ -3,12 +3,13 @@
 
 use super::{Loaded, io, print_diagnostics};
 use anyhow::{Context, Result, bail};
-use feedopt::geom::passes::{self, Analysis};
+use feedopt::geom::passes::{self, Analysis, Pass};
 use feedopt::learn::{Geometry, LearnError, Log, Store, Strategy};
 use feedopt::limits::Limits;
-use feedopt::optim::{self, OptimSettings};
-use feedopt::post::{FeedChange, FeedProfile, ProfileSettings};
+use feedopt::post::fit::{CapExcess, FeedCaps, FitSettings, ProgramFit, changes_of, fit_program};
+use feedopt::post::planner::{ControllerKind, PlannerSettings};
 use serde::Deserialize;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -27,6 +28,10 @@ pub struct Job {
 pub struct Args<'a> {
     pub jobs: Vec<Job>,
     pub machine: Option<&'a Path>,
+    /// The controller that runs the re-posted programs (default: the machine file's).
+    pub controller: Option<ControllerKind>,
+    /// Fail when a re-posted program breaks a learned bound anywhere.
+    pub strict: bool,
     pub strategy: Option<Strategy>,
     pub json: bool,
 }
@@ -87,20 +92,45 @@ pub struct Outcome {
     pub logs_added: Vec<usize>,
     pub logs_already_known: Vec<usize>,
     pub reposted: Vec<RepostedPass>,
+    /// The whole program on the controller model: the original with its feeds clamped to
+    /// F_max, and the re-posted one, s.
+    pub baseline_time_s: f64,
+    pub reposted_time_s: f64,
+    /// Where the re-posted program's planned motion breaks a learned bound.
+    pub excesses: Vec<CapExcess>,
     pub out: String,
 }
 
+/// One re-posted pass, timed on the controller model.
 #[derive(Debug, serde::Serialize)]
 pub struct RepostedPass {
     pub id: usize,
-    pub cycle_time_s: f64,
-    pub conservative_time_s: f64,
-    pub backups: usize,
-    pub max_ratio: f64,
+    /// The pass with the program's feeds clamped to F_max, s.
+    pub baseline_time_s: f64,
+    /// The pass with the fitted feeds, s.
+    pub reposted_time_s: f64,
+    /// The fit planned no faster, so the pass keeps the program's feeds.
+    pub kept_original: bool,
     pub blocks_changed: usize,
 }
 
-fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>) -> Result<Outcome> {
+/// Blocks whose F word the fit changed, per pass.
+fn fit_changes(f: &ProgramFit, segments: &[feedopt::interp::Segment]) -> HashMap<usize, usize> {
+    f.passes
+        .iter()
+        .map(|p| {
+            let n = changes_of(std::slice::from_ref(p), segments).len();
+            (p.pass, n)
+        })
+        .collect()
+}
+
+fn one(
+    job: &Job,
+    limits: &Limits,
+    planner: &PlannerSettings,
+    strategy: Option<Strategy>,
+) -> Result<Outcome> {
     let l = Loaded::read(&job.program)?;
     print_diagnostics(&l);
     if l.has_errors() {
@@ -149,45 +179,51 @@ fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>) -> Result<Outcome
         }
     }
     let last_cut = logs.iter().map(|(id, _)| *id).max().unwrap_or(0);
-    let mut changes: Vec<FeedChange> = Vec::new();
-    let mut reposted = Vec::new();
-    let conservative = limits.scaled_kinematics(limits.conservative_fraction);
+    let fallback = limits.feed_mm_s * limits.conservative_fraction;
+    let mut caps = Vec::new();
     for pass in an.passes.iter().filter(|p| p.id > last_cut) {
         if geom.table_of(pass.id).is_none() {
             continue;
         }
         let predictor = store.predictor(&geom, pass.id)?;
-        let cons = feedopt::traj::along_path(&pass.path, pass.z_mm, 0.0, &conservative, 1e-3)
-            .map_err(|e| anyhow::anyhow!("pass {}: {}", pass.id, e.0))?;
-        let conservative_time_s = cons.samples.last().map_or(0.0, |s| s.t_s);
-        let r = optim::optimize_pass(
-            &pass.path,
-            pass.z_mm,
-            pass.class,
-            limits,
-            Some(&predictor),
-            &OptimSettings::default(),
+        let c = FeedCaps::from_model(
+            &predictor,
+            limits.contour_error_um(pass.class),
+            limits.torque_nm,
+            limits.feed_mm_s,
+            fallback,
         )
         .with_context(|| format!("pass {}", pass.id))?;
-        let traj = r.to_trajectory(0.0);
-        let profile = FeedProfile::from_trajectory(&traj, pass.path.length())?;
-        let settings = ProfileSettings {
-            max_feed_mm_s: limits.feed_mm_s,
-            ..Default::default()
-        };
-        let c = feedopt::post::feeds_from_profile(&l.interp.segments, pass, &profile, &settings)?;
-        reposted.push(RepostedPass {
-            id: pass.id,
-            cycle_time_s: r.cycle_time_s,
-            conservative_time_s,
-            backups: r.backups(),
-            max_ratio: r.check.max_ratio.max(),
-            blocks_changed: c.len(),
-        });
-        changes.extend(c);
+        caps.push((pass, c));
     }
-    let text = feedopt::post::rewrite_feeds(&l.program, &Default::default(), &changes)
-        .with_context(|| format!("cannot re-post {}", l.name))?;
+    let passes: Vec<(&Pass, Option<&FeedCaps>)> = caps.iter().map(|(p, c)| (*p, Some(c))).collect();
+    let fit = FitSettings {
+        max_feed_mm_s: limits.feed_mm_s,
+        ..FitSettings::default()
+    };
+    let settings = Default::default();
+    let f = fit_program(
+        &l.program,
+        &settings,
+        &l.interp.segments,
+        &passes,
+        planner,
+        &fit,
+    )
+    .with_context(|| format!("cannot re-post {}", l.name))?;
+    let changes = fit_changes(&f, &l.interp.segments);
+    let reposted = f
+        .passes
+        .iter()
+        .map(|p| RepostedPass {
+            id: p.pass,
+            baseline_time_s: p.baseline_time_s,
+            reposted_time_s: p.fitted_time_s,
+            kept_original: p.kept_original,
+            blocks_changed: changes.get(&p.pass).copied().unwrap_or(0),
+        })
+        .collect();
+    let text = f.text;
     // The program first, then the store: both atomic, so a failure leaves each whole.
     io::write_atomically(&job.out, &text)?;
     io::write_atomically(&job.model, store.to_json().as_bytes())?;
@@ -196,18 +232,22 @@ fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>) -> Result<Outcome
         logs_added: added,
         logs_already_known: known,
         reposted,
+        baseline_time_s: f.baseline_total_s,
+        reposted_time_s: f.reposted_total_s,
+        excesses: f.excesses,
         out: job.out.display().to_string(),
     })
 }
 
 pub fn run(args: &Args) -> Result<ExitCode> {
     let limits = super::optimize::machine_limits(args.machine)?;
+    let planner = super::optimize::machine_planner(args.machine, args.controller)?;
     if args.jobs.is_empty() {
         bail!("nothing to re-post: give --program, --model, --logs and --out, or --batch");
     }
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let results = io::parallel_map(&args.jobs, threads, |_, job| {
-        one(job, &limits, args.strategy)
+        one(job, &limits, &planner, args.strategy)
     });
     let mut failed = false;
     for (job, r) in args.jobs.iter().zip(results) {
@@ -228,16 +268,9 @@ pub fn run(args: &Args) -> Result<ExitCode> {
                         o.reposted.len(),
                         o.out
                     );
-                    for p in &o.reposted {
-                        println!(
-                            "  pass {:>3}: {:.2} s (conservative {:.2} s), {} blocks changed, {} backups, max ratio {:.3}",
-                            p.id,
-                            p.cycle_time_s,
-                            p.conservative_time_s,
-                            p.blocks_changed,
-                            p.backups,
-                            p.max_ratio
-                        );
+                    print_outcome(&o, &planner);
+                    if args.strict && !o.excesses.is_empty() {
+                        failed = true;
                     }
                 }
             }
@@ -253,6 +286,38 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// The passes' times on the controller model and the bounds broken, after the summary line.
+fn print_outcome(o: &Outcome, planner: &PlannerSettings) {
+    let name = planner.controller.name();
+    for p in &o.reposted {
+        let note = if p.kept_original {
+            ", kept the program's feeds (the fit planned no faster)"
+        } else {
+            ""
+        };
+        println!(
+            "  pass {:>3}: {name} {:.2} s -> {:.2} s, {} blocks changed{note}",
+            p.id, p.baseline_time_s, p.reposted_time_s, p.blocks_changed
+        );
+    }
+    println!(
+        "  program on the {name} model: {:.2} s -> {:.2} s, against the original with its feeds clamped to F_max",
+        o.baseline_time_s, o.reposted_time_s
+    );
+    for e in &o.excesses {
+        eprintln!(
+            "warning: {}: pass {} line {}: the controller runs {:.2} mm/s at s = {:.2} mm where {} allows {:.2} mm/s",
+            o.program,
+            e.pass,
+            e.line,
+            e.speed_mm_s,
+            e.s_mm,
+            e.constraint.name(),
+            e.cap_mm_s
+        );
+    }
 }
 
 #[cfg(test)]
