@@ -420,7 +420,12 @@ fn print_fit(f: &ProgramFit, planner: &PlannerSettings) {
     let name = planner.controller.name();
     for p in &f.passes {
         let change = 100.0 * (p.fitted_time_s / p.baseline_time_s.max(1e-12) - 1.0);
-        if p.kept_original {
+        if let Some(why) = &p.reason {
+            eprintln!(
+                "pass {}: {name} {:.3} s, kept the program's feeds: {why}",
+                p.pass, p.baseline_time_s
+            );
+        } else if p.kept_original {
             eprintln!(
                 "pass {}: {name} {:.3} s, kept the program's feeds (the fit planned no faster)",
                 p.pass, p.baseline_time_s

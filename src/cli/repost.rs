@@ -111,6 +111,8 @@ pub struct RepostedPass {
     pub reposted_time_s: f64,
     /// The fit planned no faster, so the pass keeps the program's feeds.
     pub kept_original: bool,
+    /// Why the pass keeps the program's feeds without a fit, if it could not be fitted.
+    pub reason: Option<String>,
     pub blocks_changed: usize,
 }
 
@@ -220,6 +222,7 @@ fn one(
             baseline_time_s: p.baseline_time_s,
             reposted_time_s: p.fitted_time_s,
             kept_original: p.kept_original,
+            reason: p.reason.clone(),
             blocks_changed: changes.get(&p.pass).copied().unwrap_or(0),
         })
         .collect();
@@ -292,10 +295,10 @@ pub fn run(args: &Args) -> Result<ExitCode> {
 fn print_outcome(o: &Outcome, planner: &PlannerSettings) {
     let name = planner.controller.name();
     for p in &o.reposted {
-        let note = if p.kept_original {
-            ", kept the program's feeds (the fit planned no faster)"
-        } else {
-            ""
+        let note = match (&p.reason, p.kept_original) {
+            (Some(why), _) => format!(", kept the program's feeds: {why}"),
+            (None, true) => ", kept the program's feeds (the fit planned no faster)".into(),
+            (None, false) => String::new(),
         };
         println!(
             "  pass {:>3}: {name} {:.2} s -> {:.2} s, {} blocks changed{note}",

@@ -3,6 +3,17 @@
 //! 1. **Runs.** A cutting run is a maximal sequence of feed moves in the XY plane at one Z
 //!    (within [`PassSettings::z_tol_mm`]): rapids, plunges, ramps, helical entries and any Z
 //!    change end it.
+//!    - **Links** are not cut: an open run (no closed loop in it) above the stock top (work
+//!      Z > [`PassSettings::stock_top_mm`], 0 by default, the convention of Fusion 360,
+//!      CamBam and jscut) is a move at feed between cuts (Fusion's rapids posted as G1, jscut's
+//!      G1 travel at its clearance height). A closed loop is always a pass, and the stock top is
+//!      taken at least as high as the highest one (a program whose Z0 is the table steps its
+//!      contours down from above it). When links would leave no pass at all, they are passes
+//!      after all, and a note says so.
+//!    - **Holding tabs**: two runs at one Z joined by feed moves that rise and come back
+//!      down within [`PassSettings::tab_max_mm`] of XY travel, never above the stock top, are
+//!      one run: the contour stays one pass at its level, its tab spans inside it. Learning
+//!      drops a log's samples over the tabs, since they are not at the pass's Z.
 //! 2. **Passes.** In a run, the longest closed loop (a point the path comes back to, within
 //!    [`PassSettings::close_tol_mm`]) is the pass; what comes before it is the lead-in and what
 //!    comes after the lead-out. A run without a loop is an open pass; a short first or last
@@ -53,6 +64,10 @@ pub struct PassSettings {
     /// Largest Hausdorff distance between passes of two levels that repeat one contour, mm.
     /// Default 0.01.
     pub same_contour_mm: f64,
+    /// Work Z of the stock top, mm: planar feed runs above it are links, not passes. Default 0.
+    pub stock_top_mm: f64,
+    /// Longest XY travel of a holding tab (a rise inside a contour and back), mm. Default 20.
+    pub tab_max_mm: f64,
     /// Sample points per pass for the distance measures. Default 256.
     pub samples: usize,
     /// Class per pass id, overriding the measured one.
@@ -101,6 +116,8 @@ impl Default for PassSettings {
             finishing_max_mm: 0.25,
             semi_max_mm: 1.0,
             same_contour_mm: 0.01,
+            stock_top_mm: 0.0,
+            tab_max_mm: 20.0,
             samples: 256,
             class_overrides: BTreeMap::new(),
             path: PathSettingsDef::default(),
@@ -127,9 +144,16 @@ impl PassSettings {
                 return Err(format!("{name} must be a positive number, got {v}"));
             }
         }
+        if !self.stock_top_mm.is_finite() {
+            return Err(format!(
+                "stock_top_mm must be a number, got {}",
+                self.stock_top_mm
+            ));
+        }
         for (name, v) in [
             ("min_pass_mm", self.min_pass_mm),
             ("offset_spread_rel", self.offset_spread_rel),
+            ("tab_max_mm", self.tab_max_mm),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} must be a non-negative number, got {v}"));
@@ -268,9 +292,48 @@ pub fn analyze(segments: &[Segment], settings: &PassSettings) -> Result<Analysis
     settings.validate().map_err(PassError::Settings)?;
     let path_settings: PathSettings = settings.path.into();
     let mut analysis = Analysis::default();
+    let runs = cutting_runs(segments, settings, &mut analysis.notes);
+    let found: Vec<Vec<Pass>> = runs
+        .iter()
+        .map(|r| split_run(segments, r.clone(), settings, path_settings))
+        .collect();
+    // A closed loop is cut, so the stock top is at least as high as the highest one (a program
+    // whose Z0 is the table, not the stock top).
+    let top_mm = runs
+        .iter()
+        .zip(&found)
+        .filter(|(_, f)| f.iter().any(|p| p.closed))
+        .map(|(r, _)| work_z(segments, r))
+        .fold(settings.stock_top_mm, f64::max);
+    let links: Vec<bool> = runs
+        .iter()
+        .zip(&found)
+        .map(|(r, f)| is_link(segments, r, f, top_mm, settings.z_tol_mm))
+        .collect();
+    let cuts = links
+        .iter()
+        .zip(&found)
+        .filter(|(l, f)| !**l && !f.is_empty())
+        .count();
+    let link_count = links.iter().filter(|l| **l).count();
+    if link_count > 0 {
+        analysis.notes.push(if cuts > 0 {
+            format!(
+                "{link_count} open feed run{} above the stock top (work Z > {top_mm} mm) taken as links, not passes",
+                if link_count == 1 { "" } else { "s" },
+            )
+        } else {
+            format!(
+                "every pass is an open run above the stock top (work Z > {} mm): none is taken as a link",
+                settings.stock_top_mm
+            )
+        });
+    }
     let mut ignored = 0usize;
-    for run in runs(segments, settings.z_tol_mm) {
-        let found = split_run(segments, run, settings, path_settings);
+    for (found, link) in found.into_iter().zip(links) {
+        if link && cuts > 0 {
+            continue;
+        }
         if found.is_empty() {
             ignored += 1;
         }
@@ -326,6 +389,85 @@ pub fn analyze(segments: &[Segment], settings: &PassSettings) -> Result<Analysis
             .push("a single Z level: level-to-level learning has nothing to learn from".into());
     }
     Ok(analysis)
+}
+
+/// Maximal planar runs with those joined by holding tabs merged (see the module docs).
+fn cutting_runs(
+    segments: &[Segment],
+    settings: &PassSettings,
+    notes: &mut Vec<String>,
+) -> Vec<Range<usize>> {
+    let tol = settings.z_tol_mm;
+    let mut out: Vec<Range<usize>> = Vec::new();
+    let mut tabs = 0usize;
+    for r in runs(segments, tol) {
+        // The run before the tab: the last one at this Z, with at most the tab's own top (a
+        // short planar run higher up) between them.
+        let z = segments[r.start].start[2];
+        let before = out
+            .iter()
+            .rposition(|q| (segments[q.start].start[2] - z).abs() <= tol)
+            .filter(|&k| {
+                out.len() - k <= 3 && is_tab(segments, out[k].clone(), r.clone(), settings)
+            });
+        match before {
+            Some(k) => {
+                out.truncate(k + 1);
+                out[k].end = r.end;
+                tabs += 1;
+            }
+            None => out.push(r),
+        }
+    }
+    if tabs > 0 {
+        notes.push(format!(
+            "{tabs} holding tab{} inside contours (rise and back within {} mm)",
+            if tabs == 1 { "" } else { "s" },
+            settings.tab_max_mm
+        ));
+    }
+    out
+}
+
+/// Work Z of a run, mm.
+fn work_z(segments: &[Segment], run: &Range<usize>) -> f64 {
+    let seg = &segments[run.start];
+    seg.start[2] - seg.offset_mm[2]
+}
+
+/// Whether the passes found in a run are a link: all open, above `top_mm` (work Z).
+fn is_link(
+    segments: &[Segment],
+    run: &Range<usize>,
+    found: &[Pass],
+    top_mm: f64,
+    tol: f64,
+) -> bool {
+    work_z(segments, run) > top_mm + tol && !found.is_empty() && found.iter().all(|p| !p.closed)
+}
+
+/// Whether the moves between runs `a` and `b` are a holding tab: both at one Z, joined only
+/// by feed moves that stay at or above it, below the stock top, within the tab length.
+fn is_tab(segments: &[Segment], a: Range<usize>, b: Range<usize>, s: &PassSettings) -> bool {
+    let z = segments[a.start].start[2];
+    if a.end >= b.start || (segments[b.start].start[2] - z).abs() > s.z_tol_mm {
+        return false;
+    }
+    let mut xy = 0.0;
+    for seg in &segments[a.end..b.start] {
+        let top = seg.offset_mm[2] + s.stock_top_mm + s.z_tol_mm;
+        if seg.kind == SegmentKind::Rapid
+            || seg.feed_mm_min.is_none()
+            || seg.arc.is_some_and(|a| a.plane != crate::interp::Plane::Xy)
+            || seg.start[2].min(seg.end[2]) < z - s.z_tol_mm
+            || seg.start[2].max(seg.end[2]) > top
+        {
+            return false;
+        }
+        let dz = seg.end[2] - seg.start[2];
+        xy += (seg.length_mm().powi(2) - dz * dz).max(0.0).sqrt();
+    }
+    xy <= s.tab_max_mm
 }
 
 /// Maximal runs of planar feed moves at one Z, as segment index ranges.

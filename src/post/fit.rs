@@ -258,8 +258,11 @@ pub struct PassFit {
     pub fitted_time_s: f64,
     /// Whether the pass keeps the baseline feeds because the fit was not faster.
     pub kept_original: bool,
-    /// Blocks reset to their safe start by the verification.
+    /// Blocks the verification set back to their last feed within the caps.
     pub blocks_reset: usize,
+    /// Why the pass keeps the program's feeds without a fit (e.g. a block it shares with a
+    /// loop or subroutine that also runs elsewhere).
+    pub reason: Option<String>,
 }
 
 /// One block of a pass as the fit sees it.
@@ -433,7 +436,21 @@ pub fn fit_pass(
     settings: &FitSettings,
 ) -> Result<PassFit, FitError> {
     settings.validate()?;
-    let mut blocks = fit_blocks(segments, pass, caps, settings)?;
+    let mut blocks = match fit_blocks(segments, pass, caps, settings) {
+        Ok(b) => b,
+        Err(FitError::Profile(e @ ProfileError::SharedBlock { .. })) => {
+            return Ok(PassFit {
+                pass: pass.id,
+                feeds_mm_min: Vec::new(),
+                baseline_time_s: 0.0,
+                fitted_time_s: 0.0,
+                kept_original: true,
+                blocks_reset: 0,
+                reason: Some(e.to_string()),
+            });
+        }
+        Err(e) => return Err(e),
+    };
     let mut blocks_reset = 0;
     if let Some(caps) = caps {
         for _ in 0..settings.rounds {
@@ -477,6 +494,7 @@ pub fn fit_pass(
         fitted_time_s: fitted.total_s.min(baseline.total_s),
         kept_original,
         blocks_reset,
+        reason: None,
     })
 }
 
@@ -491,7 +509,11 @@ pub fn excesses(
     let f_max = settings.max_feed_mm_s;
     let mut out = Vec::new();
     for &(pass, caps) in passes {
-        let blocks = fit_blocks(segments, pass, caps, settings)?;
+        let blocks = match fit_blocks(segments, pass, caps, settings) {
+            Ok(b) => b,
+            Err(FitError::Profile(ProfileError::SharedBlock { .. })) => continue,
+            Err(e) => return Err(e),
+        };
         let samples = speeds_along(plan, segments, pass, 0, &blocks, settings.check_step_mm);
         let mut last_block = None;
         for x in samples {
@@ -580,6 +602,7 @@ pub fn fit_program(
         &with_feeds(segments, &HashMap::new(), fit.max_feed_mm_s),
         planner,
     )?;
+    drop_unwritable(program, settings, segments, &mut fits, fit)?;
     for _ in 0..2 {
         let (text, clamped_blocks) = repost_text(program, settings, segments, &fits, fit)?;
         let after = interpret(&parse(&text), settings);
@@ -617,6 +640,31 @@ pub fn fit_program(
     ))
 }
 
+/// When the fitted feeds cannot all be written (a pass whose F words the blocks after it, run
+/// from a loop or subroutine at other feeds, cannot restore), the passes that cannot be
+/// written alone keep the program's feeds, with the writer's reason.
+fn drop_unwritable(
+    program: &Program,
+    settings: &Settings,
+    segments: &[Segment],
+    fits: &mut [PassFit],
+    fit: &FitSettings,
+) -> Result<(), FitError> {
+    if repost_text(program, settings, segments, fits, fit).is_ok() {
+        return Ok(());
+    }
+    for k in 0..fits.len() {
+        let alone = std::slice::from_ref(&fits[k]);
+        if let Err(FitError::Repost(e)) = repost_text(program, settings, segments, alone, fit) {
+            let f = &mut fits[k];
+            f.feeds_mm_min.clear();
+            f.kept_original = true;
+            f.reason = Some(e.to_string());
+        }
+    }
+    Ok(())
+}
+
 /// Sets a pass back to the baseline feeds (the original's, clamped to F_max).
 fn keep_baseline(
     f: &mut PassFit,
@@ -624,7 +672,7 @@ fn keep_baseline(
     pass: &Pass,
     fit: &FitSettings,
 ) -> Result<(), FitError> {
-    let blocks = fit_blocks(segments, pass, None, fit)?;
+    let blocks = fit_blocks(segments, pass, None, fit).unwrap_or_default();
     f.feeds_mm_min = blocks
         .iter()
         .map(|b| (b.line_index, b.original_mm_s * 60.0))
@@ -648,19 +696,29 @@ fn repost_text(
         .flat_map(|f| f.feeds_mm_min.iter().map(|&(line, _)| line))
         .collect();
     let f_max_mm_min = fit.max_feed_mm_s * 60.0;
-    let mut clamped: Vec<FeedChange> = segments
-        .iter()
-        .filter(|s| s.kind != SegmentKind::Rapid && !fitted.contains(&(s.line_index as usize)))
-        .filter(|s| {
-            s.feed_mm_min
-                .is_some_and(|f| f > f_max_mm_min * (1.0 + REL_TOL))
+    // The feeds each line runs at; a line that runs at several (a loop or subroutine under
+    // different modal feeds) cannot take one F word and is left alone.
+    let mut runs_at: HashMap<usize, Vec<f64>> = HashMap::new();
+    for s in segments.iter().filter(|s| s.kind != SegmentKind::Rapid) {
+        if let Some(f) = s.feed_mm_min {
+            runs_at.entry(s.line_index as usize).or_default().push(f);
+        }
+    }
+    let mut clamped: Vec<FeedChange> = runs_at
+        .into_iter()
+        .filter(|(line, _)| !fitted.contains(line))
+        .filter(|(_, feeds)| {
+            feeds
+                .iter()
+                .all(|f| (f - feeds[0]).abs() <= REL_TOL * feeds[0])
+                && feeds[0] > f_max_mm_min * (1.0 + REL_TOL)
         })
-        .map(|s| FeedChange {
-            line_index: s.line_index as usize,
+        .map(|(line_index, _)| FeedChange {
+            line_index,
             feed_mm_min: f_max_mm_min,
         })
         .collect();
-    clamped.dedup_by_key(|c| c.line_index);
+    clamped.sort_by_key(|c| c.line_index);
     let n = clamped.len();
     changes.extend(clamped);
     changes.sort_by_key(|c| c.line_index);

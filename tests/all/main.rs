@@ -3,6 +3,7 @@
 mod campaign;
 mod cli;
 mod common;
+mod controller;
 mod corpus;
 mod diff;
 mod grammar;

@@ -249,10 +249,13 @@ fn corpus_programs_read_as_a_machinist_reads_them() {
     assert_eq!((a.passes[0].first_line, a.passes[0].last_line), (20, 25));
 
     // cds.ngc (LinuxCNC, inch): a zig-zag pocket and then profiles stepping through the
-    // levels; the zig-zags are open passes ('other'), the profiles closed ones.
+    // levels; the zig-zags are open passes ('other'), the profiles closed ones. The open run
+    // at Z2" is at the top of the stock (the program's comment says so), above every closed
+    // loop: a link, not a level.
     let src = std::fs::read(corpus_dir().join("linuxcnc/nc_files/cds.ngc")).unwrap();
     let a = analyze_text(&src).unwrap();
-    assert_eq!(a.levels.len(), 6);
+    assert_eq!(a.levels.len(), 5);
+    assert!(a.levels.iter().all(|l| l.z_mm < 50.8 - 1.0));
     assert!(a.passes.iter().filter(|p| p.closed).count() >= 2);
     assert!(
         a.passes

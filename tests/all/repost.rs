@@ -139,7 +139,12 @@ fn every_reposting_corpus_program_keeps_its_geometry() {
             }
             Err(e) => {
                 assert!(
-                    matches!(e, ProfileError::BadProgram { .. } | ProfileError::Passes(_)),
+                    matches!(
+                        e,
+                        ProfileError::BadProgram { .. }
+                            | ProfileError::Passes(_)
+                            | ProfileError::SharedBlock { .. }
+                    ),
                     "{}: {e}",
                     rel.display()
                 );

@@ -1,0 +1,297 @@
+//! F words for the controller that runs the program (`post::fit`), on the grbl and LinuxCNC
+//! models: never slower than the original clamped to F_max, the geometry proved unchanged,
+//! caps kept on the controller's own motion, real CAM output read as its author meant it.
+
+use crate::common::{corpus_dir, corpus_files};
+use feedopt::geom::passes::{Pass, PassSettings, analyze};
+use feedopt::interp::{Segment, Settings, interpret};
+use feedopt::post::diff::{DiffSettings, compare_geometry};
+use feedopt::post::fit::{Constraint, FeedCaps, FitSettings, ProgramFit, fit_program};
+use feedopt::post::planner::{ControllerKind, PlannerSettings, plan};
+use feedopt::syntax::parse;
+
+fn segments(src: &[u8]) -> Vec<Segment> {
+    let i = interpret(&parse(src), &Settings::default());
+    assert!(!i.has_errors(), "{:?}", i.diagnostics.first());
+    i.segments
+}
+
+fn controllers() -> [PlannerSettings; 2] {
+    [
+        PlannerSettings::for_controller(ControllerKind::Grbl),
+        PlannerSettings::for_controller(ControllerKind::Linuxcnc),
+    ]
+}
+
+fn raising() -> FitSettings {
+    FitSettings {
+        raise_feeds: true,
+        ..FitSettings::default()
+    }
+}
+
+/// Fits every pass of a program, kinematic limits only.
+fn fit_all(src: &[u8], planner: &PlannerSettings, fit: &FitSettings) -> Option<ProgramFit> {
+    let before = segments(src);
+    let analysis = analyze(&before, &PassSettings::default()).ok()?;
+    let passes: Vec<(&Pass, Option<&FeedCaps>)> =
+        analysis.passes.iter().map(|p| (p, None)).collect();
+    Some(
+        fit_program(
+            &parse(src),
+            &Settings::default(),
+            &before,
+            &passes,
+            planner,
+            fit,
+        )
+        .unwrap(),
+    )
+}
+
+#[test]
+fn every_corpus_program_with_passes_is_never_slower_on_either_controller() {
+    let (mut programs, mut refused, mut kept) = (0, Vec::new(), 0usize);
+    let mut ratios: Vec<(f64, String)> = Vec::new();
+    for rel in corpus_files() {
+        let src = std::fs::read(corpus_dir().join(&rel)).unwrap();
+        let prog = parse(&src);
+        let before = interpret(&prog, &Settings::default());
+        if let Some(d) = before.diagnostics.iter().find(|d| d.is_error()) {
+            // Refused with a named reason: the line and the message.
+            assert!(d.span.line > 0 || !d.message.is_empty());
+            refused.push(format!("{}: {}", rel.display(), d.message));
+            continue;
+        }
+        let Ok(analysis) = analyze(&before.segments, &PassSettings::default()) else {
+            refused.push(format!("{}: no cutting pass", rel.display()));
+            continue;
+        };
+        programs += 1;
+        let passes: Vec<(&Pass, Option<&FeedCaps>)> =
+            analysis.passes.iter().map(|p| (p, None)).collect();
+        for planner in controllers() {
+            let f = fit_program(
+                &prog,
+                &Settings::default(),
+                &before.segments,
+                &passes,
+                &planner,
+                &raising(),
+            )
+            .unwrap_or_else(|e| panic!("{}: {e}", rel.display()));
+            for p in &f.passes {
+                assert!(
+                    p.fitted_time_s <= p.baseline_time_s * (1.0 + 1e-9),
+                    "{} pass {} on {:?}: {} s against {} s",
+                    rel.display(),
+                    p.pass,
+                    planner.controller,
+                    p.fitted_time_s,
+                    p.baseline_time_s
+                );
+                kept += usize::from(p.kept_original);
+            }
+            assert!(f.reposted_total_s <= f.baseline_total_s * (1.0 + 1e-9));
+            // Kinematic limits only: the controller never goes over F_max or a block's F.
+            assert!(f.excesses.is_empty(), "{}: {:?}", rel.display(), f.excesses);
+            let after = segments(&f.text);
+            compare_geometry(&before.segments, &after, &DiffSettings::default())
+                .unwrap_or_else(|e| panic!("{}: {e}", rel.display()));
+            ratios.push((
+                f.reposted_total_s / f.baseline_total_s,
+                rel.display().to_string(),
+            ));
+        }
+    }
+    ratios.sort_by(|a, b| a.0.total_cmp(&b.0));
+    eprintln!(
+        "corpus: {programs} programs with passes, {} refused, {kept} passes kept; time ratio median {:.3}, worst {:.3} ({})",
+        refused.len(),
+        ratios[ratios.len() / 2].0,
+        ratios.last().unwrap().0,
+        ratios.last().unwrap().1
+    );
+    assert!(programs >= 20, "{programs} programs with passes");
+}
+
+#[test]
+fn without_a_model_or_raise_feeds_no_feed_goes_up() {
+    let src = std::fs::read("samples/tensile.nc").unwrap();
+    let before = segments(&src);
+    for planner in controllers() {
+        let f = fit_all(&src, &planner, &FitSettings::default()).unwrap();
+        let after = segments(&f.text);
+        for (a, b) in before.iter().zip(&after) {
+            if let (Some(fa), Some(fb)) = (a.feed_mm_min, b.feed_mm_min) {
+                assert!(fb <= fa * (1.0 + 1e-9), "line {}: {fa} -> {fb}", a.line());
+            }
+        }
+        // The tensile's F360 is under F_max: nothing changes, and it takes the same time.
+        assert_eq!(f.text, src);
+        assert!((f.reposted_total_s - f.baseline_total_s).abs() < 1e-9);
+        // With --raise-feeds it is faster.
+        let raised = fit_all(&src, &planner, &raising()).unwrap();
+        assert!(raised.reposted_total_s < 0.7 * raised.baseline_total_s);
+    }
+}
+
+/// A 20 mm square at Z−1, one block per side, at F360.
+const SQUARE: &str = "G21 G90 G17\nG0 X0 Y0\nG1 Z-1 F100\nG1 X20 F360\nY20\nX0\nY0\nG0 Z5\nM2\n";
+
+/// Caps of 6 mm/s within 0.01 mm of each corner of [`SQUARE`]'s pass, F_max elsewhere.
+fn corner_caps(pass: &Pass) -> FeedCaps {
+    let mut s = Vec::new();
+    for k in 0..=4 {
+        let c = 20.0 * k as f64;
+        for d in [-0.011, -0.01, 0.0, 0.01, 0.011] {
+            let x: f64 = c + d;
+            if (0.0..=pass.path.length()).contains(&x) {
+                s.push(x);
+            }
+        }
+    }
+    let cap: Vec<f64> = s
+        .iter()
+        .map(|&x: &f64| {
+            let near = (x / 20.0 - (x / 20.0).round()).abs() * 20.0 <= 0.010 + 1e-12;
+            if near { 6.0 } else { 15.0 }
+        })
+        .collect();
+    let binding = cap
+        .iter()
+        .map(|&c| {
+            if c < 15.0 {
+                Constraint::ContourError
+            } else {
+                Constraint::FeedMax
+            }
+        })
+        .collect();
+    FeedCaps::new(s, cap, binding).unwrap()
+}
+
+#[test]
+fn caps_hold_on_the_controllers_motion_and_corner_dips_do_not_hold_a_block_down() {
+    let src = SQUARE.as_bytes();
+    let before = segments(src);
+    let analysis = analyze(&before, &PassSettings::default()).unwrap();
+    let pass = &analysis.passes[0];
+    let caps = corner_caps(pass);
+    let planner = PlannerSettings::for_controller(ControllerKind::Grbl);
+    let passes = [(pass, Some(&caps))];
+    let fit = FitSettings::default();
+    let f = fit_program(
+        &parse(src),
+        &Settings::default(),
+        &before,
+        &passes,
+        &planner,
+        &fit,
+    )
+    .unwrap();
+    assert!(f.excesses.is_empty(), "{:?}", f.excesses);
+    let p = &f.passes[0];
+    assert!(!p.kept_original);
+    // The safe start is the least cap over each side, 6 mm/s; grbl slows under it at every
+    // corner by itself (junction deviation: 4.1 mm/s), so the sides may run faster.
+    let after = segments(&f.text);
+    let feeds: Vec<f64> = after[pass.segments.clone()]
+        .iter()
+        .filter_map(|s| s.feed_mm_min)
+        .collect();
+    assert!(feeds.iter().all(|&f| f > 6.0 * 60.0 + 1.0), "{feeds:?}");
+    // The plan of the re-posted program keeps every cap where the caps are.
+    let planned = plan(&after, &planner).unwrap();
+    let mut s0 = 0.0;
+    for i in pass.segments.clone() {
+        let len = after[i].length_mm();
+        for q in 0..=200 {
+            let u = len * q as f64 / 200.0;
+            let (cap, _) = caps.at(s0 + u);
+            assert!(planned.speed_at(i, u) <= cap * 1.001, "s = {}", s0 + u);
+        }
+        s0 += len;
+    }
+    // Against the safe start: every side at 6 mm/s.
+    let safe = fit_program(
+        &parse(src),
+        &Settings::default(),
+        &before,
+        &passes,
+        &planner,
+        &FitSettings { rounds: 0, ..fit },
+    )
+    .unwrap();
+    assert!(p.fitted_time_s < 0.6 * safe.passes[0].fitted_time_s);
+}
+
+#[test]
+fn a_contour_of_fine_chords_plans_like_its_arcs() {
+    // A circle of r = 10 mm at Z−1: four G2 quarter arcs, and 1257 chords of 0.05 mm.
+    let arcs = "G21 G90 G17\nG0 X10 Y0\nG1 Z-1 F100\nG2 X0 Y-10 I-10 J0 F600\nX-10 Y0 I0 J10\nX0 Y10 I10 J0\nX10 Y0 I0 J-10\nG0 Z5\nM2\n";
+    let mut chords = String::from("G21 G90 G17\nG0 X10 Y0\nG1 Z-1 F100\nF600\n");
+    let n = 1257;
+    for k in 1..=n {
+        let a = -std::f64::consts::TAU * k as f64 / n as f64;
+        chords.push_str(&format!(
+            "G1 X{:.4} Y{:.4}\n",
+            10.0 * a.cos(),
+            10.0 * a.sin()
+        ));
+    }
+    chords.push_str("G0 Z5\nM2\n");
+    for planner in controllers() {
+        let a = fit_all(arcs.as_bytes(), &planner, &raising()).unwrap();
+        let c = fit_all(chords.as_bytes(), &planner, &raising()).unwrap();
+        let (ta, tc) = (a.passes[0].fitted_time_s, c.passes[0].fitted_time_s);
+        assert!(
+            (tc / ta - 1.0).abs() < 0.02,
+            "{:?}: chords {tc} s, arcs {ta} s",
+            planner.controller
+        );
+    }
+}
+
+#[test]
+fn tabs_and_links_at_feed_leave_one_pass_per_level() {
+    // Fusion 360 style: three depths, holding tabs (ramps up to Z−1.5 and back) on the two
+    // deeper ones, a feed-rate link at Z5 after them.
+    let src = std::fs::read("tests/data/controller/fusion_tabs.nc").unwrap();
+    let a = analyze(&segments(&src), &PassSettings::default()).unwrap();
+    let z: Vec<f64> = a.levels.iter().map(|l| l.z_mm).collect();
+    assert_eq!(z, vec![-1.0, -2.0, -3.0]);
+    for p in &a.passes {
+        assert!(p.closed, "pass {}", p.id);
+        assert!(
+            (p.path.length() - 4.0 * 43.175).abs() < 1e-6,
+            "{}",
+            p.path.length()
+        );
+    }
+    assert_eq!(a.passes.len(), 3);
+    assert!(
+        a.notes.iter().any(|n| n.contains("4 holding tabs")),
+        "{:?}",
+        a.notes
+    );
+    assert!(a.notes.iter().any(|n| n.contains("links")), "{:?}", a.notes);
+    // jscut style: G1 travel at the clearance height between two pockets, two depths each.
+    let src = std::fs::read("tests/data/controller/jscut_links.gcode").unwrap();
+    let a = analyze(&segments(&src), &PassSettings::default()).unwrap();
+    assert_eq!(a.levels.len(), 2);
+    assert!(a.passes.iter().all(|p| p.closed && p.z_mm < 0.0));
+    assert_eq!(a.passes.len(), 4);
+    // And the tabbed program (already at F_max) re-posts with its geometry, never slower.
+    let src = std::fs::read("tests/data/controller/fusion_tabs.nc").unwrap();
+    for planner in controllers() {
+        let f = fit_all(&src, &planner, &raising()).unwrap();
+        assert!(f.reposted_total_s <= f.baseline_total_s);
+        compare_geometry(
+            &segments(&src),
+            &segments(&f.text),
+            &DiffSettings::default(),
+        )
+        .unwrap();
+    }
+}
