@@ -653,10 +653,9 @@ fn drop_unwritable(
     if repost_text(program, settings, segments, fits, fit).is_ok() {
         return Ok(());
     }
-    for k in 0..fits.len() {
-        let alone = std::slice::from_ref(&fits[k]);
+    for f in fits.iter_mut() {
+        let alone = std::slice::from_ref(&*f);
         if let Err(FitError::Repost(e)) = repost_text(program, settings, segments, alone, fit) {
-            let f = &mut fits[k];
             f.feeds_mm_min.clear();
             f.kept_original = true;
             f.reason = Some(e.to_string());
