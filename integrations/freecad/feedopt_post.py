@@ -146,6 +146,24 @@ def _base_post(controller):
     return PostProcessor.load(controller)
 
 
+def _run_base_post(controller, objectslist, program, base_args):
+    """FreeCAD's own post of the job into `program`; the editor dialog is never shown (the
+    program is not final yet)."""
+    args = shlex.join(base_args + ["--no-show-editor"])
+    try:
+        _base_post(controller).export(objectslist, program, args)
+    except SystemExit:
+        # argparse exits on an argument the base post does not know.
+        raise PostError(
+            "FreeCAD's %s post refused its arguments `%s`" % (controller, shlex.join(base_args))
+        )
+    if not os.path.isfile(program) or os.path.getsize(program) == 0:
+        raise PostError(
+            "FreeCAD's %s post wrote no program (arguments `%s`)"
+            % (controller, shlex.join(base_args))
+        )
+
+
 def _resolve_binary(name):
     found = shutil.which(name)
     if found is None:
@@ -297,11 +315,7 @@ def _repost(objectslist, filename, opts, base_args):
         program = os.path.join(tmp, "freecad_%s.nc" % controller)
         out = os.path.join(tmp, "feedopt.nc")
         shown_name = "<FreeCAD %s post of %s>" % (controller, os.path.basename(filename))
-        _base_post(controller).export(
-            objectslist, program, shlex.join(base_args + ["--no-show-editor"])
-        )
-        if not os.path.isfile(program) or os.path.getsize(program) == 0:
-            raise PostError("FreeCAD's %s post wrote no program" % controller)
+        _run_base_post(controller, objectslist, program, base_args)
         cmd = _feedopt_command(opts, binary, program, out)
         log = run_feedopt(cmd, _optional_flags(opts), shown_name, program)
         for line in log.splitlines():
@@ -321,6 +335,14 @@ def _repost(objectslist, filename, opts, base_args):
     return text
 
 
+def _print_help(controller):
+    """This post's arguments and those of the base post it would run."""
+    base = getattr(_base_post(controller), "tooltipArgs", None) or ""
+    FreeCAD.Console.PrintMessage(
+        TOOLTIP_ARGS + "\nFreeCAD's %s post takes:\n%s\n" % (controller, base)
+    )
+
+
 def export(objectslist, filename, argstring):
     """FreeCAD's post-processor entry point. Returns the program text, or None on failure
     (reported in the report view, nothing written)."""
@@ -330,7 +352,7 @@ def export(objectslist, filename, argstring):
         _error("bad post-processor arguments: %s\n%s" % (e, TOOLTIP_ARGS))
         return None
     if opts.help:
-        FreeCAD.Console.PrintMessage(TOOLTIP_ARGS)
+        _print_help(opts.controller or DEFAULT_CONTROLLER)
         return None
     try:
         return _repost(objectslist, filename, opts, base_args)

@@ -185,6 +185,17 @@ def check_errors(objects):
     check("missing binary: export returns None", r is None)
     with open(kept) as f:
         check("missing binary: earlier output untouched", f.read() == "(an earlier program)\n")
+    for name, args in (
+        ("unknown controller", "--controller fanuc"),
+        ("argument the base post does not know", "--no-such-argument"),
+        ("--logs without --model", "--logs %s" % OUT),
+        ("--keep-feeds with --raise-feeds", "--keep-feeds --raise-feeds"),
+        ("--help", "--help"),
+    ):
+        out = os.path.join(OUT, "error_args.nc")
+        r = post("feedopt", objects, out, "--feedopt %s %s" % (BIN, args))
+        check(name + ": export returns None", r is None)
+        check(name + ": no output written", not os.path.exists(out))
     leftovers = [n for n in os.listdir(OUT) if n.startswith(".feedopt-")]
     check("no temporary files left", not leftovers, str(leftovers))
 

@@ -67,6 +67,14 @@ fn feedopt_post_in_real_freecad() {
     ] {
         assert!(stderr.contains(expected), "missing `{expected}`\n{report}");
     }
+    // --help printed this post's arguments and the base post's.
+    for expected in [
+        "--raise-feeds",
+        "FreeCAD's linuxcnc post takes:",
+        "--no-tlo",
+    ] {
+        assert!(stdout.contains(expected), "missing `{expected}`\n{report}");
+    }
     // Every successful post said what applied.
     assert!(
         stdout.contains("no model given (--model): only the kinematic limits of"),
