@@ -233,7 +233,7 @@ def run_feedopt(cmd, optional, shown_name, program):
                 {
                     "--raise-feeds": " (older versions raise feeds up to the kinematic "
                     "limits by default)",
-                    "--controller": " (its own planner model timed the program)",
+                    "--controller": " (the feeds were planned without a controller model)",
                 }.get(dropped[0][0], ""),
             )
         )
@@ -264,9 +264,9 @@ def _check_result(binary, program, out, opts, shown_name):
     if opts.keep_feeds and raised:
         c = raised[0]
         raise PostError(
-            "--keep-feeds: feedopt raised %d feeds above the program's own, the first at "
-            "line %d (%.1f -> %.1f mm/min); this feedopt raises feeds by default: update it "
-            "or drop --keep-feeds" % (len(raised), c["b_line"], c["old_mm_min"], c["new_mm_min"])
+            "--keep-feeds: feedopt raised %d feeds above the program's own, the first on "
+            "line %d of %s (%.1f -> %.1f mm/min); drop --keep-feeds to accept raised feeds"
+            % (len(raised), c["a_line"], shown_name, c["old_mm_min"], c["new_mm_min"])
         )
     return "%d feeds changed (%d raised); cycle time %.1f s -> %.1f s (feedopt's planner)" % (
         len(changes),
@@ -276,13 +276,14 @@ def _check_result(binary, program, out, opts, shown_name):
     )
 
 
-def _write_atomically(filename, text):
-    """Writes `text` to `filename` by a temporary file in the same folder and a rename."""
+def _write_atomically(filename, data):
+    """Writes the bytes `data` to `filename` by a temporary file in the same folder and a
+    rename, so `filename` is either untouched or complete."""
     folder = os.path.dirname(os.path.abspath(filename))
     fd, tmp = tempfile.mkstemp(prefix=".feedopt-", suffix=".tmp", dir=folder)
     try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, filename)
@@ -321,8 +322,8 @@ def _repost(objectslist, filename, opts, base_args):
         for line in log.splitlines():
             _message(line)
         summary = _check_result(binary, program, out, opts, shown_name)
-        with open(out, newline="") as f:
-            text = f.read()
+        with open(out, "rb") as f:
+            program_bytes = f.read()
     if not opts.model:
         _message(
             "no model given (--model): only the kinematic limits of %s applied"
@@ -330,9 +331,9 @@ def _repost(objectslist, filename, opts, base_args):
         )
     _message(summary)
     if filename != "-":
-        _write_atomically(filename, text)
+        _write_atomically(filename, program_bytes)
         _message("wrote " + filename)
-    return text
+    return program_bytes.decode("utf-8", errors="replace")
 
 
 def _print_help(controller):
