@@ -227,6 +227,44 @@ def check_feed_policy(doc, tc, objects):
     doc.recompute()
 
 
+SHIM = """#!/usr/bin/env python3
+# Logs its command line, then runs feedopt without the options only newer versions know.
+import os, sys
+args = sys.argv[1:]
+with open(%r, "a") as f:
+    f.write(" ".join(args) + "\\n")
+for flag, n in (("--controller", 2), ("--raise-feeds", 1)):
+    if flag in args:
+        i = args.index(flag)
+        del args[i : i + n]
+os.execv(%r, [%r] + args)
+"""
+
+
+def check_flags_sent(objects):
+    """The post passes --controller and --raise-feeds to feedopt exactly when asked; a shim
+    logs what it is given (and hides both from this feedopt, which may not know them)."""
+    log = os.path.join(OUT, "shim.log")
+    shim = os.path.join(OUT, "feedopt-shim")
+    with open(shim, "w") as f:
+        f.write(SHIM % (log, BIN, BIN))
+    os.chmod(shim, 0o755)
+    out = os.path.join(OUT, "shim.nc")
+    cases = (("", []), (" --controller grbl --raise-feeds", ["--controller grbl", "--raise-feeds"]))
+    for args, sent in cases:
+        if os.path.exists(log):
+            os.remove(log)
+        post("feedopt", objects, out, "--feedopt %s --machine %s%s" % (shim, NOMAD3, args))
+        with open(log) as f:
+            optimize = [l for l in f if l.startswith("optimize ")]
+        check("flags%s: one optimize call" % args, len(optimize) == 1, str(optimize))
+        for flag in ("--controller", "--raise-feeds"):
+            asked = any(s.startswith(flag) for s in sent)
+            check("flags%s: %s sent only if asked" % (args, flag), (flag in optimize[0]) == asked)
+        for s_ in sent:
+            check("flags%s: `%s` sent" % (args, s_), s_ in optimize[0], optimize[0])
+
+
 def check_repost(objects, orig):
     """The repost workflow: the twin cuts level 1 (pass 0) at 40 %; the post learns its log
     and re-posts the two levels still to come."""
@@ -259,6 +297,7 @@ def main():
     orig = check_dialect(objects, "linuxcnc", "")
     check_errors(objects)
     check_feed_policy(doc, tc, objects)
+    check_flags_sent(objects)
     check_repost(objects, orig)
     print("freecad: %d passed, 0 failed" % len(PASSED))
 

@@ -56,7 +56,7 @@ fn feedopt_post_in_real_freecad() {
         .and_then(|l| l.strip_suffix(" passed, 0 failed"))
         .and_then(|n| n.parse().ok())
         .unwrap_or(0);
-    assert!(passed >= 40, "{report}");
+    assert!(passed >= 60, "{report}");
     // The error cases reached the report view with feedopt's reason and the block.
     for expected in [
         "limit `feed_mm_s` must be a positive finite number, got -3",
