@@ -93,9 +93,7 @@ feeds.add_argument(
     action="store_true",
     help="let feedopt raise feeds up to the kinematic limits (passed to feedopt)",
 )
-parser.add_argument(
-    "--help", action="store_true", help="print these arguments and the base post's"
-)
+parser.add_argument("--help", action="store_true", help="print these arguments and the base post's")
 
 TOOLTIP_ARGS = (
     parser.format_help()
@@ -208,9 +206,7 @@ def run_feedopt(cmd, optional, shown_name, program):
     while True:
         full = cmd + [word for flag in optional for word in flag]
         try:
-            done = subprocess.run(
-                full, capture_output=True, encoding="utf-8", errors="replace"
-            )
+            done = subprocess.run(full, capture_output=True, encoding="utf-8", errors="replace")
         except OSError as e:
             raise PostError("cannot run %s: %s" % (cmd[0], e))
         stderr = done.stderr.replace(program, shown_name)
@@ -220,8 +216,7 @@ def run_feedopt(cmd, optional, shown_name, program):
         dropped = [f for f in optional if unknown and f[0] == unknown.group(1)]
         if not dropped:
             raise PostError(
-                "feedopt failed (exit status %d):\n%s"
-                % (done.returncode, stderr.rstrip())
+                "feedopt failed (exit status %d):\n%s" % (done.returncode, stderr.rstrip())
             )
         optional.remove(dropped[0])
         _warning(

@@ -269,10 +269,8 @@ def check_repost(objects, orig):
     """The repost workflow: the twin cuts level 1 (pass 0) at 40 %; the post learns its log
     and re-posts the two levels still to come."""
     logs = os.path.join(OUT, "logs")
-    done = feedopt(
-        "simulate", "--machine", NOMAD3, "--program", orig,
-        "--feed-percent", "40", "--out", logs, "--pass", "0",
-    )
+    args = ["simulate", "--machine", NOMAD3, "--program", orig, "--pass", "0"]
+    done = feedopt(*args, "--feed-percent", "40", "--out", logs)
     check("twin log of level 1", done.returncode == 0, done.stderr)
     model = os.path.join(OUT, "model.json")
     out = os.path.join(OUT, "repost.nc")
@@ -287,6 +285,15 @@ def check_repost(objects, orig):
     changed = {c["a_line"] for c in d["feed_changes"]}
     check("repost: level 1 (already cut) kept", not changed & set(level1_lines), str(changed))
     check("repost: later levels re-posted", len(changed) > 0)
+    # The store now holds level 1's log: --model alone runs feedopt optimize with it.
+    out = os.path.join(OUT, "model.nc")
+    text = post(
+        "feedopt", objects, out, "--feedopt %s --machine %s --model %s" % (BIN, NOMAD3, model)
+    )
+    check("--model: output exists", text is not None and os.path.isfile(out))
+    check("--model: same geometry", diff_json(orig, out)["same_geometry"])
+    kinematic = f_words(os.path.join(OUT, "feedopt_linuxcnc.nc"))
+    check("--model: the learned bounds change the feeds", f_words(out) != kinematic)
 
 
 def main():
