@@ -265,6 +265,23 @@ def check_flags_sent(objects):
             check("flags%s: `%s` sent" % (args, s_), s_ in optimize[0], optimize[0])
 
 
+def check_job_output(job, objects, orig):
+    """The way the GUI's Post command runs a job: the job names the post, its arguments and
+    the output file (Job editor, Output tab), and FreeCAD's own command calls the post."""
+    from PathScripts import PathPost
+
+    out = os.path.join(OUT, "job_output.nc")
+    job.PostProcessor = "feedopt"
+    job.PostProcessorArgs = "--feedopt %s --machine %s" % (BIN, NOMAD3)
+    job.PostProcessorOutputFile = out
+    failed, text, filename = PathPost.CommandPathPost().exportObjectsWith(objects, job)
+    check("job's post: FreeCAD's command ran feedopt", not failed and filename == out)
+    check("job's post: output exists", text is not None and os.path.isfile(out))
+    check("job's post: same geometry", diff_json(orig, out)["same_geometry"])
+    same = f_words(out) == f_words(os.path.join(OUT, "feedopt_linuxcnc.nc"))
+    check("job's post: F words as posting the objects directly", same)
+
+
 def check_repost(objects, orig):
     """The repost workflow: the twin cuts level 1 (pass 0) at 40 %; the post learns its log
     and re-posts the two levels still to come."""
@@ -298,13 +315,15 @@ def check_repost(objects, orig):
 
 def main():
     os.makedirs(OUT, exist_ok=True)
-    doc, job, tc, objects = build_job()
+    # Installed before the job is made, as a user would: a job lists the posts there were.
     install_plugin()
+    doc, job, tc, objects = build_job()
     check_dialect(objects, "grbl", " --controller grbl")
     orig = check_dialect(objects, "linuxcnc", "")
     check_errors(objects)
     check_feed_policy(doc, tc, objects)
     check_flags_sent(objects)
+    check_job_output(job, objects, orig)
     check_repost(objects, orig)
     print("freecad: %d passed, 0 failed" % len(PASSED))
 
