@@ -164,8 +164,9 @@ def check_dialect(objects, dialect, controller_arg):
 
 
 def check_errors(objects):
-    """A machine file feedopt refuses, and a missing binary: nothing written, an existing
-    output kept as it was. The Rust test finds the messages on standard error."""
+    """A machine file and a program feedopt refuses, a missing binary and bad arguments:
+    export returns None, nothing is written and an existing output is kept as it was. The
+    Rust test finds the messages on standard error."""
     bad = machine_file("bad_limit.json", -3.0)
     out = os.path.join(OUT, "error_new.nc")
     r = post("feedopt", objects, out, "--feedopt %s --machine %s" % (BIN, bad))
