@@ -46,11 +46,6 @@ checked to be unchanged. Arguments this post does not know go to the base post.
 CONTROLLERS = ("grbl", "linuxcnc")
 DEFAULT_CONTROLLER = "linuxcnc"
 
-# Flags that only newer feedopt binaries know; the post sends each only when the user asked
-# for it, and when the binary refuses one as unknown it is dropped with a warning (see
-# `run_feedopt`).
-OPTIONAL_FLAGS = ("--controller", "--raise-feeds")
-
 parser = argparse.ArgumentParser(prog="feedopt", add_help=False)
 parser.add_argument(
     "--feedopt",
@@ -187,7 +182,8 @@ def _feedopt_command(opts, binary, program, out):
 
 
 def _optional_flags(opts):
-    """The flags newer feedopt binaries know, only those the user asked for."""
+    """The flags only newer feedopt binaries know, each only when the user asked for it; a
+    binary that refuses one as unknown gets the command again without it (`run_feedopt`)."""
     flags = []
     if opts.controller:
         flags.append(["--controller", opts.controller])
@@ -319,11 +315,11 @@ def _repost(objectslist, filename, opts, base_args):
         summary = _check_result(binary, program, out, opts, shown_name)
         with open(out, "rb") as f:
             program_bytes = f.read()
-    if not opts.model:
-        _message(
-            "no model given (--model): only the kinematic limits of %s applied"
-            % (opts.machine or "feedopt's default machine")
-        )
+    machine = opts.machine or "feedopt's default machine"
+    if opts.model:
+        _message("the learned bounds of %s and the limits of %s applied" % (opts.model, machine))
+    else:
+        _message("no model given (--model): only the kinematic limits of %s applied" % machine)
     _message(summary)
     if filename != "-":
         _write_atomically(filename, program_bytes)

@@ -76,8 +76,10 @@ fn feedopt_post_in_real_freecad() {
         assert!(stdout.contains(expected), "missing `{expected}`\n{report}");
     }
     // Every successful post said what applied.
-    assert!(
-        stdout.contains("no model given (--model): only the kinematic limits of"),
-        "{report}"
-    );
+    for expected in [
+        "no model given (--model): only the kinematic limits of",
+        "model.json and the limits of",
+    ] {
+        assert!(stdout.contains(expected), "missing `{expected}`\n{report}");
+    }
 }
