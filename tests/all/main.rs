@@ -6,6 +6,7 @@ mod common;
 mod controller;
 mod corpus;
 mod diff;
+mod freecad;
 mod grammar;
 mod interp_props;
 mod learn;
