@@ -143,6 +143,12 @@ struct MachineFile {
     #[serde(default)]
     #[allow(dead_code)]
     limits: Option<serde_json::Value>,
+    /// The controller that runs programs on the machine, parsed by
+    /// [`crate::post::planner::PlannerSettings::from_machine_json`]; the twin follows the
+    /// trajectory it is given and does not read it.
+    #[serde(default)]
+    #[allow(dead_code)]
+    controller: Option<serde_json::Value>,
 }
 
 /// The twin's machine: its physics and the limits its passes are held to.
