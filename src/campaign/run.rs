@@ -378,7 +378,8 @@ pub fn run(
                 let result = optimize(pass, &limits, Some(p), settings.optimizer, &opt);
                 match result {
                     Ok((r, backups))
-                        if kinematic_ratio(&r.check.max_ratio) <= 1.0 + KINEMATIC_TOL =>
+                        if kinematic_ratio(&r.check.max_ratio) <= 1.0 + KINEMATIC_TOL
+                            && r.cycle_time_s <= conservative_time_s =>
                     {
                         let traj = r.to_trajectory(part.spindle_rpm);
                         (
@@ -389,13 +390,21 @@ pub fn run(
                             backups,
                         )
                     }
-                    // Never execute what breaks a limit, nor wait without end: the pass runs
-                    // on the conservative profile and the report says why.
+                    // Never execute what breaks a limit, nor what is slower than the
+                    // conservative profile, nor wait without end: the pass runs on the
+                    // conservative profile and the report says why.
                     Ok((r, backups)) => {
-                        fallback = Some(format!(
-                            "the optimized trajectory exceeds a kinematic limit ({:.2} × its limit)",
-                            kinematic_ratio(&r.check.max_ratio)
-                        ));
+                        let ratio = kinematic_ratio(&r.check.max_ratio);
+                        fallback = Some(if ratio > 1.0 + KINEMATIC_TOL {
+                            format!(
+                                "the optimized trajectory exceeds a kinematic limit ({ratio:.2} × its limit)"
+                            )
+                        } else {
+                            format!(
+                                "the optimized trajectory ({:.2} s) is slower than the conservative profile ({conservative_time_s:.2} s)",
+                                r.cycle_time_s
+                            )
+                        });
                         (
                             plan_fallback(),
                             cons_traj.clone(),
