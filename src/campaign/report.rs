@@ -47,6 +47,10 @@ pub struct PassReport {
     pub cycle_time_s: f64,
     /// The same pass at 40 % of the kinematic limits, s.
     pub conservative_time_s: f64,
+    /// The same pass at the conservative feed (40 % of F_max) but 100 % of the acceleration
+    /// and jerk limits, s: the baseline whose difference to the optimized pass is what the
+    /// learned feed gains, apart from kinematic headroom.
+    pub conservative_full_kinematics_time_s: f64,
     pub max_contour_error_um: f64,
     pub contour_error_limit_um: f64,
     pub max_torque_nm: f64,
@@ -85,6 +89,7 @@ pub struct OracleSummary {
 pub struct Totals {
     pub cycle_time_s: f64,
     pub conservative_time_s: f64,
+    pub conservative_full_kinematics_time_s: f64,
     pub violations: Violations,
     pub max_contour_error_ratio: f64,
     pub max_torque_ratio: f64,
@@ -106,6 +111,7 @@ impl Totals {
                 .map(|(sum, o)| sum + o.oracle_cycle_time_s);
             t.cycle_time_s += p.cycle_time_s;
             t.conservative_time_s += p.conservative_time_s;
+            t.conservative_full_kinematics_time_s += p.conservative_full_kinematics_time_s;
             t.violations.add(p.violations);
             t.max_contour_error_ratio = t
                 .max_contour_error_ratio
@@ -168,6 +174,8 @@ pub struct SummaryRow {
     pub strategy: Strategy,
     pub total_time_s: f64,
     pub conservative_time_s: f64,
+    /// The conservative feed with 100 % of A and J (see [`PassReport`]), s.
+    pub conservative_full_kinematics_time_s: f64,
     pub violations: usize,
     pub max_contour_error_ratio: f64,
     pub max_torque_ratio: f64,
@@ -181,6 +189,7 @@ impl SummaryRow {
             strategy: report.strategy,
             total_time_s: report.total.cycle_time_s,
             conservative_time_s: report.total.conservative_time_s,
+            conservative_full_kinematics_time_s: report.total.conservative_full_kinematics_time_s,
             violations: report.total.violations.total(),
             max_contour_error_ratio: report.total.max_contour_error_ratio,
             max_torque_ratio: report.total.max_torque_ratio,
@@ -197,17 +206,20 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:<10} {:<15} {:>10} {:>14} {:>10} {:>10} {:>8} {:>10} {:>10}",
+        "{:<10} {:<15} {:>10} {:>14} {:>10} {:>14} {:>10} {:>10} {:>8} {:>10} {:>10}",
         "part",
         "strategy",
         "time (s)",
         "conserv. (s)",
         "vs cons.",
+        "full A,J (s)",
+        "vs full",
         "vs l2l",
         "viol.",
         "compute s",
         "saved s"
     );
+    let pct = |t: f64, base: f64| 100.0 * (t - base) / base.max(1e-12);
     for row in rows {
         let l2l = rows
             .iter()
@@ -215,20 +227,20 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
             .map(|r| r.total_time_s);
         let vs_l2l = match (row.strategy, l2l) {
             (Strategy::PassToPass, Some(t)) if t > 0.0 => {
-                format!("{:+.1} %", 100.0 * (row.total_time_s - t) / t)
+                format!("{:+.1} %", pct(row.total_time_s, t))
             }
             _ => "".into(),
         };
-        let vs_cons = 100.0 * (row.total_time_s - row.conservative_time_s)
-            / row.conservative_time_s.max(1e-12);
         let _ = writeln!(
             out,
-            "{:<10} {:<15} {:>10.1} {:>14.1} {:>8.1} % {:>10} {:>8} {:>10.1} {:>10.1}",
+            "{:<10} {:<15} {:>10.1} {:>14.1} {:>8.1} % {:>14.1} {:>8.1} % {:>10} {:>8} {:>10.1} {:>10.1}",
             row.part,
             row.strategy.to_string(),
             row.total_time_s,
             row.conservative_time_s,
-            vs_cons,
+            pct(row.total_time_s, row.conservative_time_s),
+            row.conservative_full_kinematics_time_s,
+            pct(row.total_time_s, row.conservative_full_kinematics_time_s),
             vs_l2l,
             row.violations,
             row.compute_time_s,
@@ -253,6 +265,7 @@ mod tests {
             length_mm: 10.0,
             cycle_time_s: time,
             conservative_time_s: 2.0 * time,
+            conservative_full_kinematics_time_s: 1.5 * time,
             max_contour_error_um: err,
             contour_error_limit_um: 45.0,
             max_torque_nm: 0.05,

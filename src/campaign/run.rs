@@ -251,6 +251,22 @@ pub(super) fn percent_profile(
         .map_err(|e| pass_err(pass.id, e.0))
 }
 
+/// The time of a pass at `percent` of F_max but the full acceleration and jerk limits, s: the
+/// conservative feed without the conservative profile's kinematic handicap.
+pub(super) fn full_kinematics_time_s(
+    pass: &Pass,
+    limits: &Limits,
+    percent: f64,
+) -> Result<f64, CampaignError> {
+    let lim = Limits {
+        feed_mm_s: limits.feed_mm_s * percent / 100.0,
+        ..*limits
+    };
+    let t = traj::along_path(&pass.path, pass.z_mm, 0.0, &lim, twin::TS_S)
+        .map_err(|e| pass_err(pass.id, e.0))?;
+    Ok(t.samples.last().map_or(0.0, |s| s.t_s))
+}
+
 /// The learning side's reading of a twin log of pass `id`: through its CSV text, as from a
 /// data logger's file, never through the twin's rows.
 pub(super) fn observe(
@@ -368,6 +384,8 @@ pub fn run(
             protocol::FIRST_LEVEL_PERCENT,
         )?;
         let conservative_time_s = cons_traj.samples.last().map_or(0.0, |s| s.t_s);
+        let conservative_full_kinematics_time_s =
+            full_kinematics_time_s(pass, &limits, protocol::FIRST_LEVEL_PERCENT)?;
         let mut fallback = None;
         let (mode, traj, windows, slp_iterations, backups) = match (plan[id], &predictor) {
             (Mode::Optimized, Some(p)) => {
@@ -540,6 +558,7 @@ pub fn run(
             length_mm: pass.path.length(),
             cycle_time_s,
             conservative_time_s,
+            conservative_full_kinematics_time_s,
             max_contour_error_um: max_err,
             contour_error_limit_um: limits.contour_error_um(pass.class),
             max_torque_nm: max_torque,

@@ -70,7 +70,8 @@ fn on_pass(b: &ProgressBar) -> impl FnMut(&PassDone) + '_ {
 
 fn print_report(report: &CampaignReport) {
     println!(
-        "{} ({}): {} passes, {:.1} s machining ({:.1} s all-conservative, {:+.1} %), {} violations, \
+        "{} ({}): {} passes, {:.1} s machining ({:.1} s all-conservative, {:+.1} %; {:.1} s at the \
+         conservative feed with full acceleration and jerk, {:+.1} %), {} violations, \
          {} backups, {:.1} s compute",
         report.part,
         report.strategy,
@@ -79,6 +80,9 @@ fn print_report(report: &CampaignReport) {
         report.total.conservative_time_s,
         100.0 * (report.total.cycle_time_s - report.total.conservative_time_s)
             / report.total.conservative_time_s.max(1e-12),
+        report.total.conservative_full_kinematics_time_s,
+        100.0 * (report.total.cycle_time_s - report.total.conservative_full_kinematics_time_s)
+            / report.total.conservative_full_kinematics_time_s.max(1e-12),
         report.total.violations.total(),
         report.total.backups,
         report.total.compute_time_s
