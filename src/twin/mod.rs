@@ -26,8 +26,9 @@
 //!
 //! **Spindle.** Per flute j at contact angle θ_j (clockwise rotation), the angle from the feed
 //! direction ψ_j, and the chip thickness h_j = f_t cos ψ_j with feed per tooth
-//! f_t = v / (n N) (v feed mm/s, n rev/s, N flutes), when the twin's stock raster holds
-//! material at that angle just outside the tool:
+//! f_t = v τ, τ the time the spindle took to turn the last tooth pitch 2π/N (v feed mm/s;
+//! at a steady speed n rev/s, τ = 1/(nN) and f_t = v/(nN)), when the twin's stock raster
+//! holds material at that angle just outside the tool:
 //!
 //! ```text
 //! F_t,j = a_p (K_tc h_j + K_te),   F_r,j = a_p (K_rc h_j + K_re)
@@ -38,7 +39,14 @@
 //! a_p the level's axial depth). The speed loop is the paper's PI with acceleration
 //! feedforward, in A: `i = K_vp e + K_vi ∫e + K_af α_ref` (e in rev/s), the current tracks
 //! its reference, `J ω̇ = K_t i − T_cut − T_drag`, and the logged torque is
-//! `K_t (i + noise)`.
+//! `K_t (i + noise)`. T_cut and T_drag resist the rotation as friction does: they can stop
+//! the spindle, never reverse it (an explicit step of a load that grows as n falls would).
+//!
+//! **Divergence.** A run that leaves every state a real machine reaches (see [`Divergence`]:
+//! non-finite values, following error beyond [`DIVERGED_FOLLOWING_MM`], a spindle off its
+//! command for [`STALL_S`], cutting torque beyond [`DIVERGED_TORQUE_FACTOR`] × the drive's
+//! peak) stops with [`SimError::Diverged`]: a stalled spindle is the physical outcome of too
+//! thick a chip (a low `S` at a high feed), and the model says nothing past it.
 //!
 //! **Stock.** [`stock::Grid`], one raster per simulated level: the blank (inside the outermost
 //! pass of each family, its edge so placed that the first pass cuts `stock.first_cut_mm`), minus every
@@ -131,7 +139,54 @@ pub enum SimError {
     Trajectory(String),
     #[error("{0}")]
     Program(String),
+    /// The simulation reached a state no real machine reaches (see [`Divergence`]); no log.
+    #[error("pass {pass}, t = {t_s:.3} s: the twin diverged: {quantity}: {message}")]
+    Diverged {
+        pass: usize,
+        /// Time of the trajectory sample where it was found, s.
+        t_s: f64,
+        quantity: Divergence,
+        message: String,
+    },
 }
+
+/// The quantity whose value showed a twin run had left every state a real machine reaches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Divergence {
+    /// A position, speed, current or torque is NaN or infinite.
+    NonFinite,
+    /// An axis is further from its reference than [`DIVERGED_FOLLOWING_MM`].
+    FollowingError,
+    /// The spindle turns at less than half or more than twice its command for longer than
+    /// [`STALL_S`]: it stalls under the cut (or runs away).
+    SpindleSpeed,
+    /// The cutting torque exceeds [`DIVERGED_TORQUE_FACTOR`] times the spindle's peak torque.
+    CuttingTorque,
+}
+
+impl std::fmt::Display for Divergence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Divergence::NonFinite => "non-finite state",
+            Divergence::FollowingError => "following error",
+            Divergence::SpindleSpeed => "spindle speed",
+            Divergence::CuttingTorque => "cutting torque",
+        })
+    }
+}
+
+/// Following error (axis position against its reference) beyond which a run has diverged,
+/// mm. Cutting loads deflect these axes by tens of µm; 1 mm takes 700 N on the Nomad's
+/// 700 N/mm axes, far more than a 1/8 inch end mill survives.
+pub const DIVERGED_FOLLOWING_MM: f64 = 1.0;
+
+/// How long the spindle may stay below half (or above twice) its commanded speed, s: a speed
+/// step of the program is followed within tens of ms by the speed loop, a stall never.
+pub const STALL_S: f64 = 0.05;
+
+/// Cutting torque beyond this multiple of the drive's peak torque (K_t × max current) is a
+/// run that has left the model: the spindle cannot turn against it, a tool breaks before it.
+pub const DIVERGED_TORQUE_FACTOR: f64 = 2.0;
 
 impl From<CheckError> for SimError {
     fn from(e: CheckError) -> SimError {
@@ -541,7 +596,157 @@ pub fn simulate(
             }
         }
     }
-    run(machine, &mut grid, depth_mm, traj, seed)
+    run(machine, &mut grid, depth_mm, traj, seed, pass_id)
+}
+
+/// The tool's recent positions against the spindle angle, for the chip each flute meets.
+///
+/// A flute cuts what the flute before it left: its chip is the tool's advance through the
+/// material while the spindle turned the last tooth pitch (2π/N), and the front of the tool
+/// faces the direction of that advance. At a steady spindle and feed that is v/(nN) along the
+/// path. Taking the instantaneous velocity instead makes the tool's own vibration count as
+/// feed: at a low spindle speed (a tooth period near the 30 Hz axis mode) the cutting force's
+/// sideways push then turns the "front" with it and feeds itself, and as n → 0 the chip
+/// v/(nN) grows without bound (the twin once reported −4·10⁶ rev/min and axes 200 mm off).
+struct ToothHistory {
+    /// (spindle angle rad, tool x mm, tool y mm), oldest first, one per control period.
+    entries: std::collections::VecDeque<(f64, [f64; 2])>,
+}
+
+impl ToothHistory {
+    /// Periods kept: 2 s, longer than a tooth pitch takes at any speed a cut survives.
+    const LEN: usize = 2000;
+
+    /// Before the first sample the tool stood at `pos` while the spindle turned.
+    fn new(pos: [f64; 2]) -> ToothHistory {
+        let mut entries = std::collections::VecDeque::with_capacity(Self::LEN + 2);
+        entries.push_back((f64::NEG_INFINITY, pos));
+        ToothHistory { entries }
+    }
+
+    /// Records the present and returns the tool's advance over the last `pitch_rad` of
+    /// rotation, mm (x, y).
+    fn advance(&mut self, theta_rad: f64, pos: [f64; 2], pitch_rad: f64) -> [f64; 2] {
+        if self.entries.len() > Self::LEN {
+            self.entries.pop_front();
+        }
+        self.entries.push_back((theta_rad, pos));
+        let target = theta_rad - pitch_rad;
+        let n = self.entries.len();
+        let then = match (0..n - 1).rev().find(|&k| self.entries[k].0 <= target) {
+            Some(k) => {
+                let ((a0, p0), (a1, p1)) = (self.entries[k], self.entries[k + 1]);
+                let f = if a0.is_finite() && a1 > a0 {
+                    (target - a0) / (a1 - a0)
+                } else {
+                    0.0
+                };
+                [p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1])]
+            }
+            // The spindle turned less than a pitch in all the time kept.
+            None => self.entries[0].1,
+        };
+        [pos[0] - then[0], pos[1] - then[1]]
+    }
+}
+
+/// One sub-step of the spindle's speed, rev/s, under the drive's torque and the resisting
+/// torque (cutting and drag, ≥ 0, N·m). Resisting torques oppose the rotation and, like
+/// friction, can stop the spindle but never turn it backwards: at rest they hold it up to
+/// their size. `gain` is dt / (2π J), rev/s per N·m.
+fn spindle_step(w_rev_s: f64, drive_nm: f64, resist_nm: f64, gain: f64) -> f64 {
+    if w_rev_s > 0.0 || (w_rev_s == 0.0 && drive_nm > resist_nm) {
+        (w_rev_s + (drive_nm - resist_nm) * gain).max(0.0)
+    } else if w_rev_s < 0.0 || drive_nm < -resist_nm {
+        (w_rev_s + (drive_nm + resist_nm) * gain).min(0.0)
+    } else {
+        0.0
+    }
+}
+
+/// Watches a run for states no real machine reaches ([`Divergence`]).
+struct Watch {
+    pass: usize,
+    /// Consecutive control periods the spindle has been far off its command.
+    off_periods: usize,
+    peak_torque_nm: f64,
+}
+
+impl Watch {
+    fn check(&mut self, t_s: f64, st: &Probe) -> Result<(), SimError> {
+        let fail = |quantity, message: String| {
+            Err(SimError::Diverged {
+                pass: self.pass,
+                t_s,
+                quantity,
+                message,
+            })
+        };
+        let values = [
+            st.following_mm,
+            st.w_meas_rev_s,
+            st.cut_torque_nm,
+            st.current_a,
+        ];
+        if values.iter().any(|v| !v.is_finite()) {
+            return fail(
+                Divergence::NonFinite,
+                format!(
+                    "following error {} mm, spindle {} rev/s, cutting torque {} N·m, current {} A",
+                    values[0], values[1], values[2], values[3]
+                ),
+            );
+        }
+        if st.following_mm > DIVERGED_FOLLOWING_MM {
+            return fail(
+                Divergence::FollowingError,
+                format!(
+                    "an axis is {:.3} mm from its reference (a real axis stays within {DIVERGED_FOLLOWING_MM} mm)",
+                    st.following_mm
+                ),
+            );
+        }
+        if st.cut_torque_nm > DIVERGED_TORQUE_FACTOR * self.peak_torque_nm {
+            return fail(
+                Divergence::CuttingTorque,
+                format!(
+                    "{:.3} N·m, beyond {DIVERGED_TORQUE_FACTOR} × the spindle's peak {:.3} N·m (feed per tooth {:.3} mm)",
+                    st.cut_torque_nm, self.peak_torque_nm, st.feed_per_tooth_mm
+                ),
+            );
+        }
+        let ratio = st.w_meas_rev_s / st.w_ref_rev_s;
+        let off = st.w_ref_rev_s > 0.0 && !(0.5..=2.0).contains(&ratio);
+        self.off_periods = if off { self.off_periods + 1 } else { 0 };
+        if self.off_periods as f64 * TS_S > STALL_S {
+            let what = if ratio < 0.5 {
+                "the spindle stalls under the cut"
+            } else {
+                "the spindle runs away"
+            };
+            return fail(
+                Divergence::SpindleSpeed,
+                format!(
+                    "{:.0} rev/min against {:.0} commanded for {STALL_S} s: {what} (feed per tooth {:.3} mm, cutting torque {:.3} N·m; a lower feed or a higher S keeps the chip thin)",
+                    st.w_meas_rev_s * 60.0,
+                    st.w_ref_rev_s * 60.0,
+                    st.feed_per_tooth_mm,
+                    st.cut_torque_nm
+                ),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The state a [`Watch`] looks at, once per control period.
+struct Probe {
+    following_mm: f64,
+    w_meas_rev_s: f64,
+    w_ref_rev_s: f64,
+    cut_torque_nm: f64,
+    current_a: f64,
+    feed_per_tooth_mm: f64,
 }
 
 /// The time loop, on a checked trajectory.
@@ -551,6 +756,7 @@ fn run(
     depth_mm: f64,
     traj: &Trajectory,
     seed: u64,
+    pass_id: usize,
 ) -> Result<Log, SimError> {
     let mut rng = Rng::new(seed);
     let ax = [&machine.axes.x, &machine.axes.y];
@@ -566,17 +772,12 @@ fn run(
 
     let s0 = traj.samples[0];
     let mut st = [AxisState::at_rest(s0.x_mm), AxisState::at_rest(s0.y_mm)];
-    let drag = |w_rev_s: f64| {
-        if w_rev_s.abs() < 1e-9 {
-            0.0
-        } else {
-            (sp.drag_nm + sp.drag_nm_per_krpm * w_rev_s.abs() * 0.06) * w_rev_s.signum()
-        }
-    };
+    // Drag's size, N·m; it opposes the rotation (see `spindle_step`).
+    let drag = |w_rev_s: f64| sp.drag_nm + sp.drag_nm_per_krpm * w_rev_s.abs() * 0.06;
     // Spindle state: speed rev/s, angle rad (clockwise positive), PI integral (rev).
     let mut w = s0.spindle_rpm.abs() / 60.0;
     let mut theta = 0.0f64;
-    let mut current = drag(w) / kt;
+    let mut current = if w > 0.0 { drag(w) / kt } else { 0.0 };
     let mut integ = if sp.kvi_a_per_rev > 0.0 {
         current / sp.kvi_a_per_rev
     } else {
@@ -586,6 +787,15 @@ fn run(
     let mut feed_dir = [1.0, 0.0];
     let mut engaged = [false; PROBE_BINS];
     let mut prev_pos = [st[0].x, st[1].x];
+    let pitch_rad = TAU / flutes.max(1) as f64;
+    let mut history = ToothHistory::new(prev_pos);
+    let mut watch = Watch {
+        pass: pass_id,
+        off_periods: 0,
+        peak_torque_nm: kt * sp.max_current_a,
+    };
+    let mut last_torque_nm = 0.0;
+    let mut last_ft_mm = 0.0;
     let mut log = Log {
         rows: Vec::with_capacity(traj.samples.len()),
     };
@@ -640,6 +850,17 @@ fn run(
             spindle_torque_nm: torque_meas,
             spindle_rpm: w_meas * 60.0,
         });
+        watch.check(
+            s.t_s,
+            &Probe {
+                following_mm: (st[0].x - s.x_mm).abs().max((st[1].x - s.y_mm).abs()),
+                w_meas_rev_s: w_meas,
+                w_ref_rev_s: s.spindle_rpm.abs() / 60.0,
+                cut_torque_nm: last_torque_nm,
+                current_a: current,
+                feed_per_tooth_mm: last_ft_mm,
+            },
+        )?;
         if i + 1 == traj.samples.len() {
             break;
         }
@@ -670,10 +891,12 @@ fn run(
         let pos = [st[0].x, st[1].x];
         let step = [pos[0] - prev_pos[0], pos[1] - prev_pos[1]];
         let step_len = (step[0] * step[0] + step[1] * step[1]).sqrt();
-        if step_len > 1e-7 {
-            feed_dir = [step[0] / step_len, step[1] / step_len];
-        }
         prev_pos = pos;
+        let adv = history.advance(theta, pos, pitch_rad);
+        let ft = (adv[0] * adv[0] + adv[1] * adv[1]).sqrt();
+        if ft > 1e-7 {
+            feed_dir = [adv[0] / ft, adv[1] / ft];
+        }
         for (e, &(cs, sn)) in engaged.iter_mut().zip(&probe_dirs) {
             // The probe direction rotated from the feed frame into the plane.
             let (dx, dy) = (
@@ -689,7 +912,8 @@ fn run(
                 message: "the tool feeds into the stock with the spindle stopped".into(),
             });
         }
-        let feed_mm_s = step_len / TS_S;
+        last_ft_mm = ft;
+        last_torque_nm = 0.0;
         let cmd_v = [
             (st[0].cmd - st[0].cmd_prev) / TS_S,
             (st[1].cmd - st[1].cmd_prev) / TS_S,
@@ -698,8 +922,7 @@ fn run(
             let f = (j + 1) as f64 / nsub as f64;
             // Cutting forces and torque at this flute position.
             let (mut fx, mut fy, mut tq) = (0.0, 0.0, 0.0);
-            if any_engaged && w > 1e-6 {
-                let ft = feed_mm_s / (w * flutes as f64);
+            if any_engaged && w >= 0.0 {
                 let (s0, c0) = (-theta).sin_cos();
                 for &(rc, rs) in &flute_rot {
                     let (sn, cs) = (s0 * rc + c0 * rs, c0 * rc - s0 * rs);
@@ -728,8 +951,8 @@ fn run(
                 let force = if a == 0 { fx } else { fy };
                 k[a].step(&mut st[a], c, cmd_v[a], force, dt);
             }
-            let acc = (kt * current - tq - drag(w)) / sp.inertia_kg_m2 / TAU;
-            w += acc * dt;
+            last_torque_nm = f64::max(last_torque_nm, tq);
+            w = spindle_step(w, kt * current, tq + drag(w), dt / (TAU * sp.inertia_kg_m2));
             theta += w * TAU * dt;
         }
         grid.disk([st[0].x, st[1].x], r_tool, false);

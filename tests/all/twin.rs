@@ -366,3 +366,115 @@ fn twin_conservative_profile_holds_its_limits() {
         );
     }
 }
+
+/// Pass `id` of `path` (a corpus or sample program) at `percent` % of the limits, at the
+/// program's own spindle speed, through the library as `feedopt simulate` runs it.
+fn run_program(
+    m: &Machine,
+    path: &Path,
+    id: usize,
+    percent: f64,
+    rpm_override: Option<f64>,
+) -> (Result<Log, twin::SimError>, Analysis) {
+    let text = std::fs::read(path).unwrap();
+    let it = feedopt::interp::interpret(&feedopt::syntax::parse(&text), &Default::default());
+    let an = passes::analyze(&it.segments, &PassSettings::default()).unwrap();
+    let p = &an.passes[id];
+    let rpm = rpm_override.unwrap_or(it.segments[p.segments.start].spindle_rpm.abs());
+    let lim = m.limits.scaled_kinematics(percent / 100.0);
+    let traj = feedopt::traj::along_path(&p.path, p.z_mm, rpm, &lim, twin::TS_S).unwrap();
+    let work = Workpiece {
+        segments: &it.segments,
+        analysis: &an,
+    };
+    (twin::simulate(m, &work, id, &traj, 1), an)
+}
+
+#[test]
+fn twin_at_a_low_spindle_speed_stays_physical() {
+    // CamBam's Gates program runs the spindle at S1000: at 40 % of the limits (6 mm/s) the
+    // chip is ten times the samples', and the two flutes strike at 33 Hz, on the axes' 30 Hz
+    // mode. The twin once reported −3.9·10⁶ rev/min, axes 200 mm off the path and 1.2 N·m
+    // here and exited 0; now it either stays within what the machine can do or stops with a
+    // divergence naming pass 0.
+    let path =
+        crate::common::corpus_dir().join("universal-gcode-sender/test_files/Gates_combined_R12.nc");
+    let m = machine();
+    let (res, an) = run_program(&m, &path, 0, 40.0, None);
+    match res {
+        Ok(log) => {
+            let meas = twin::measure(&log, &an.passes[0]);
+            assert!(meas.max_contour_error_um < 1000.0, "{meas:?}");
+            let peak = m.spindle.torque_constant_nm_per_a * m.spindle.max_current_a;
+            assert!(meas.max_torque_nm < 1.2 * peak, "{meas:?}");
+            for r in &log.rows {
+                assert!((0.0..=2000.0).contains(&r.spindle_rpm), "{r:?}");
+            }
+        }
+        Err(twin::SimError::Diverged { pass, quantity, .. }) => {
+            assert_eq!(pass, 0);
+            assert!(matches!(
+                quantity,
+                twin::Divergence::SpindleSpeed | twin::Divergence::CuttingTorque
+            ));
+        }
+        Err(e) => panic!("{e}"),
+    }
+    // At the samples' spindle speed the same pass and feed simulate within physical bounds
+    // (about 24 µm and 0.1 N·m: a finishing path cut as a slot by the twin's 1/8 inch tool).
+    let (res, an) = run_program(&m, &path, 0, 40.0, Some(10_000.0));
+    let log = res.unwrap();
+    let meas = twin::measure(&log, &an.passes[0]);
+    assert!(meas.max_contour_error_um < 60.0, "{meas:?}");
+    assert!(meas.max_torque_nm < 0.2, "{meas:?}");
+    for r in &log.rows {
+        assert!((9000.0..=11_000.0).contains(&r.spindle_rpm), "{r:?}");
+    }
+}
+
+#[test]
+fn twin_stops_when_the_spindle_cannot_hold_its_speed() {
+    // A spindle whose drive gives a tenth of its drag and cut stalls in the first cut: the
+    // run is refused with a divergence naming the pass, the time and the quantity.
+    let mut m = machine();
+    m.spindle.max_current_a = 0.02;
+    let (segs, an) = load("airfoil");
+    let p = &an.passes[0];
+    let lim = m.limits.scaled_kinematics(0.4);
+    let traj = feedopt::traj::along_path(&p.path, p.z_mm, 10_000.0, &lim, twin::TS_S).unwrap();
+    let work = Workpiece {
+        segments: &segs,
+        analysis: &an,
+    };
+    match twin::simulate(&m, &work, 0, &traj, 7) {
+        Err(e @ twin::SimError::Diverged { .. }) => {
+            let twin::SimError::Diverged {
+                pass,
+                t_s,
+                quantity,
+                ..
+            } = e
+            else {
+                unreachable!()
+            };
+            assert_eq!(pass, 0, "{e}");
+            assert!(
+                matches!(
+                    quantity,
+                    twin::Divergence::SpindleSpeed | twin::Divergence::CuttingTorque
+                ),
+                "{e}"
+            );
+            assert!(t_s > 0.0 && t_s < 5.0, "{e}");
+            let text = e.to_string();
+            assert!(
+                text.contains("pass 0") && text.contains("spindle"),
+                "{text}"
+            );
+        }
+        other => panic!(
+            "expected a divergence, got {:?}",
+            other.map(|l| l.rows.len())
+        ),
+    }
+}
