@@ -220,6 +220,16 @@ pub enum LogError {
     Mapping(String),
     #[error("the log has no usable row ({rows} data rows: {why})")]
     NoUsableRows { rows: usize, why: String },
+    /// A column the mapping asks for has no finite value in any row: a logger channel that was
+    /// not recorded, which would otherwise be learned from as "no data" silently.
+    #[error(
+        "column `{column}` ({role}) has no finite value in any of the {rows} data rows: record it, or map another column"
+    )]
+    EmptyColumn {
+        column: String,
+        role: &'static str,
+        rows: usize,
+    },
 }
 
 impl ColumnMapping {
@@ -424,6 +434,29 @@ impl Log {
                 why,
             });
         }
+        let torque_name = match (&mapping.torque, &mapping.current) {
+            (Some(t), _) => Some((t.column.clone(), "spindle torque")),
+            (None, Some(c)) => Some((c.column.clone(), "spindle current")),
+            (None, None) => None,
+        };
+        if let Some((column, role)) = torque_name
+            && log.samples.iter().all(|s| s.torque_nm.is_none())
+        {
+            return Err(LogError::EmptyColumn {
+                column,
+                role,
+                rows: log.rows_read,
+            });
+        }
+        if let Some(column) = &mapping.z
+            && log.samples.iter().all(|s| s.z_mm.is_none())
+        {
+            return Err(LogError::EmptyColumn {
+                column: column.column.clone(),
+                role: "measured z",
+                rows: log.rows_read,
+            });
+        }
         Ok(log)
     }
 }
@@ -495,6 +528,28 @@ mod tests {
 
     const HEAD: &str =
         "t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,spindle_rpm\n";
+
+    #[test]
+    fn an_all_nan_torque_column_is_an_error_naming_it() {
+        let text = format!(
+            "{HEAD}0,0,0,-1.5,0.001,0,-1.5,NaN,10000\n\
+             0.001,0.01,0,-1.5,0.011,0,-1.5,nan,10000\n\
+             0.002,0.02,0,-1.5,0.021,0,-1.5,,10000\n"
+        );
+        let e = Log::from_csv(&text).unwrap_err();
+        assert_eq!(
+            e,
+            LogError::EmptyColumn {
+                column: "spindle_torque_nm".into(),
+                role: "spindle torque",
+                rows: 3
+            }
+        );
+        assert!(e.to_string().contains("`spindle_torque_nm`"), "{e}");
+        // One finite torque is enough: the other rows keep their positions.
+        let one = text.replacen("nan", "0.02", 1);
+        assert_eq!(Log::from_csv(&one).unwrap().samples.len(), 3);
+    }
 
     #[test]
     fn twin_format_with_bad_rows_kept_apart() {
