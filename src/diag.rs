@@ -81,7 +81,9 @@ impl Diagnostic {
         };
         let mut out = format!(
             "{file}:{}:{}: {sev}: {}",
-            self.span.line, self.span.col, self.message
+            self.span.line,
+            self.span.col,
+            escape_unprintable(&self.message)
         );
         let start = (self.span.start as usize).min(source.len());
         let line_start = source[..start]
@@ -92,18 +94,16 @@ impl Diagnostic {
             .iter()
             .position(|&b| b == b'\n' || b == b'\r')
             .map_or(source.len(), |p| start + p);
-        let text = String::from_utf8_lossy(&source[line_start..line_end]);
-        // Tabs would misalign the caret; show them as single spaces.
-        let text = text.replace('\t', " ");
+        // Binary garbage must not reach the terminal raw: control bytes are shown escaped,
+        // and the caret counts the columns of the text as shown.
+        let shown = |bytes: &[u8]| escape_unprintable(&String::from_utf8_lossy(bytes));
+        let text = shown(&source[line_start..line_end]);
         if !text.trim().is_empty() {
             let prefix = format!("{:>5} | ", self.span.line);
             let _ = write!(out, "\n{prefix}{text}");
-            let caret_col = (self.span.col as usize).saturating_sub(1);
+            let caret_col = shown(&source[line_start..start]).chars().count();
             let end = self.span.end().min(line_end).max(start);
-            let width = String::from_utf8_lossy(&source[start..end])
-                .chars()
-                .count()
-                .max(1);
+            let width = shown(&source[start..end]).chars().count().max(1);
             let _ = write!(
                 out,
                 "\n{:>5} | {}{}",
@@ -114,6 +114,26 @@ impl Diagnostic {
         }
         out
     }
+}
+
+/// The text with tabs as single spaces (so the caret stays aligned) and every other control
+/// character as an escape (`\x1b`, `\u{85}`), so that no raw terminal control reaches the
+/// screen. Invalid UTF-8 has already become U+FFFD, which is printable.
+pub fn escape_unprintable(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '\t' => out.push(' '),
+            c if (c as u32) < 0x80 && c.is_control() => {
+                let _ = write!(out, "\\x{:02x}", c as u32);
+            }
+            c if c.is_control() => {
+                let _ = write!(out, "\\u{{{:x}}}", c as u32);
+            }
+            c => out.push(c),
+        }
+    }
+    out
 }
 
 /// Counts characters (UTF-8 scalar starts) in a byte slice; invalid bytes count as one each.
@@ -141,6 +161,27 @@ mod tests {
         assert_eq!(
             r,
             "a.nc:2:4: error: unknown word\n    2 | G2 Q5 X1\n      |    ^^"
+        );
+    }
+
+    #[test]
+    fn render_escapes_control_bytes_and_keeps_the_caret_under_them() {
+        // An escape sequence and a bell in binary garbage, then the offending word.
+        let src = b"G1 \x1b[2J\x07 Q5\n";
+        let d = Diagnostic::error(
+            Span {
+                start: 9,
+                len: 2,
+                line: 1,
+                col: 10,
+            },
+            "unknown word 'Q' after \x1b",
+        );
+        let r = d.render("b.nc", src);
+        assert!(!r.bytes().any(|b| b == 0x1b || b == 0x07), "{r:?}");
+        assert_eq!(
+            r,
+            "b.nc:1:10: error: unknown word 'Q' after \\x1b\n    1 | G1 \\x1b[2J\\x07 Q5\n      |                ^^"
         );
     }
 }

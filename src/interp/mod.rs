@@ -182,6 +182,11 @@ pub struct Settings {
     /// programmed: centre, start radius, end point). For analysing such programs, never for
     /// re-posting them. Default: false.
     pub lenient: bool,
+    /// Whether a program may end without M2, M30 or a closing `%` (grbl and many senders
+    /// stream such files). LinuxCNC refuses them ("file ended with no percent sign or program
+    /// end"); feedopt reads them, with one warning at the last line unless this is set, since
+    /// a file cut short looks the same. Default: false.
+    pub allow_no_program_end: bool,
 }
 
 impl Default for Settings {
@@ -192,6 +197,7 @@ impl Default for Settings {
             max_blocks: 20_000_000,
             max_segments: 20_000_000,
             lenient: false,
+            allow_no_program_end: false,
         }
     }
 }
@@ -322,6 +328,8 @@ struct Interp<'p> {
     main_repeats: BTreeMap<usize, i64>,
     ended: bool,
     warned_zero_feed: bool,
+    /// Whether the once-per-program note on an off-plane arc centre word was given.
+    noted_off_plane_word: bool,
 }
 
 impl Machine for Interp<'_> {
@@ -417,6 +425,7 @@ impl<'p> Interp<'p> {
             main_repeats: BTreeMap::new(),
             ended: false,
             warned_zero_feed: false,
+            noted_off_plane_word: false,
         }
     }
 
@@ -482,6 +491,42 @@ impl<'p> Interp<'p> {
         if !self.stack.is_empty() && !self.ended {
             let d = self.err(self.block_span, "program ended inside a subroutine call");
             self.fail(d);
+            return;
+        }
+        if !self.ended && !self.settings.allow_no_program_end {
+            self.warn_no_program_end();
+        }
+    }
+
+    /// LinuxCNC's rule: a program ends with M2/M30, or is enclosed in `%` lines. One warning,
+    /// at the last line with text, when neither holds.
+    fn warn_no_program_end(&mut self) {
+        let prog = self.prog;
+        let has_text = |l: &crate::syntax::Line| {
+            prog.line_items(l)
+                .iter()
+                .any(|i| !matches!(i.kind, ItemKind::Whitespace))
+        };
+        let Some(last) = prog.lines().iter().rev().find(|l| has_text(l)) else {
+            return;
+        };
+        let percents = prog
+            .items()
+            .iter()
+            .filter(|i| matches!(i.kind, ItemKind::Percent))
+            .count();
+        let closed_by_percent = percents >= 2
+            || (percents == 1
+                && prog
+                    .line_items(last)
+                    .iter()
+                    .any(|i| matches!(i.kind, ItemKind::Percent))
+                && prog.lines().iter().find(|l| has_text(l)).map(|l| l.span) != Some(last.span));
+        if !closed_by_percent {
+            self.warn(
+                last.span,
+                "the program ends without M2, M30 or a closing %: was the file cut short? (LinuxCNC refuses such a file; read as ending here)",
+            );
         }
     }
 
@@ -1262,6 +1307,29 @@ impl<'p> Interp<'p> {
         Ok(())
     }
 
+    /// RS274/NGC allows only the plane's two centre words on an arc (LinuxCNC: "K word given
+    /// for arc in XY plane", likewise J in XZ and I in YZ). CAM posts write the third as 0
+    /// (FreeCAD's grbl post: `K0.000` on every G17 arc); it means nothing to the arc, so it is
+    /// read and ignored, with one warning per program.
+    fn note_off_plane_word(&mut self, b: &Block, letter: u8) {
+        if self.noted_off_plane_word || !b.has(letter) {
+            return;
+        }
+        self.noted_off_plane_word = true;
+        let plane = match self.plane {
+            Plane::Xy => "xy",
+            Plane::Zx => "xz",
+            Plane::Yz => "yz",
+        };
+        self.warn(
+            b.span(letter),
+            format!(
+                "{} word given for an arc in the {plane} plane: ignored (LinuxCNC refuses it; noted once per program)",
+                letter as char
+            ),
+        );
+    }
+
     fn arc_move(&mut self, b: &Block, ccw: bool) -> Res<()> {
         let bs = self.block_span;
         let u = self.units.mm();
@@ -1269,6 +1337,7 @@ impl<'p> Interp<'p> {
         let end = self.target(b, false)?;
         let letters = [b'I', b'J', b'K'];
         let (la, lb) = (letters[ia], letters[ib]);
+        self.note_off_plane_word(b, letters[n]);
         let start2 = [self.pos[ia], self.pos[ib]];
         let end2 = [end[ia], end[ib]];
         let turns = match b.get(b'P') {
