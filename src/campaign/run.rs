@@ -350,6 +350,7 @@ pub fn run(
             path: dir.to_path_buf(),
             source,
         })?;
+        remove_stale(dir)?;
     }
     let mut reports = Vec::with_capacity(ids.len());
     for (done, &id) in ids.iter().enumerate() {
@@ -760,5 +761,72 @@ pub fn cycle_time_chart(report: &CampaignReport) -> BarChart {
                     .collect(),
             ),
         ],
+    }
+}
+
+/// The files a campaign writes into each `pass_NN/` folder.
+const PASS_FILES: [&str; 6] = [
+    "trajectory.csv",
+    "log.csv",
+    "model.json",
+    "feed.svg",
+    "contour_error.svg",
+    "torque.svg",
+];
+
+/// Removes what an earlier campaign wrote into `dir`'s `pass_NN/` folders (only the files a
+/// campaign writes, and the folder once empty), so a re-run with fewer passes, `--no-csv` or
+/// `--no-plots` leaves no stale log for `repost` or `learn` to pick up.
+fn remove_stale(dir: &Path) -> Result<(), CampaignError> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let name = name.to_string_lossy();
+        let is_pass = name
+            .strip_prefix("pass_")
+            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()));
+        if !is_pass || !e.path().is_dir() {
+            continue;
+        }
+        for f in PASS_FILES {
+            let path = e.path().join(f);
+            match std::fs::remove_file(&path) {
+                Err(source) if source.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(CampaignError::Write { path, source });
+                }
+                _ => {}
+            }
+        }
+        // Only an empty folder goes; one holding the user's own files stays.
+        let _ = std::fs::remove_dir(e.path());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rerun_leaves_no_stale_pass_files_and_keeps_the_users() {
+        let dir = std::env::temp_dir().join(format!("feedopt-stale-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        for p in ["pass_03", "pass_12"] {
+            std::fs::create_dir_all(dir.join(p)).unwrap();
+            std::fs::write(dir.join(p).join("log.csv"), "old").unwrap();
+            std::fs::write(dir.join(p).join("feed.svg"), "old").unwrap();
+        }
+        std::fs::write(dir.join("pass_12/notes.txt"), "mine").unwrap();
+        std::fs::create_dir_all(dir.join("pass_x")).unwrap();
+        std::fs::write(dir.join("pass_x/log.csv"), "not a campaign folder").unwrap();
+        remove_stale(&dir).unwrap();
+        assert!(!dir.join("pass_03").exists());
+        assert!(!dir.join("pass_12/log.csv").exists());
+        assert!(!dir.join("pass_12/feed.svg").exists());
+        assert!(dir.join("pass_12/notes.txt").exists());
+        assert!(dir.join("pass_x/log.csv").exists());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -1,6 +1,7 @@
 //! `feedopt campaign` and `feedopt demo`: the paper's experiment on the twin.
 
 use super::io;
+use super::progress::Progress;
 use anyhow::{Context, Result, bail};
 use feedopt::campaign::oracle::OracleSettings;
 use feedopt::campaign::report::{CampaignReport, SummaryRow, summary_table};
@@ -8,7 +9,7 @@ use feedopt::campaign::run::{self, CampaignSettings, PartInput, PassDone};
 use feedopt::campaign::{Strategy, plots};
 use feedopt::samples::Part;
 use feedopt::twin::Machine;
-use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use indicatif::MultiProgress;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -47,24 +48,13 @@ pub(super) fn read_machine(path: Option<&Path>) -> Result<Machine> {
     Machine::from_json(&text).with_context(|| format!("cannot use machine file {name}"))
 }
 
-fn style() -> ProgressStyle {
-    ProgressStyle::with_template("{prefix:>28} [{bar:30}] {pos}/{len} passes {msg}")
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> ")
-}
-
-fn bar(multi: &MultiProgress, prefix: String) -> ProgressBar {
-    let b = multi.add(ProgressBar::new(0));
-    b.set_style(style());
-    b.set_prefix(prefix);
-    b
-}
-
-fn on_pass(b: &ProgressBar) -> impl FnMut(&PassDone) + '_ {
+fn on_pass(b: &Progress) -> impl FnMut(&PassDone) + '_ {
     move |d: &PassDone| {
-        b.set_length(d.total as u64);
-        b.set_position(d.done as u64);
-        b.set_message(format!("(pass {} took {:.1} s)", d.pass, d.cycle_time_s));
+        b.set(
+            d.done,
+            d.total,
+            format!("(pass {} took {:.1} s)", d.pass, d.cycle_time_s),
+        );
     }
 }
 
@@ -174,8 +164,11 @@ pub fn campaign(args: &CampaignArgs) -> Result<ExitCode> {
         }),
         ..Default::default()
     };
-    let multi = MultiProgress::new();
-    let b = bar(&multi, format!("{name} {}", args.strategy));
+    io::check_outputs(
+        &[Some(args.program), Some(args.machine)],
+        &[("--out", Some(args.out))],
+    )?;
+    let b = Progress::new(None, format!("{name} {}", args.strategy), "passes");
     let report = run::run(
         &PartInput {
             name: &name,
@@ -187,7 +180,7 @@ pub fn campaign(args: &CampaignArgs) -> Result<ExitCode> {
         &mut on_pass(&b),
     )
     .with_context(|| format!("campaign on {name}"))?;
-    b.finish_and_clear();
+    b.finish();
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
@@ -223,9 +216,9 @@ pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
         }
     }
     let multi = MultiProgress::new();
-    let bars: Vec<ProgressBar> = work
+    let bars: Vec<Progress> = work
         .iter()
-        .map(|(p, s, _)| bar(&multi, format!("{} {s}", p.name())))
+        .map(|(p, s, _)| Progress::new(Some(&multi), format!("{} {s}", p.name()), "passes"))
         .collect();
     let results = io::parallel_map(&work, jobs, |i, (part, strategy, source)| {
         let dir: PathBuf = args.out.join(format!("{}_{strategy}", part.name()));

@@ -2,7 +2,7 @@
 //! out of it.
 
 use super::{Loaded, io, print_diagnostics};
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, bail};
 use feedopt::geom::Job;
 use feedopt::geom::features::tool_diameter_of_program;
 use feedopt::geom::passes::{self, Analysis};
@@ -19,6 +19,41 @@ pub struct Part<'a> {
     pub program: &'a Path,
     pub job: Option<&'a Path>,
     pub tool_diameter_mm: Option<f64>,
+    /// Machine file whose `tool.diameter_mm` is the last fallback for the tool diameter.
+    pub machine: Option<&'a Path>,
+}
+
+/// The tool diameter of a machine file (`tool.diameter_mm`), mm, if it gives one.
+pub(super) fn machine_tool_diameter_mm(machine: Option<&Path>) -> Result<Option<f64>> {
+    let Some(path) = machine else {
+        return Ok(None);
+    };
+    let (name, bytes) = io::read_input(path)?;
+    let v: serde_json::Value = serde_json::from_slice(&bytes)
+        .with_context(|| format!("cannot read machine file {name}"))?;
+    Ok(v.pointer("/tool/diameter_mm")
+        .and_then(serde_json::Value::as_f64))
+}
+
+/// The tool diameter, mm: the first of the option, the job file, the program's tool comment
+/// and the machine file (as `feedopt campaign` takes it), else an error saying what to give.
+pub(super) fn tool_diameter_mm(
+    given: Option<f64>,
+    job: Option<f64>,
+    program: &feedopt::syntax::Program,
+    machine: Option<&Path>,
+) -> Result<f64> {
+    let d = match given.or(job).or_else(|| tool_diameter_of_program(program)) {
+        Some(d) => d,
+        None => machine_tool_diameter_mm(machine)?.context(
+            "no tool diameter: give --tool-diameter MM, a tool comment in the program such as \
+             '(T1 D=3.175)', or --machine with a machine file whose tool.diameter_mm is set",
+        )?,
+    };
+    if !(d.is_finite() && d > 0.0) {
+        bail!("the tool diameter must be a positive number of mm, got {d}");
+    }
+    Ok(d)
 }
 
 pub struct LearnArgs<'a> {
@@ -59,14 +94,12 @@ fn load(part: &Part) -> Result<std::result::Result<(Analysis, Job, f64), ExitCod
     };
     let an = passes::analyze(&l.interp.segments, &job.passes)
         .with_context(|| format!("cannot find the passes of {}", l.name))?;
-    let d = part
-        .tool_diameter_mm
-        .or(job.features.tool_diameter_mm)
-        .or_else(|| tool_diameter_of_program(&l.program))
-        .ok_or_else(|| anyhow!("{}", feedopt::geom::features::FeatureError::NoToolDiameter))?;
-    if !(d.is_finite() && d > 0.0) {
-        bail!("--tool-diameter must be a positive number of mm, got {d}");
-    }
+    let d = tool_diameter_mm(
+        part.tool_diameter_mm,
+        job.features.tool_diameter_mm,
+        &l.program,
+        part.machine,
+    )?;
     Ok(Ok((an, job, d)))
 }
 

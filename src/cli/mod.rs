@@ -10,6 +10,7 @@ mod learn;
 mod optimize;
 mod oracle;
 mod passes;
+mod progress;
 mod repost;
 mod simulate;
 
@@ -51,6 +52,9 @@ enum Command {
         /// Do not print warnings, only errors.
         #[arg(long, short)]
         quiet: bool,
+        /// The dialect ends programs without M2, M30 or `%` (grbl streams): no warning for it.
+        #[arg(long)]
+        allow_no_end: bool,
     },
     /// List the motion segments a program makes (mm, machine coordinates).
     ///
@@ -277,7 +281,8 @@ enum Command {
         /// Strategy of a new store.
         #[arg(long, value_parser = parse_strategy)]
         strategy: Option<feedopt::learn::Strategy>,
-        /// Tool diameter, mm (default: the program's tool comment).
+        /// Tool diameter, mm (default: the program's tool comment, else the --machine file's
+        /// `tool.diameter_mm`).
         #[arg(long, value_name = "MM")]
         tool_diameter: Option<f64>,
         /// One JSON object per program.
@@ -588,9 +593,13 @@ struct PartArgs {
     /// Job file: pass thresholds, tool and stock (see `feedopt passes --help`).
     #[arg(long, value_name = "JOB.json")]
     job: Option<PathBuf>,
-    /// Tool diameter, mm (default: the job file's, else the program's tool comment).
+    /// Tool diameter, mm (default: the job file's, else the program's tool comment, else
+    /// the --machine file's `tool.diameter_mm`).
     #[arg(long, value_name = "MM")]
     tool_diameter: Option<f64>,
+    /// Machine file (JSON); its `tool.diameter_mm` is the last fallback for the tool diameter.
+    #[arg(long, value_name = "MACHINE.json")]
+    machine: Option<PathBuf>,
 }
 
 impl PartArgs {
@@ -599,6 +608,7 @@ impl PartArgs {
             program: &self.program,
             job: self.job.as_deref(),
             tool_diameter_mm: self.tool_diameter,
+            machine: self.machine.as_deref(),
         }
     }
 }
@@ -610,9 +620,15 @@ fn parse_strategy(s: &str) -> Result<feedopt::learn::Strategy, String> {
 pub fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Check { files, json, quiet } => check(&files, json, quiet),
+        Command::Check {
+            files,
+            json,
+            quiet,
+            allow_no_end,
+        } => check(&files, json, quiet, allow_no_end),
         Command::Segments { file, json } => segments(&file, json),
         Command::Sample { part, output } => {
+            io::check_outputs(&[], &[("--output", output.as_deref())])?;
             let text = feedopt::samples::generate(part);
             match output {
                 Some(o) => io::write_atomically(&o, text.as_bytes())?,
@@ -926,12 +942,16 @@ impl Loaded {
     }
 }
 
-fn check(files: &[PathBuf], json: bool, quiet: bool) -> Result<ExitCode> {
+fn check(files: &[PathBuf], json: bool, quiet: bool, allow_no_end: bool) -> Result<ExitCode> {
+    let settings = interp::Settings {
+        allow_no_program_end: allow_no_end,
+        ..Default::default()
+    };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let (mut errors, mut warnings, mut bad_files) = (0usize, 0usize, 0usize);
     for path in files {
-        let l = Loaded::read(path)?;
+        let l = Loaded::read_with(path, &settings)?;
         let mut file_has_error = false;
         for d in l.diagnostics() {
             if d.is_error() {
@@ -1094,6 +1114,7 @@ fn rewrite(
     set_feed: &[(usize, f64)],
     output: Option<&std::path::Path>,
 ) -> Result<ExitCode> {
+    io::check_outputs(&[Some(path)], &[("--output", output)])?;
     let (name, bytes) = io::read_input(path)?;
     let program = syntax::parse(&bytes);
     let out = match scale {
@@ -1140,6 +1161,10 @@ struct RepostArgs<'a> {
 /// `rewrite --profile TRAJ --pass ID [--split-mm L]`.
 fn repost_profile(args: &RepostArgs<'_>) -> Result<ExitCode> {
     use feedopt::post::{ProfileSettings, RepostOptions, SplitSettings, repost_pass_trajectory};
+    io::check_outputs(
+        &[Some(args.file), Some(args.profile)],
+        &[("--output", args.output)],
+    )?;
     let (name, bytes) = io::read_input(args.file)?;
     let (traj_name, traj_bytes) = io::read_input(args.profile)?;
     let text =
@@ -1214,6 +1239,16 @@ fn trajectory_bin(
     output: &std::path::Path,
     steps_per_mm: Option<[f64; 3]>,
 ) -> Result<ExitCode> {
+    let mut side = output.as_os_str().to_owned();
+    side.push(".json");
+    let side = PathBuf::from(side);
+    io::check_outputs(
+        &[Some(csv), Some(program)],
+        &[
+            ("--output", Some(output)),
+            ("--output's sidecar", Some(&side)),
+        ],
+    )?;
     let (name, bytes) = io::read_input(csv)?;
     let text = String::from_utf8(bytes).with_context(|| format!("{name} is not UTF-8 text"))?;
     let traj = feedopt::traj::Trajectory::from_csv(&text)

@@ -1,6 +1,7 @@
 //! `feedopt optimize`: the fastest feed along the passes of a program, as a dense trajectory
 //! and a JSON report.
 
+use super::progress::Progress;
 use super::{Loaded, io, print_diagnostics};
 use anyhow::{Context, Result, bail};
 use feedopt::campaign::run::Optimizer;
@@ -136,6 +137,7 @@ fn load_model<'a>(
 
 pub fn run(args: &Args) -> Result<ExitCode> {
     let limits = limits(args)?;
+    check_args(args)?;
     let settings = feedopt::interp::Settings {
         lenient: args.lenient,
         ..Default::default()
@@ -189,6 +191,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let mut reports = Vec::new();
     let mut t_offset = 0.0;
     let mut violations = 0usize;
+    let progress = Progress::new(None, l.name.clone(), "passes");
     for &id in &ids {
         let pass = &analysis.passes[id];
         let predictor = predictor_for(model.as_ref(), pass)?;
@@ -217,7 +220,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
             .segments
             .get(pass.segments.start)
             .map_or(0.0, |s| s.spindle_rpm.abs());
-        eprintln!(
+        progress.println(format!(
             "pass {id} ({}, {:.1} mm): cycle {:.3} s, computed in {:.3} s, {} windows, {} SLP iterations, {} backups, max ratio {:.3}",
             pass.class,
             pass.path.length(),
@@ -227,7 +230,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
             result.slp_iterations(),
             result.backups(),
             result.check.max_ratio.max()
-        );
+        ));
         violations += result.check.violations.len();
         let pass_traj = result.to_trajectory(rpm);
         if want_gcode {
@@ -245,7 +248,9 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         append(&mut traj, &mut pass_col, &pass_traj, id, t_offset);
         t_offset = traj.samples.last().map_or(0.0, |s| s.t_s) + opt.ts_s;
         reports.push(report_json(pass, &result));
+        progress.set(reports.len(), ids.len(), format!("pass {id}"));
     }
+    progress.finish();
     traj.extra.push(("pass_id".to_string(), pass_col));
     if let Some(path) = args.trajectory {
         io::write_atomically(path, traj.to_csv().as_bytes())?;
@@ -342,4 +347,21 @@ fn report_json(pass: &Pass, r: &PassResult) -> serde_json::Value {
         "end_error_mm": r.check.end_error_mm,
         "window_records": r.windows,
     })
+}
+
+/// Refuses option sets that mean nothing or would destroy a file, before any work.
+fn check_args(args: &Args) -> Result<()> {
+    if matches!(args.optimizer, Optimizer::Caps) && args.lp_solver == optim::LpSolver::Clarabel {
+        bail!(
+            "--lp clarabel is for the windowed SLP (--optimizer slp): the cap planner (--optimizer caps) solves no LP"
+        );
+    }
+    io::check_outputs(
+        &[Some(args.program), args.model, args.machine],
+        &[
+            ("--trajectory", args.trajectory),
+            ("--gcode", args.gcode),
+            ("--report", args.report),
+        ],
+    )
 }

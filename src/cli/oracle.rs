@@ -50,6 +50,10 @@ fn progress_line(y: &PassYardstick) -> String {
 }
 
 pub fn run(args: &Args) -> Result<ExitCode> {
+    io::check_outputs(
+        &[Some(args.program), Some(args.machine)],
+        &[("--report", args.report), ("--trajectory", args.trajectory)],
+    )?;
     let machine = super::campaign::read_machine(Some(args.machine))?;
     let l = Loaded::read(args.program)?;
     print_diagnostics(&l);

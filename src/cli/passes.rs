@@ -20,6 +20,7 @@ pub struct Args<'a> {
 }
 
 pub fn run(args: &Args) -> Result<ExitCode> {
+    io::check_outputs(&[Some(args.file), args.job], &[("--svg", args.svg)])?;
     let settings = feedopt::interp::Settings {
         lenient: args.lenient,
         ..Default::default()
@@ -40,6 +41,14 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let mut settings = job.passes.clone();
     for &(id, class) in args.classes {
         settings.class_overrides.insert(id, class);
+    }
+    // A bad setting is a usage error (exit 2), not an error of the program (exit 1).
+    if let Err(e) = settings.validate() {
+        bail!(
+            "{}: invalid pass settings: {e}",
+            args.job
+                .map_or("--class".into(), |p| p.display().to_string())
+        );
     }
     let analysis = match passes::analyze(&l.interp.segments, &settings) {
         Ok(a) => a,

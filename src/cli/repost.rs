@@ -43,6 +43,31 @@ pub fn pass_of_log(path: &Path) -> Option<usize> {
     from(&stem).or_else(|| from(&path.parent()?.file_name()?.to_string_lossy()))
 }
 
+/// Why a CSV file in a logs folder is not a measurement log (`feedopt campaign` writes
+/// `trajectory.csv` beside `log.csv`), from its header: a log has the measured position and
+/// the spindle torque (`x_mm`, `y_mm`, `spindle_torque_nm`). `None` for a log, or a file that
+/// cannot be read (reading it then says why).
+fn not_a_log(path: &Path) -> Option<String> {
+    use std::io::BufRead;
+    let f = std::fs::File::open(path).ok()?;
+    let mut header = String::new();
+    std::io::BufReader::new(f).read_line(&mut header).ok()?;
+    let names: Vec<&str> = header.trim().split(',').map(str::trim).collect();
+    let missing: Vec<&str> = ["x_mm", "y_mm", "spindle_torque_nm"]
+        .into_iter()
+        .filter(|c| !names.contains(c))
+        .collect();
+    if missing.is_empty() {
+        return None;
+    }
+    let what = if names.contains(&"feed_mm_s") {
+        "a trajectory, not a log"
+    } else {
+        "not a log"
+    };
+    Some(format!("{what} (its header has no {})", missing.join(", ")))
+}
+
 /// The log files: each argument a file, or a directory whose `*.csv` files (and
 /// `pass_*/log.csv`) are taken, sorted by pass.
 fn expand_logs(logs: &[PathBuf]) -> Result<Vec<(usize, PathBuf)>> {
@@ -57,6 +82,10 @@ fn expand_logs(logs: &[PathBuf]) -> Result<Vec<(usize, PathBuf)>> {
             for e in entries {
                 let file = if e.is_dir() { e.join("log.csv") } else { e };
                 if file.extension().is_some_and(|x| x == "csv") && file.is_file() {
+                    if let Some(why) = not_a_log(&file) {
+                        eprintln!("note: skipped {}: {why}", file.display());
+                        continue;
+                    }
                     let id = pass_of_log(&file).with_context(|| {
                         format!(
                             "{}: name the pass in the file name (pass_<id>.csv)",
@@ -100,7 +129,13 @@ pub struct RepostedPass {
     pub blocks_changed: usize,
 }
 
-fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>) -> Result<Outcome> {
+fn one(
+    job: &Job,
+    limits: &Limits,
+    strategy: Option<Strategy>,
+    machine: Option<&Path>,
+    multi: &indicatif::MultiProgress,
+) -> Result<Outcome> {
     let l = Loaded::read(&job.program)?;
     print_diagnostics(&l);
     if l.has_errors() {
@@ -108,15 +143,7 @@ fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>) -> Result<Outcome
     }
     let an: Analysis = passes::analyze(&l.interp.segments, &Default::default())
         .with_context(|| format!("cannot find the passes of {}", l.name))?;
-    let d = job
-        .tool_diameter_mm
-        .or_else(|| feedopt::geom::features::tool_diameter_of_program(&l.program))
-        .with_context(|| {
-            format!(
-                "{}: the comments give no tool diameter: give tool_diameter_mm",
-                l.name
-            )
-        })?;
+    let d = super::learn::tool_diameter_mm(job.tool_diameter_mm, None, &l.program, machine)?;
     let geom = Geometry::new(&an, &Default::default(), d)?;
     let mut store = if job.model.exists() {
         let (name, bytes) = io::read_input(&job.model)?;
@@ -152,7 +179,10 @@ fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>) -> Result<Outcome
     let mut changes: Vec<FeedChange> = Vec::new();
     let mut reposted = Vec::new();
     let conservative = limits.scaled_kinematics(limits.conservative_fraction);
-    for pass in an.passes.iter().filter(|p| p.id > last_cut) {
+    let todo: Vec<_> = an.passes.iter().filter(|p| p.id > last_cut).collect();
+    let progress = super::progress::Progress::new(Some(multi), l.name.clone(), "passes");
+    for (k, pass) in todo.iter().enumerate() {
+        progress.set(k, todo.len(), format!("pass {}", pass.id));
         if geom.table_of(pass.id).is_none() {
             continue;
         }
@@ -186,6 +216,7 @@ fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>) -> Result<Outcome
         });
         changes.extend(c);
     }
+    progress.finish();
     let text = feedopt::post::rewrite_feeds(&l.program, &Default::default(), &changes)
         .with_context(|| format!("cannot re-post {}", l.name))?;
     // The program first, then the store: both atomic, so a failure leaves each whole.
@@ -206,8 +237,15 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         bail!("nothing to re-post: give --program, --model, --logs and --out, or --batch");
     }
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    for job in &args.jobs {
+        io::check_outputs(
+            &[Some(&job.program), args.machine],
+            &[("--out", Some(&job.out)), ("--model", Some(&job.model))],
+        )?;
+    }
+    let multi = indicatif::MultiProgress::new();
     let results = io::parallel_map(&args.jobs, threads, |_, job| {
-        one(job, &limits, args.strategy)
+        one(job, &limits, args.strategy, args.machine, &multi)
     });
     let mut failed = false;
     for (job, r) in args.jobs.iter().zip(results) {
@@ -265,5 +303,26 @@ mod tests {
         assert_eq!(pass_of_log(Path::new("camp/pass_07/log.csv")), Some(7));
         assert_eq!(pass_of_log(Path::new("pass12_run2.csv")), Some(12));
         assert_eq!(pass_of_log(Path::new("log.csv")), None);
+    }
+
+    #[test]
+    fn a_trajectory_beside_a_log_is_no_log() {
+        let dir = std::env::temp_dir().join(format!("feedopt-notlog-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let traj = dir.join("trajectory.csv");
+        std::fs::write(
+            &traj,
+            "t_s,x_mm,y_mm,z_mm,spindle_rpm,s_mm,feed_mm_s,pass_id\n",
+        )
+        .unwrap();
+        let log = dir.join("log.csv");
+        std::fs::write(&log, format!("{}\n", feedopt::twin::Log::HEADER)).unwrap();
+        let why = not_a_log(&traj).unwrap();
+        assert!(
+            why.contains("trajectory") && why.contains("spindle_torque_nm"),
+            "{why}"
+        );
+        assert_eq!(not_a_log(&log), None);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -1,6 +1,7 @@
 //! `feedopt simulate`: run the digital twin on a trajectory file, or on every pass of a
 //! program at a share of the kinematic limits or at its programmed feeds.
 
+use super::progress::Progress;
 use super::{Loaded, io, print_diagnostics};
 use anyhow::{Context, Result, bail};
 use feedopt::geom::passes::{self, PassSettings};
@@ -35,6 +36,10 @@ fn file_line(text: &str, sample: usize) -> usize {
 }
 
 pub fn run(args: &Args) -> Result<ExitCode> {
+    io::check_outputs(
+        &[Some(args.machine), Some(args.program), args.trajectory],
+        &[("--out", Some(args.out))],
+    )?;
     let (mname, mbytes) = io::read_input(args.machine)?;
     let mtext = String::from_utf8(mbytes).with_context(|| format!("{mname} is not UTF-8"))?;
     let machine = Machine::from_json(&mtext).with_context(|| format!("cannot use {mname}"))?;
@@ -95,10 +100,14 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     }
     // Every log is computed before the first is written, so a failure leaves no partial set.
     let mut outputs = Vec::new();
-    for pass in &analysis.passes {
-        if !args.pass_ids.is_empty() && !args.pass_ids.contains(&pass.id) {
-            continue;
-        }
+    let chosen: Vec<&passes::Pass> = analysis
+        .passes
+        .iter()
+        .filter(|p| args.pass_ids.is_empty() || args.pass_ids.contains(&p.id))
+        .collect();
+    let progress = Progress::new(None, l.name.clone(), "passes");
+    for (k, pass) in chosen.iter().enumerate() {
+        progress.set(k, chosen.len(), format!("pass {}", pass.id));
         let limits = match fraction {
             Some(f) => machine.limits.scaled_kinematics(f),
             None => {
@@ -113,11 +122,16 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         let rpm = l.interp.segments[pass.segments.start].spindle_rpm.abs();
         let traj = feedopt::traj::along_path(&pass.path, pass.z_mm, rpm, &limits, twin::TS_S)
             .with_context(|| format!("pass {}", pass.id))?;
-        let log = twin::simulate(&machine, &work, pass.id, &traj, args.seed)
-            .with_context(|| format!("pass {}", pass.id))?;
+        let log =
+            twin::simulate(&machine, &work, pass.id, &traj, args.seed).map_err(|e| match e {
+                // It names the pass already.
+                SimError::Diverged { .. } => anyhow::anyhow!(e),
+                e => anyhow::anyhow!("pass {}: {e}", pass.id),
+            })?;
         let s = summary(&log, pass, &machine);
         outputs.push((pass.id, log.to_csv(), s));
     }
+    progress.finish();
     std::fs::create_dir_all(args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     for (id, csv, s) in &outputs {

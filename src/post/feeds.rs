@@ -33,6 +33,8 @@ pub enum RepostError {
     Words(#[from] WordError),
     #[error("line {line}: the block makes no feed move, so it has no feed to change")]
     NotAFeedMove { line: usize },
+    #[error("there is no line {line}: the program has {lines} lines")]
+    NoSuchLine { line: usize, lines: usize },
     #[error(
         "line {line}: the block runs in {mode} mode; only G94 (units per minute) feeds are re-posted"
     )]
@@ -73,6 +75,12 @@ pub fn rewrite_feeds(
     let mut edits: BTreeMap<usize, f64> = BTreeMap::new();
     for c in changes {
         let line = c.line_index + 1;
+        if c.line_index >= program.lines().len() {
+            return Err(RepostError::NoSuchLine {
+                line,
+                lines: program.lines().len(),
+            });
+        }
         let segs = by_line.get(&c.line_index).map(Vec::as_slice).unwrap_or(&[]);
         let feeds: Vec<&&Segment> = segs.iter().filter(|s| s.feed_mm_min.is_some()).collect();
         let Some(first) = feeds.first() else {
