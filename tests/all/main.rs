@@ -5,6 +5,7 @@ mod cli;
 mod common;
 mod corpus;
 mod diff;
+mod first_hour;
 mod grammar;
 mod interp_props;
 mod learn;
