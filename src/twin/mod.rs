@@ -26,9 +26,10 @@
 //!
 //! **Spindle.** Per flute j at contact angle θ_j (clockwise rotation), the angle from the feed
 //! direction ψ_j, and the chip thickness h_j = f_t cos ψ_j with feed per tooth
-//! f_t = v τ, τ the time the spindle took to turn the last tooth pitch 2π/N (v feed mm/s;
-//! at a steady speed n rev/s, τ = 1/(nN) and f_t = v/(nN)), when the twin's stock raster
-//! holds material at that angle just outside the tool:
+//! f_t = v τ, τ the time the spindle took to turn the last tooth pitch 2π/N (v the tool's
+//! speed over the last period, mm/s; at a steady speed n rev/s, τ = 1/(nN) and
+//! f_t = v/(nN)), when the twin's stock raster holds material at that angle just outside the
+//! tool:
 //!
 //! ```text
 //! F_t,j = a_p (K_tc h_j + K_te),   F_r,j = a_p (K_rc h_j + K_re)
@@ -599,54 +600,58 @@ pub fn simulate(
     run(machine, &mut grid, depth_mm, traj, seed, pass_id)
 }
 
-/// The tool's recent positions against the spindle angle, for the chip each flute meets.
+/// The spindle's recent angles against time, for the chip each flute meets.
 ///
-/// A flute cuts what the flute before it left: its chip is the tool's advance through the
-/// material while the spindle turned the last tooth pitch (2π/N), and the front of the tool
-/// faces the direction of that advance. At a steady spindle and feed that is v/(nN) along the
-/// path. Taking the instantaneous velocity instead makes the tool's own vibration count as
-/// feed: at a low spindle speed (a tooth period near the 30 Hz axis mode) the cutting force's
-/// sideways push then turns the "front" with it and feeds itself, and as n → 0 the chip
-/// v/(nN) grows without bound (the twin once reported −4·10⁶ rev/min and axes 200 mm off).
+/// A flute cuts what the flute before it left: its chip is the feed over the time the spindle
+/// took to turn the last tooth pitch (2π/N). At a steady spindle that time is 1/(nN) and the
+/// chip the usual v/(nN); when the spindle slows under a load, the time (and the chip) grows
+/// only as time passes, and a stopped spindle meets the material it is pushed into, not an
+/// infinite chip (the instantaneous v/(nN), with n → 0, once drove the twin to −4·10⁶ rev/min).
+///
+/// The feed v stays the tool's velocity over the last period, and the tool's front faces it,
+/// as before: taking the tool's advance over the tooth period instead (the full regenerative
+/// chip) makes the calibrated cutting stiffness (K_tc a_p ≈ 4000 N/mm against 700 N/mm axes)
+/// chatter on every sample part, a regime the calibration never meant.
 struct ToothHistory {
-    /// (spindle angle rad, tool x mm, tool y mm), oldest first, one per control period.
-    entries: std::collections::VecDeque<(f64, [f64; 2])>,
+    /// (spindle angle rad, time s), oldest first, one per control period.
+    entries: std::collections::VecDeque<(f64, f64)>,
 }
 
 impl ToothHistory {
     /// Periods kept: 2 s, longer than a tooth pitch takes at any speed a cut survives.
     const LEN: usize = 2000;
 
-    /// Before the first sample the tool stood at `pos` while the spindle turned.
-    fn new(pos: [f64; 2]) -> ToothHistory {
+    /// Before the first sample the spindle turned at `w_rev_s` (a pitch took 1/(nN)).
+    fn new(theta_rad: f64, t_s: f64, w_rev_s: f64, pitch_rad: f64) -> ToothHistory {
         let mut entries = std::collections::VecDeque::with_capacity(Self::LEN + 2);
-        entries.push_back((f64::NEG_INFINITY, pos));
+        if w_rev_s > 0.0 {
+            entries.push_back((theta_rad - pitch_rad, t_s - pitch_rad / (TAU * w_rev_s)));
+        }
         ToothHistory { entries }
     }
 
-    /// Records the present and returns the tool's advance over the last `pitch_rad` of
-    /// rotation, mm (x, y).
-    fn advance(&mut self, theta_rad: f64, pos: [f64; 2], pitch_rad: f64) -> [f64; 2] {
+    /// Records the present and returns the time the last `pitch_rad` of rotation took, s.
+    fn tooth_period_s(&mut self, theta_rad: f64, t_s: f64, pitch_rad: f64) -> f64 {
         if self.entries.len() > Self::LEN {
             self.entries.pop_front();
         }
-        self.entries.push_back((theta_rad, pos));
+        self.entries.push_back((theta_rad, t_s));
         let target = theta_rad - pitch_rad;
         let n = self.entries.len();
         let then = match (0..n - 1).rev().find(|&k| self.entries[k].0 <= target) {
             Some(k) => {
-                let ((a0, p0), (a1, p1)) = (self.entries[k], self.entries[k + 1]);
-                let f = if a0.is_finite() && a1 > a0 {
+                let ((a0, t0), (a1, t1)) = (self.entries[k], self.entries[k + 1]);
+                let f = if a1 > a0 {
                     (target - a0) / (a1 - a0)
                 } else {
                     0.0
                 };
-                [p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1])]
+                t0 + f * (t1 - t0)
             }
             // The spindle turned less than a pitch in all the time kept.
             None => self.entries[0].1,
         };
-        [pos[0] - then[0], pos[1] - then[1]]
+        t_s - then
     }
 }
 
@@ -788,7 +793,7 @@ fn run(
     let mut engaged = [false; PROBE_BINS];
     let mut prev_pos = [st[0].x, st[1].x];
     let pitch_rad = TAU / flutes.max(1) as f64;
-    let mut history = ToothHistory::new(prev_pos);
+    let mut history = ToothHistory::new(theta, s0.t_s, w, pitch_rad);
     let mut watch = Watch {
         pass: pass_id,
         off_periods: 0,
@@ -891,12 +896,11 @@ fn run(
         let pos = [st[0].x, st[1].x];
         let step = [pos[0] - prev_pos[0], pos[1] - prev_pos[1]];
         let step_len = (step[0] * step[0] + step[1] * step[1]).sqrt();
-        prev_pos = pos;
-        let adv = history.advance(theta, pos, pitch_rad);
-        let ft = (adv[0] * adv[0] + adv[1] * adv[1]).sqrt();
-        if ft > 1e-7 {
-            feed_dir = [adv[0] / ft, adv[1] / ft];
+        if step_len > 1e-7 {
+            feed_dir = [step[0] / step_len, step[1] / step_len];
         }
+        prev_pos = pos;
+        let ft = step_len / TS_S * history.tooth_period_s(theta, s.t_s, pitch_rad);
         for (e, &(cs, sn)) in engaged.iter_mut().zip(&probe_dirs) {
             // The probe direction rotated from the feed frame into the plane.
             let (dx, dy) = (

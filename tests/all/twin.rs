@@ -421,7 +421,7 @@ fn twin_at_a_low_spindle_speed_stays_physical() {
         Err(e) => panic!("{e}"),
     }
     // At the samples' spindle speed the same pass and feed simulate within physical bounds
-    // (about 24 µm and 0.1 N·m: a finishing path cut as a slot by the twin's 1/8 inch tool).
+    // (about 25 µm and 0.09 N·m: a 1 mm tool's path cut as a slot by the twin's 1/8 inch tool).
     let (res, an) = run_program(&m, &path, 0, 40.0, Some(10_000.0));
     let log = res.unwrap();
     let meas = twin::measure(&log, &an.passes[0]);
@@ -476,5 +476,27 @@ fn twin_stops_when_the_spindle_cannot_hold_its_speed() {
             "expected a divergence, got {:?}",
             other.map(|l| l.rows.len())
         ),
+    }
+}
+
+#[test]
+fn twin_stays_within_the_machine_on_every_gear_pass_at_full_limits() {
+    // The gear's tooth gaps load the tool on both flanks: the hardest of the samples. A
+    // regenerative chip (the tool's advance over a tooth period) made these passes chatter
+    // into a divergence; the calibrated model must run every one of them.
+    let m = machine();
+    let (segs, an) = load("gear");
+    let work = Workpiece {
+        segments: &segs,
+        analysis: &an,
+    };
+    for &id in &an.levels[0].passes {
+        let p = &an.passes[id];
+        let lim = m.limits.scaled_kinematics(1.0);
+        let traj = feedopt::traj::along_path(&p.path, p.z_mm, 10_000.0, &lim, twin::TS_S).unwrap();
+        match twin::simulate(&m, &work, id, &traj, 7) {
+            Ok(log) => assert!(twin::measure(&log, p).max_torque_nm < 0.3, "pass {id}"),
+            Err(e) => panic!("gear pass {id}: {e}"),
+        }
     }
 }
