@@ -200,6 +200,7 @@ pub struct DemoArgs<'a> {
 }
 
 pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
+    io::check_outputs(&[args.machine], &[("--out", Some(args.out))])?;
     let machine = read_machine(args.machine)?;
     let jobs = args
         .jobs

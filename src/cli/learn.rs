@@ -104,6 +104,19 @@ fn load(part: &Part) -> Result<std::result::Result<(Analysis, Job, f64), ExitCod
 }
 
 pub fn learn(args: &LearnArgs) -> Result<ExitCode> {
+    let p = &args.part;
+    io::check_outputs(
+        &[
+            Some(p.program),
+            p.job,
+            p.machine,
+            Some(args.log),
+            args.mapping,
+            args.trajectory,
+            args.settings,
+        ],
+        &[("--model", Some(args.model))],
+    )?;
     let (an, job, d) = match load(&args.part)? {
         Ok(x) => x,
         Err(code) => return Ok(code),

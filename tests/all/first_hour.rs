@@ -300,3 +300,35 @@ fn first_hour_inputs_warn_as_linuxcnc_would_and_never_echo_control_bytes() {
     assert!(text(&out.stdout).contains("\\x1b"), "{}", text(&out.stdout));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn first_hour_learn_refuses_its_log_as_the_model_store() {
+    let dir = tmp_dir("first-hour", "learn");
+    let log = dir.join("pass_1.csv");
+    std::fs::write(&log, format!("{}\n", feedopt::twin::Log::HEADER)).unwrap();
+    let out = feedopt(
+        &[
+            "learn",
+            "--program",
+            "samples/tensile.nc",
+            "--pass",
+            "1",
+            "--log",
+            s(&log),
+            "--model",
+            s(&log),
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("--model"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert_eq!(
+        std::fs::read_to_string(&log).unwrap(),
+        format!("{}\n", feedopt::twin::Log::HEADER)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
