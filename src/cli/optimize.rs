@@ -1,6 +1,7 @@
 //! `feedopt optimize`: the fastest feed along the passes of a program, as a dense trajectory
 //! and a JSON report.
 
+use super::progress::Progress;
 use super::{Loaded, io, print_diagnostics};
 use anyhow::{Context, Result, bail};
 use feedopt::campaign::run::Optimizer;
@@ -163,6 +164,7 @@ fn load_model<'a>(
 pub fn run(args: &Args) -> Result<ExitCode> {
     let limits = limits(args)?;
     let planner = machine_planner(args.machine, args.controller)?;
+    check_args(args)?;
     let settings = feedopt::interp::Settings {
         lenient: args.lenient,
         ..Default::default()
@@ -301,6 +303,7 @@ fn optimize_trajectories(
     let mut reports = Vec::new();
     let mut t_offset = 0.0;
     let mut violations = 0usize;
+    let progress = Progress::new(None, l.name.clone(), "passes");
     for &id in ids {
         let pass = &analysis.passes[id];
         let predictor = predictor_for(model, pass)?;
@@ -329,7 +332,7 @@ fn optimize_trajectories(
             .segments
             .get(pass.segments.start)
             .map_or(0.0, |s| s.spindle_rpm.abs());
-        eprintln!(
+        progress.println(format!(
             "pass {id} ({}, {:.1} mm): trajectory {:.3} s, computed in {:.3} s, {} windows, {} SLP iterations, {} backups, max ratio {:.3}",
             pass.class,
             pass.path.length(),
@@ -339,13 +342,15 @@ fn optimize_trajectories(
             result.slp_iterations(),
             result.backups(),
             result.check.max_ratio.max()
-        );
+        ));
         violations += result.check.violations.len();
         let pass_traj = result.to_trajectory(rpm);
         append(&mut traj, &mut pass_col, &pass_traj, id, t_offset);
         t_offset = traj.samples.last().map_or(0.0, |s| s.t_s) + opt.ts_s;
         reports.push(report_json(pass, &result));
+        progress.set(reports.len(), ids.len(), format!("pass {id}"));
     }
+    progress.finish();
     traj.extra.push(("pass_id".to_string(), pass_col));
     Ok(Optimized {
         trajectory: traj,
@@ -532,4 +537,21 @@ fn report_json(pass: &Pass, r: &PassResult) -> serde_json::Value {
         "end_error_mm": r.check.end_error_mm,
         "window_records": r.windows,
     })
+}
+
+/// Refuses option sets that mean nothing or would destroy a file, before any work.
+fn check_args(args: &Args) -> Result<()> {
+    if matches!(args.optimizer, Optimizer::Caps) && args.lp_solver == optim::LpSolver::Clarabel {
+        bail!(
+            "--lp clarabel is for the windowed SLP (--optimizer slp): the cap planner (--optimizer caps) solves no LP"
+        );
+    }
+    io::check_outputs(
+        &[Some(args.program), args.model, args.machine],
+        &[
+            ("--trajectory", args.trajectory),
+            ("--gcode", args.gcode),
+            ("--report", args.report),
+        ],
+    )
 }

@@ -6,6 +6,7 @@ mod common;
 mod controller;
 mod corpus;
 mod diff;
+mod first_hour;
 mod freecad;
 mod grammar;
 mod interp_props;
