@@ -434,6 +434,10 @@ enum Command {
         /// Only these passes (repeatable; default all).
         #[arg(long = "pass", value_name = "ID")]
         pass_ids: Vec<usize>,
+        /// Spindle speed, rev/min, for passes the program cuts without one (no M3/M4 or S
+        /// in force before them, as in programs for a spindle the operator starts by hand).
+        #[arg(long, value_name = "RPM")]
+        spindle_rpm: Option<f64>,
     },
     /// Rewrite F words, leaving every other byte of the program as it is.
     ///
@@ -781,7 +785,9 @@ pub fn run() -> Result<ExitCode> {
             seed,
             summary_json,
             pass_ids,
+            spindle_rpm,
         } => simulate::run(&simulate::Args {
+            spindle_rpm,
             machine: &machine,
             program: &program,
             trajectory: trajectory.as_deref(),

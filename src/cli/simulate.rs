@@ -20,6 +20,26 @@ pub struct Args<'a> {
     pub seed: u64,
     pub summary_json: bool,
     pub pass_ids: &'a [usize],
+    /// Spindle speed for passes the program runs without one, rev/min.
+    pub spindle_rpm: Option<f64>,
+}
+
+/// The spindle speed a pass is cut at, rev/min: the program's, else `--spindle-rpm`; a pass
+/// with neither would be simulated with a stopped spindle, which cuts nothing a real machine
+/// would survive.
+fn pass_rpm(program_rpm: f64, flag: Option<f64>, pass: usize) -> Result<f64> {
+    if let Some(r) = flag
+        && !(r.is_finite() && r > 0.0)
+    {
+        bail!("--spindle-rpm must be a positive number of rev/min, got {r}");
+    }
+    match (program_rpm.abs(), flag) {
+        (r, _) if r > 0.0 => Ok(r),
+        (_, Some(r)) => Ok(r),
+        _ => bail!(
+            "pass {pass}: the spindle is not turning there (no M3/M4 with an S word before it): give --spindle-rpm"
+        ),
+    }
 }
 
 /// The 1-based file line of the `sample`-th data row (after the header, skipping blank and
@@ -119,7 +139,11 @@ pub fn run(args: &Args) -> Result<ExitCode> {
                 lim
             }
         };
-        let rpm = l.interp.segments[pass.segments.start].spindle_rpm.abs();
+        let rpm = pass_rpm(
+            l.interp.segments[pass.segments.start].spindle_rpm,
+            args.spindle_rpm,
+            pass.id,
+        )?;
         let traj = feedopt::traj::along_path(&pass.path, pass.z_mm, rpm, &limits, twin::TS_S)
             .with_context(|| format!("pass {}", pass.id))?;
         let log =

@@ -295,3 +295,92 @@ fn tabs_and_links_at_feed_leave_one_pass_per_level() {
         .unwrap();
     }
 }
+
+#[test]
+fn a_program_without_m3_simulates_with_spindle_rpm_and_optimize_names_its_limits() {
+    use crate::run::{feedopt, text, tmp_dir};
+    let d = tmp_dir("controller", "no_m3");
+    let out = d.join("logs");
+    let prog = "tests/data/controller/jscut_links.gcode";
+    let base = [
+        "simulate",
+        "--machine",
+        "samples/nomad3.json",
+        "--program",
+        prog,
+        "--feed-percent",
+        "40",
+        "--pass",
+        "0",
+        "--out",
+    ];
+    let mut args = base.to_vec();
+    args.push(out.to_str().unwrap());
+    let r = feedopt(&args, None);
+    assert_ne!(r.status.code(), Some(0));
+    assert!(
+        text(&r.stderr).contains("give --spindle-rpm"),
+        "{}",
+        text(&r.stderr)
+    );
+    assert!(!out.join("pass_0.csv").exists());
+    args.extend(["--spindle-rpm", "10000"]);
+    let r = feedopt(&args, None);
+    assert_eq!(r.status.code(), Some(0), "{}", text(&r.stderr));
+    assert!(out.join("pass_0.csv").is_file());
+    // optimize without a model: no feed raised, and it says only kinematic limits applied.
+    let g = d.join("out.nc");
+    let r = feedopt(
+        &[
+            "optimize",
+            prog,
+            "--pass",
+            "all",
+            "--gcode",
+            g.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(r.status.code(), Some(0), "{}", text(&r.stderr));
+    let err = text(&r.stderr);
+    assert!(
+        err.contains("only the kinematic limits were checked"),
+        "{err}"
+    );
+    assert!(err.contains("program on the grbl model"), "{err}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn a_pass_kept_at_its_original_feeds_names_every_block_over_a_cap() {
+    // Caps of 3 mm/s everywhere on a square programmed at F360 (6 mm/s): the fit at 3 mm/s
+    // plans slower, so the pass keeps the program's feeds, and every side is over the cap.
+    let src = SQUARE.as_bytes();
+    let before = segments(src);
+    let analysis = analyze(&before, &PassSettings::default()).unwrap();
+    let pass = &analysis.passes[0];
+    let n = 21;
+    let s: Vec<f64> = (0..n)
+        .map(|k| pass.path.length() * k as f64 / (n - 1) as f64)
+        .collect();
+    let caps = FeedCaps::new(s, vec![3.0; n], vec![Constraint::Torque; n]).unwrap();
+    let planner = PlannerSettings::for_controller(ControllerKind::Grbl);
+    let f = fit_program(
+        &parse(src),
+        &Settings::default(),
+        &before,
+        &[(pass, Some(&caps))],
+        &planner,
+        &FitSettings::default(),
+    )
+    .unwrap();
+    assert!(f.passes[0].kept_original);
+    assert_eq!(f.text, src, "the program's feeds are kept");
+    let lines: Vec<u32> = f.excesses.iter().map(|e| e.line).collect();
+    assert_eq!(lines, vec![4, 5, 6, 7], "{:?}", f.excesses);
+    assert!(
+        f.excesses
+            .iter()
+            .all(|e| e.constraint == Constraint::Torque && e.cap_mm_s == 3.0)
+    );
+}
