@@ -297,43 +297,9 @@ pub fn analyze(segments: &[Segment], settings: &PassSettings) -> Result<Analysis
         .iter()
         .map(|r| split_run(segments, r.clone(), settings, path_settings))
         .collect();
-    // A closed loop is cut, so the stock top is at least as high as the highest one (a program
-    // whose Z0 is the table, not the stock top).
-    let top_mm = runs
-        .iter()
-        .zip(&found)
-        .filter(|(_, f)| f.iter().any(|p| p.closed))
-        .map(|(r, _)| work_z(segments, r))
-        .fold(settings.stock_top_mm, f64::max);
-    let links: Vec<bool> = runs
-        .iter()
-        .zip(&found)
-        .map(|(r, f)| is_link(segments, r, f, top_mm, settings.z_tol_mm))
-        .collect();
-    let cuts = links
-        .iter()
-        .zip(&found)
-        .filter(|(l, f)| !**l && !f.is_empty())
-        .count();
-    let link_count = links.iter().filter(|l| **l).count();
-    if link_count > 0 {
-        analysis.notes.push(if cuts > 0 {
-            format!(
-                "{link_count} open feed run{} above the stock top (work Z > {top_mm} mm) taken as links, not passes",
-                if link_count == 1 { "" } else { "s" },
-            )
-        } else {
-            format!(
-                "every pass is an open run above the stock top (work Z > {} mm): none is taken as a link",
-                settings.stock_top_mm
-            )
-        });
-    }
+    let found = without_links(segments, &runs, found, settings, &mut analysis.notes);
     let mut ignored = 0usize;
-    for (found, link) in found.into_iter().zip(links) {
-        if link && cuts > 0 {
-            continue;
-        }
+    for found in found {
         if found.is_empty() {
             ignored += 1;
         }
@@ -427,6 +393,58 @@ fn cutting_runs(
         ));
     }
     out
+}
+
+/// The passes found in each run, with the links among them left out (see the module docs);
+/// when only links were found, they stay passes.
+fn without_links(
+    segments: &[Segment],
+    runs: &[Range<usize>],
+    found: Vec<Vec<Pass>>,
+    settings: &PassSettings,
+    notes: &mut Vec<String>,
+) -> Vec<Vec<Pass>> {
+    // A closed loop is cut, so the stock top is at least as high as the highest one (a program
+    // whose Z0 is the table, not the stock top).
+    let top_mm = runs
+        .iter()
+        .zip(&found)
+        .filter(|(_, f)| f.iter().any(|p| p.closed))
+        .map(|(r, _)| work_z(segments, r))
+        .fold(settings.stock_top_mm, f64::max);
+    let links: Vec<bool> = runs
+        .iter()
+        .zip(&found)
+        .map(|(r, f)| is_link(segments, r, f, top_mm, settings.z_tol_mm))
+        .collect();
+    let cuts = links
+        .iter()
+        .zip(&found)
+        .filter(|(l, f)| !**l && !f.is_empty())
+        .count();
+    let link_count = links.iter().filter(|l| **l).count();
+    if link_count > 0 {
+        notes.push(if cuts > 0 {
+            format!(
+                "{link_count} open feed run{} above the stock top (work Z > {top_mm} mm) taken as links, not passes",
+                if link_count == 1 { "" } else { "s" },
+            )
+        } else {
+            format!(
+                "every pass is an open run above the stock top (work Z > {} mm): none is taken as a link",
+                settings.stock_top_mm
+            )
+        });
+    }
+    if cuts == 0 {
+        return found;
+    }
+    found
+        .into_iter()
+        .zip(links)
+        .filter(|(_, link)| !link)
+        .map(|(f, _)| f)
+        .collect()
 }
 
 /// Work Z of a run, mm.
