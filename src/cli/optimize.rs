@@ -454,15 +454,7 @@ fn print_fit(f: &ProgramFit, planner: &PlannerSettings) {
         );
     }
     for e in &f.excesses {
-        eprintln!(
-            "warning: pass {} line {}: the controller runs {:.2} mm/s at s = {:.2} mm where {} allows {:.2} mm/s",
-            e.pass,
-            e.line,
-            e.speed_mm_s,
-            e.s_mm,
-            e.constraint.name(),
-            e.cap_mm_s
-        );
+        eprintln!("warning: {e}");
     }
 }
 

@@ -350,16 +350,7 @@ fn print_outcome(o: &Outcome, planner: &PlannerSettings) {
         o.baseline_time_s, o.reposted_time_s
     );
     for e in &o.excesses {
-        eprintln!(
-            "warning: {}: pass {} line {}: the controller runs {:.2} mm/s at s = {:.2} mm where {} allows {:.2} mm/s",
-            o.program,
-            e.pass,
-            e.line,
-            e.speed_mm_s,
-            e.s_mm,
-            e.constraint.name(),
-            e.cap_mm_s
-        );
+        eprintln!("warning: {}: {e}", o.program);
     }
 }
 

@@ -245,6 +245,21 @@ pub struct CapExcess {
     pub constraint: Constraint,
 }
 
+impl std::fmt::Display for CapExcess {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "pass {} line {}: the controller runs {:.2} mm/s at s = {:.2} mm where {} allows {:.2} mm/s",
+            self.pass,
+            self.line,
+            self.speed_mm_s,
+            self.s_mm,
+            self.constraint.name(),
+            self.cap_mm_s
+        )
+    }
+}
+
 /// The fitted F words of one pass and their planned times.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PassFit {
