@@ -2,7 +2,8 @@
 //! predicted against measured contour error and torque with the credible band (the paper's
 //! Figs. 10–15), and cycle time per pass and per part (Figs. 16–17).
 //!
-//! Every function returns the SVG text; the caller writes it (atomically).
+//! Every function returns the SVG text; the caller writes it (atomically). The legend has a
+//! column of its own right of the plot area, so it never covers a line, the band or a bar.
 
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -38,13 +39,45 @@ pub struct LineChart {
 #[derive(Debug, Clone, Default)]
 pub struct BarChart {
     pub title: String,
+    /// What a category is (e.g. "pass", "part"), under the axis.
+    pub x_label: String,
     pub y_label: String,
     pub categories: Vec<String>,
     /// (series label, one value per category).
     pub series: Vec<(String, Vec<f64>)>,
 }
 
-const SIZE_PX: (u32, u32) = (900, 420);
+/// The whole chart, legend column included, px.
+const SIZE_PX: (u32, u32) = (1000, 420);
+/// The legend column at the right, px.
+const LEGEND_PX: u32 = 210;
+
+/// How a legend entry is drawn: a line of a width (px), or a filled box.
+#[derive(Debug, Clone, Copy)]
+enum Key {
+    Line(RGBAColor, u32),
+    Box(RGBAColor),
+}
+
+/// Draws the legend entries top-down in their own column, each key left of its label.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[(String, Key)],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let style =
+        TextStyle::from(("sans-serif", 13).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
+    for (k, (label, key)) in entries.iter().enumerate() {
+        let y = 50 + 22 * k as i32;
+        match *key {
+            Key::Line(c, w) => {
+                area.draw(&PathElement::new(vec![(8, y), (32, y)], c.stroke_width(w)))?
+            }
+            Key::Box(c) => area.draw(&Rectangle::new([(8, y - 6), (32, y + 6)], c.filled()))?,
+        }
+        area.draw(&Text::new(label.clone(), (40, y), style.clone()))?;
+    }
+    Ok(())
+}
 
 fn palette(i: usize) -> RGBColor {
     const COLOURS: [RGBColor; 6] = [
@@ -74,6 +107,7 @@ fn ranges(chart: &LineChart) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
         ys.extend(&sh.upper);
     }
     ys.extend(chart.limits.iter().map(|l| l.1));
+    // A quantity that is never negative (a distance, a time) gets an axis from zero.
     let span = |v: &[f64], pad_low: bool| {
         let (mut lo, mut hi) = v
             .iter()
@@ -88,7 +122,14 @@ fn ranges(chart: &LineChart) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
             hi = lo + 1.0;
         }
         let pad = 0.05 * (hi - lo);
-        (if pad_low { lo - pad } else { lo })..(hi + pad)
+        let low = if !pad_low {
+            lo
+        } else if lo >= 0.0 {
+            (lo - pad).max(0.0)
+        } else {
+            lo - pad
+        };
+        low..(hi + pad)
     };
     (span(&xs, false), span(&ys, true))
 }
@@ -119,8 +160,10 @@ fn draw_lines<DB: DrawingBackend>(
     chart: &LineChart,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     root.fill(&WHITE)?;
+    let (plot, legend) = root.split_horizontally(SIZE_PX.0 - LEGEND_PX);
+    let mut keys = Vec::new();
     let (xr, yr) = ranges(chart);
-    let mut c = ChartBuilder::on(root)
+    let mut c = ChartBuilder::on(&plot)
         .caption(&chart.title, ("sans-serif", 18))
         .margin(12)
         .x_label_area_size(40)
@@ -136,34 +179,26 @@ fn draw_lines<DB: DrawingBackend>(
             sh.x.iter().copied().zip(sh.upper.iter().copied()).collect();
         polygon.extend(sh.x.iter().copied().zip(sh.lower.iter().copied()).rev());
         let colour = palette(0).mix(0.2);
-        c.draw_series(std::iter::once(Polygon::new(polygon, colour.filled())))?
-            .label(sh.label.as_str())
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled()));
+        c.draw_series(std::iter::once(Polygon::new(polygon, colour.filled())))?;
+        keys.push((sh.label.clone(), Key::Box(colour)));
     }
     for (i, s) in chart.series.iter().enumerate() {
         let colour = palette(i);
         c.draw_series(LineSeries::new(
             s.points.iter().copied(),
             colour.stroke_width(2),
-        ))?
-        .label(s.label.as_str())
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        ))?;
+        keys.push((s.label.clone(), Key::Line(colour.to_rgba(), 2)));
     }
     for (label, y) in &chart.limits {
         let y = *y;
         c.draw_series(LineSeries::new(
             vec![(xr.start, y), (xr.end, y)],
             BLACK.stroke_width(1),
-        ))?
-        .label(label.as_str())
-        .legend(move |(x, yy)| PathElement::new(vec![(x, yy), (x + 20, yy)], BLACK));
+        ))?;
+        keys.push((label.clone(), Key::Line(BLACK.to_rgba(), 1)));
     }
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
-    Ok(())
+    draw_legend(&legend, &keys)
 }
 
 /// Renders grouped bars as SVG text.
@@ -176,6 +211,8 @@ fn draw_bars<DB: DrawingBackend>(
     chart: &BarChart,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     root.fill(&WHITE)?;
+    let (plot, legend) = root.split_horizontally(SIZE_PX.0 - LEGEND_PX);
+    let mut keys = Vec::new();
     let n_cat = chart.categories.len().max(1);
     let n_ser = chart.series.len().max(1);
     let y_max = chart
@@ -187,13 +224,14 @@ fn draw_bars<DB: DrawingBackend>(
         .fold(0.0_f64, f64::max)
         .max(1e-9)
         * 1.1;
-    let mut c = ChartBuilder::on(root)
+    let mut c = ChartBuilder::on(&plot)
         .caption(&chart.title, ("sans-serif", 18))
         .margin(12)
-        .x_label_area_size(40)
+        .x_label_area_size(50)
         .y_label_area_size(60)
         .build_cartesian_2d(-0.5..n_cat as f64 - 0.5, 0.0..y_max)?;
     c.configure_mesh()
+        .x_desc(chart.x_label.as_str())
         .y_desc(chart.y_label.as_str())
         .x_labels(0)
         .light_line_style(WHITE.mix(0.0))
@@ -211,23 +249,17 @@ fn draw_bars<DB: DrawingBackend>(
                     let x0 = i as f64 - 0.4 + k as f64 * width;
                     Rectangle::new([(x0, 0.0), (x0 + width * 0.9, v)], colour.filled())
                 }),
-        )?
-        .label(label.as_str())
-        .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled()));
+        )?;
+        keys.push((label.clone(), Key::Box(colour.to_rgba())));
     }
     // Category names under their groups, placed in pixels (plotters' tick labels sit on ticks).
     let style =
         TextStyle::from(("sans-serif", 14).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
     for (i, name) in chart.categories.iter().enumerate() {
         let (px, py) = c.backend_coord(&(i as f64, 0.0));
-        root.draw(&Text::new(name.clone(), (px, py + 8), style.clone()))?;
+        plot.draw(&Text::new(name.clone(), (px, py + 8), style.clone()))?;
     }
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
-    Ok(())
+    draw_legend(&legend, &keys)
 }
 
 #[cfg(test)]
@@ -296,9 +328,91 @@ mod tests {
                 ("pass-to-pass".into(), vec![10.0, 12.0]),
                 ("level-to-level".into(), vec![11.0, f64::NAN]),
             ],
+            ..Default::default()
         };
         let svg = bar_chart(&bars).unwrap();
         assert!(svg.contains("airfoil") && svg.contains("level-to-level"));
         assert!(svg.matches("<rect").count() >= 3);
+    }
+
+    /// Every `<text>` of an SVG: its x (px) and its content, trimmed.
+    pub(crate) fn texts(svg: &str) -> Vec<(f64, String)> {
+        svg.split("<text")
+            .skip(1)
+            .filter_map(|t| {
+                let x = t.split("x=\"").nth(1)?.split('"').next()?.parse().ok()?;
+                let body = t.split_once('>')?.1.split("</text>").next()?;
+                Some((x, body.trim().to_string()))
+            })
+            .collect()
+    }
+
+    fn band_chart(lower: Vec<f64>) -> LineChart {
+        LineChart {
+            title: "gear: pass 5".into(),
+            x_label: "s (mm)".into(),
+            y_label: "contour error (µm)".into(),
+            series: vec![Series {
+                label: "measured".into(),
+                points: vec![(0.0, 3.0), (1.0, 5.0), (2.0, 14.9)],
+            }],
+            shade: Some(Shade {
+                label: "±3σ".into(),
+                x: vec![0.0, 1.0, 2.0],
+                lower,
+                upper: vec![8.0, 9.0, 16.0],
+            }),
+            limits: vec![("limit".into(), 15.0)],
+        }
+    }
+
+    #[test]
+    fn the_legend_stands_right_of_the_plot_area() {
+        let svg = line_chart(&band_chart(vec![0.0, 1.0, 2.0])).unwrap();
+        let texts = texts(&svg);
+        let plot_right_px = f64::from(SIZE_PX.0 - LEGEND_PX);
+        for label in ["measured", "±3σ", "limit"] {
+            let (x, _) = texts
+                .iter()
+                .find(|(_, t)| t == label)
+                .unwrap_or_else(|| panic!("no legend entry {label}: {texts:?}"));
+            assert!(*x > plot_right_px, "{label} at x = {x} px");
+        }
+        // The chart's own texts (title, ticks) stay in the plot area.
+        assert!(
+            texts
+                .iter()
+                .filter(|(_, t)| t == "gear: pass 5" || t == "10.0")
+                .all(|(x, _)| *x < plot_right_px),
+            "{texts:?}"
+        );
+        let bars = bar_chart(&BarChart {
+            title: "t".into(),
+            x_label: "pass".into(),
+            y_label: "cycle time (s)".into(),
+            categories: vec!["0".into(), "1".into()],
+            series: vec![("caps".into(), vec![1.0, 2.0])],
+        })
+        .unwrap();
+        let texts = super::tests::texts(&bars);
+        assert!(texts.iter().any(|(_, t)| t == "pass"), "{texts:?}");
+        let (x, _) = texts.iter().find(|(_, t)| t == "caps").unwrap();
+        assert!(*x > plot_right_px);
+    }
+
+    #[test]
+    fn a_quantity_never_negative_gets_an_axis_from_zero() {
+        let negative_tick = |svg: &str| {
+            texts(svg)
+                .iter()
+                .any(|(_, t)| t.starts_with('-') && t[1..].parse::<f64>().is_ok())
+        };
+        assert!(!negative_tick(
+            &line_chart(&band_chart(vec![0.0, 1.0, 2.0])).unwrap()
+        ));
+        // A band that does go below zero shows it (the check above could fail).
+        assert!(negative_tick(
+            &line_chart(&band_chart(vec![-6.0, 1.0, 2.0])).unwrap()
+        ));
     }
 }

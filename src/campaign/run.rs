@@ -499,9 +499,15 @@ pub fn run(
                 )?;
             }
             if settings.write_plots {
-                for (name, svg) in
-                    pass_charts(pass, &traj, &s_ref, &cons_traj, &limits, plotted.as_ref())?
-                {
+                for (name, svg) in pass_charts(
+                    input.name,
+                    pass,
+                    &traj,
+                    &s_ref,
+                    &cons_traj,
+                    &limits,
+                    plotted.as_ref(),
+                )? {
                     write(&pdir, name, svg.as_bytes(), &mut files, &rel)?;
                 }
             }
@@ -622,6 +628,7 @@ type Plotted = (
 /// model predicted the pass, predicted against measured contour error and torque with the
 /// 3σ band (the paper's Figs. 10–15).
 fn pass_charts(
+    part: &str,
     pass: &Pass,
     traj: &Trajectory,
     s_ref: &[f64],
@@ -646,7 +653,8 @@ fn pass_charts(
     let cons_s = reference_s_mm(conservative, pass.path.length());
     let feed = LineChart {
         title: format!(
-            "pass {} (level {}, {}): feed",
+            "{}: pass {} (level {}, {}): feed",
+            part_stem(part),
             pass.id,
             pass.level,
             class_name(pass.class)
@@ -696,7 +704,9 @@ fn pass_charts(
                 let Some(value) = value else { continue };
                 x.push(s[j]);
                 mean.push((s[j], band.mean));
-                lo.push(band.mean - 3.0 * band.sigma);
+                // Contour error is a distance: its band is clipped at zero below.
+                let lower = band.mean - 3.0 * band.sigma;
+                lo.push(if quantity == 0 { lower.max(0.0) } else { lower });
                 hi.push(band.bound());
                 meas.push((s[j], value));
                 peak.push((
@@ -709,7 +719,11 @@ fn pass_charts(
                 ));
             }
             let chart = LineChart {
-                title: format!("pass {}: predicted and measured {unit}", pass.id),
+                title: format!(
+                    "{}: pass {}: predicted and measured {unit}",
+                    part_stem(part),
+                    pass.id
+                ),
                 x_label: "s (mm)".into(),
                 y_label: unit.into(),
                 series: vec![
@@ -740,10 +754,24 @@ fn pass_charts(
     Ok(out)
 }
 
+/// The part's name for a chart's title: the file stem of the program's path (`samples/gear.nc`
+/// → `gear`), or the name itself when it has none.
+pub fn part_stem(part: &str) -> &str {
+    std::path::Path::new(part)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or(part)
+}
+
 /// Cycle time per pass against the conservative program (Fig. 16).
 pub fn cycle_time_chart(report: &CampaignReport) -> BarChart {
     BarChart {
-        title: format!("{} ({}): cycle time per pass", report.part, report.strategy),
+        title: format!(
+            "{} ({}): cycle time per pass",
+            part_stem(&report.part),
+            report.strategy
+        ),
+        x_label: "pass".into(),
         y_label: "cycle time (s)".into(),
         categories: report.passes.iter().map(|p| p.id.to_string()).collect(),
         series: vec![

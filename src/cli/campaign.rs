@@ -288,6 +288,7 @@ pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
     // Figs. 16 and 17.
     let total = plots::BarChart {
         title: "total machining time per part (Fig. 17)".into(),
+        x_label: "part".into(),
         y_label: "time (s)".into(),
         categories: Part::ALL.iter().map(|p| p.name().to_string()).collect(),
         series: [Strategy::PassToPass, Strategy::LevelToLevel]
@@ -329,6 +330,7 @@ pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
         if let (Some(p), Some(l)) = (of(Strategy::PassToPass), of(Strategy::LevelToLevel)) {
             let chart = plots::BarChart {
                 title: format!("{}: cycle time per pass (Fig. 16)", part.name()),
+                x_label: "pass".into(),
                 y_label: "cycle time (s)".into(),
                 categories: p.passes.iter().map(|x| x.id.to_string()).collect(),
                 series: vec![

@@ -96,7 +96,8 @@ pub fn run(args: &Args) -> Result<ExitCode> {
                 analysis.levels.len() - 1
             );
         }
-        let text = feedopt::geom::svg::level_svg(&analysis, args.svg_level, &tables);
+        let stem = feedopt::campaign::run::part_stem(&l.name);
+        let text = feedopt::geom::svg::level_svg(&analysis, args.svg_level, &tables, stem);
         io::write_atomically(svg, text.as_bytes())?;
     }
     Ok(ExitCode::SUCCESS)

@@ -27,7 +27,7 @@ fn campaign_small_part_optimizes_faster_within_limits() {
     let mut calls = 0;
     let report = run(
         &PartInput {
-            name: "rounded_rectangle",
+            name: "samples/rounded_rectangle.nc",
             source: &source,
         },
         &machine(),
@@ -81,7 +81,27 @@ fn campaign_small_part_optimizes_faster_within_limits() {
         assert!(json["passes"][3].get(key).is_some(), "{key}");
     }
     assert!(json["passes"][3]["bound_coverage"].is_number());
-    assert!(dir.join("cycle_time.svg").is_file());
+    // The charts: titled by the part's name, not its path; the cycle-time chart's categories
+    // are passes; the contour error's 3σ band never goes below zero.
+    let svg = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap();
+    let texts = crate::run::svg_texts(&svg("cycle_time.svg"));
+    assert!(
+        texts.contains(&"rounded_rectangle (pass-to-pass): cycle time per pass".to_string()),
+        "{texts:?}"
+    );
+    assert!(texts.contains(&"pass".to_string()), "{texts:?}");
+    assert!(!texts.iter().any(|t| t.contains("samples/")), "{texts:?}");
+    let texts = crate::run::svg_texts(&svg("pass_03/contour_error.svg"));
+    assert!(
+        texts[0].starts_with("rounded_rectangle: pass 3: "),
+        "{texts:?}"
+    );
+    assert!(
+        !texts
+            .iter()
+            .any(|t| t.starts_with('-') && t[1..].parse::<f64>().is_ok()),
+        "a negative contour error on the axis: {texts:?}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -38,3 +38,14 @@ pub fn tmp_dir(group: &str, name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// The contents of every `<text>` element of an SVG, trimmed, in order.
+pub fn svg_texts(svg: &str) -> Vec<String> {
+    svg.split("<text")
+        .skip(1)
+        .filter_map(|t| {
+            let body = t.split_once('>')?.1.split("</text>").next()?;
+            Some(body.trim().to_string())
+        })
+        .collect()
+}
