@@ -73,14 +73,16 @@ fn generated_program(bytes: usize) -> String {
 
 /// The test suite's corpus helpers (one definition of "a corpus file").
 #[path = "../tests/all/common.rs"]
+#[allow(dead_code)] // the tests use more of it
 mod common;
 
-/// Every corpus file (all but SOURCES.md), in sorted order.
+/// Every corpus file (all but SOURCES.md), in sorted order; none without the corpus (then
+/// only the generated program is measured).
 fn corpus_files() -> Vec<Vec<u8>> {
-    common::corpus_files()
-        .iter()
-        .map(|rel| std::fs::read(common::corpus_dir().join(rel)).unwrap())
-        .collect()
+    let Some(c) = common::corpus("the corpus benchmarks") else {
+        return Vec::new();
+    };
+    c.files().iter().map(|rel| c.read(rel)).collect()
 }
 
 /// The corpus files joined by newlines.
@@ -215,7 +217,10 @@ fn bench(c: &mut Criterion) {
     let corpus_text = String::from_utf8_lossy(&corpus_bytes).into_owned();
     // Both crates parse the same text: the lossy conversion only touches the few bytes that
     // were not UTF-8.
-    let inputs = [("generated", generated), ("corpus", corpus_text)];
+    let mut inputs = vec![("generated", generated)];
+    if !files.is_empty() {
+        inputs.push(("corpus", corpus_text));
+    }
     for (name, text) in &inputs {
         let mut group = c.benchmark_group(format!("parse/{name}"));
         group.throughput(Throughput::Bytes(text.len() as u64));

@@ -793,8 +793,10 @@ mod tests {
     }
 
     /// Formatting a value with the factor 1 gives its text back, for every literal F value of
-    /// the shared corpus; the only exceptions are the documented ones (blanks inside the
-    /// number, negative zero).
+    /// our dialect fixtures (`tests/data/dialects`) and of the shared corpus when it is beside
+    /// the checkout (as in the integration tests' `common::corpus`: without it this says so,
+    /// and `FEEDOPT_REQUIRE_CORPUS=1` makes its absence a failure); the only exceptions are the
+    /// documented ones (blanks inside the number, negative zero).
     #[test]
     fn formatting_with_factor_one_is_the_identity_on_the_corpus() {
         fn walk(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
@@ -802,17 +804,30 @@ mod tests {
                 let p = e.path();
                 if p.is_dir() {
                     walk(&p, out);
-                } else if p.file_name().is_some_and(|n| n != "SOURCES.md") {
+                } else if p.extension().is_none_or(|x| x != "md") {
                     out.push(p);
                 }
             }
         }
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
         let mut files = Vec::new();
-        walk(
-            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus"),
-            &mut files,
-        );
-        assert!(!files.is_empty(), "no corpus files");
+        walk(&root.join("tests/data/dialects"), &mut files);
+        let corpus = root.join("../shared/corpus");
+        if corpus.is_dir() {
+            walk(&corpus, &mut files);
+        } else {
+            assert!(
+                std::env::var("FEEDOPT_REQUIRE_CORPUS").as_deref() != Ok("1"),
+                "FEEDOPT_REQUIRE_CORPUS=1 but there is no corpus at {}",
+                corpus.display()
+            );
+            eprintln!(
+                "corpus part skipped: no shared corpus at {} (not part of the repository)",
+                corpus.display()
+            );
+        }
+        assert!(files.len() >= 8, "{} files", files.len());
+        let least = if corpus.is_dir() { 1000 } else { 30 };
         let mut checked = 0;
         for file in files {
             let src = std::fs::read(&file).unwrap();
@@ -841,6 +856,6 @@ mod tests {
                 checked += 1;
             }
         }
-        assert!(checked > 1000, "only {checked} F values in the corpus");
+        assert!(checked > least, "only {checked} F values");
     }
 }

@@ -1,6 +1,6 @@
 //! The `feedopt` command as a user runs it: exit codes, diagnostics format, JSON, atomic output.
 
-use crate::common::corpus_dir;
+use crate::common::corpus;
 use crate::run::{feedopt, text};
 use std::path::{Path, PathBuf};
 
@@ -17,7 +17,23 @@ fn check_accepts_the_samples() {
 
 #[test]
 fn check_names_file_line_and_column() {
-    let bad = corpus_dir().join("linuxcnc/tests/interp/bad/bad-arc.big.imperial.center-format.ngc");
+    let out = feedopt(&["check", "tests/data/dialects/bad_arc.ngc"], None);
+    assert_eq!(out.status.code(), Some(1));
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains("tests/data/dialects/bad_arc.ngc:6:1: error: radius to end of arc differs"),
+        "{stdout}"
+    );
+    // The offending block is shown under the message.
+    assert!(stdout.contains("g2 x30 y0 i[5 + 5.5]"), "{stdout}");
+}
+
+#[test]
+fn check_names_file_line_and_column_on_the_corpus() {
+    let Some(c) = corpus("check_names_file_line_and_column_on_the_corpus") else {
+        return;
+    };
+    let bad = c.path("linuxcnc/tests/interp/bad/bad-arc.big.imperial.center-format.ngc");
     let out = feedopt(&["check", bad.to_str().unwrap()], None);
     assert_eq!(out.status.code(), Some(1));
     let stdout = text(&out.stdout);
@@ -77,13 +93,19 @@ fn segments_json_has_the_documented_fields() {
 
 #[test]
 fn rewrite_with_scale_one_is_the_identity() {
-    let src = corpus_dir().join("universal-gcode-sender/test_files/communicator.nc");
-    let out = feedopt(
-        &["rewrite", src.to_str().unwrap(), "--feed-scale", "1"],
-        None,
-    );
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    assert!(out.stdout == std::fs::read(&src).unwrap());
+    let mut files = vec![PathBuf::from("tests/data/dialects/cambam_loops.nc")];
+    if let Some(c) = corpus("rewrite_with_scale_one_is_the_identity (corpus part)") {
+        files.push(c.path("universal-gcode-sender/test_files/communicator.nc"));
+    }
+    for src in files {
+        let out = feedopt(
+            &["rewrite", src.to_str().unwrap(), "--feed-scale", "1"],
+            None,
+        );
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let want = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join(&src)).unwrap();
+        assert!(out.stdout == want, "{}", src.display());
+    }
 }
 
 #[test]

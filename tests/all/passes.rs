@@ -1,7 +1,7 @@
 //! Passes, levels, families, classes, the matching table and the learning features, on the
 //! three sample parts, on real programs of the corpus and on bad input.
 
-use crate::common::corpus_dir;
+use crate::common::{corpus, dialect_fixture};
 use feedopt::geom::features::{FeatureModel, FeatureSettings, tool_diameter_from_comments};
 use feedopt::geom::matching::{self, N_SAMPLES};
 use feedopt::geom::passes::{Analysis, PassClass, PassError, PassSettings, analyze};
@@ -230,9 +230,12 @@ fn radial_depth_on_concentric_circles_is_the_step_over() {
 
 #[test]
 fn corpus_programs_read_as_a_machinist_reads_them() {
+    let Some(c) = corpus("corpus_programs_read_as_a_machinist_reads_them") else {
+        return;
+    };
     // led_floor (Fusion 360): a 21.4 mm square profile cut at Z−1, −2, −3, one closed pass
     // each, the same contour at every level.
-    let src = std::fs::read(corpus_dir().join("led_floor/cad/nc/6mm/1024_block_14bit.nc")).unwrap();
+    let src = c.read("led_floor/cad/nc/6mm/1024_block_14bit.nc");
     let a = analyze_text(&src).unwrap();
     assert_eq!(a.levels.len(), 3);
     assert_eq!(
@@ -250,7 +253,7 @@ fn corpus_programs_read_as_a_machinist_reads_them() {
 
     // cds.ngc (LinuxCNC, inch): a zig-zag pocket and then profiles stepping through the
     // levels; the zig-zags are open passes ('other'), the profiles closed ones.
-    let src = std::fs::read(corpus_dir().join("linuxcnc/nc_files/cds.ngc")).unwrap();
+    let src = c.read("linuxcnc/nc_files/cds.ngc");
     let a = analyze_text(&src).unwrap();
     assert_eq!(a.levels.len(), 6);
     assert!(a.passes.iter().filter(|p| p.closed).count() >= 2);
@@ -269,7 +272,7 @@ fn corpus_programs_read_as_a_machinist_reads_them() {
         ..Settings::default()
     };
     let read = |rel: &str| {
-        let src = std::fs::read(corpus_dir().join(rel)).unwrap();
+        let src = c.read(rel);
         let prog = syntax::parse(&src);
         assert!(
             interp::interpret(&prog, &Settings::default()).has_errors(),
@@ -322,11 +325,170 @@ fn corpus_programs_read_as_a_machinist_reads_them() {
     assert_eq!(a.passes[fam.innermost()].class, PassClass::Finishing);
 
     // CamBam's communicator: 85 levels of 0.1 mm to 1 mm, every pass a closed loop.
-    let src = std::fs::read(corpus_dir().join("universal-gcode-sender/test_files/communicator.nc"))
-        .unwrap();
+    let src = c.read("universal-gcode-sender/test_files/communicator.nc");
     let a = analyze_text(&src).unwrap();
     assert_eq!(a.levels.len(), 85);
     assert!(a.passes.iter().all(|p| p.closed));
+}
+
+#[test]
+fn dialect_fixtures_read_as_a_machinist_reads_them() {
+    // Fusion 360-like: a 21.4 mm square profile cut at Z−1, −2, −3, one closed pass each, the
+    // same contour at every level; the lead from the plunge point is kept apart.
+    let a = analyze_text(&dialect_fixture("fusion360_square.nc")).unwrap();
+    assert_eq!(
+        a.levels.iter().map(|l| l.z_mm).collect::<Vec<_>>(),
+        vec![-1.0, -2.0, -3.0]
+    );
+    for p in &a.passes {
+        assert!(p.closed);
+        assert!((p.path.length() - 4.0 * 21.4).abs() < 1e-9);
+        assert_eq!(p.same_contour.len(), 2);
+        assert_eq!(p.class, PassClass::Finishing);
+    }
+    assert_eq!((a.passes[0].first_line, a.passes[0].last_line), (19, 22));
+
+    // LinuxCNC-like inch program: a zig-zag per level (open, 'other') and a 2 × 1.6 in
+    // profile (closed).
+    let a = analyze_text(&dialect_fixture("linuxcnc_inch_pocket.ngc")).unwrap();
+    assert_eq!(a.levels.len(), 3);
+    let closed: Vec<_> = a.passes.iter().filter(|p| p.closed).collect();
+    assert_eq!(closed.len(), 3);
+    assert!(
+        closed
+            .iter()
+            .all(|p| (p.path.length() - 2.0 * 3.6 * 25.4).abs() < 1e-6)
+    );
+    assert!(
+        a.passes
+            .iter()
+            .filter(|p| !p.closed)
+            .all(|p| p.class == PassClass::Other)
+    );
+
+    // FreeCAD's LinuxCNC post feeding with no F word in force: refused as LinuxCNC does, read
+    // by the lenient reading: a 10 mm square stepped down from Z3 to Z0.
+    let src = dialect_fixture("freecad_linuxcnc_nofeed.ngc");
+    let prog = syntax::parse(&src);
+    assert!(interp::interpret(&prog, &Settings::default()).has_errors());
+    let lenient = Settings {
+        lenient: true,
+        ..Settings::default()
+    };
+    let out = interp::interpret(&prog, &lenient);
+    assert!(!out.has_errors());
+    let a = analyze(&out.segments, &PassSettings::default()).unwrap();
+    assert_eq!(
+        a.levels.iter().map(|l| l.z_mm).collect::<Vec<_>>(),
+        vec![3.0, 2.0, 1.0, 0.0]
+    );
+    assert!(
+        a.passes
+            .iter()
+            .all(|p| p.closed && (p.path.length() - 40.0).abs() < 1e-9)
+    );
+
+    // FreeCAD's grbl post: K0.000 on every G17 arc, a 20 mm square with 2 mm corner arcs.
+    let a = analyze_text(&dialect_fixture("freecad_grbl_k0.nc")).unwrap();
+    assert_eq!(a.levels.len(), 2);
+    let want = 4.0 * 16.0 + std::f64::consts::TAU * 2.0;
+    assert!(
+        a.passes
+            .iter()
+            .all(|p| p.closed && (p.path.length() - want).abs() < 1e-9)
+    );
+
+    // CamBam-like: three small loops per level, 4-decimal coordinates, CR LF line ends.
+    let a = analyze_text(&dialect_fixture("cambam_loops.nc")).unwrap();
+    assert_eq!(a.levels.len(), 3);
+    assert_eq!(a.passes.len(), 9);
+    assert!(a.passes.iter().all(|p| p.closed));
+
+    // jscut-like: the passes are linked by G1 moves at the clearance height (an open pass of
+    // its own), the contours at Z−0.5 and Z−1 are closed 30 × 20 mm rectangles.
+    let a = analyze_text(&dialect_fixture("jscut_links.gcode")).unwrap();
+    let cut: Vec<_> = a.passes.iter().filter(|p| p.closed).collect();
+    assert_eq!(cut.len(), 2);
+    assert!(cut.iter().all(|p| (p.path.length() - 100.0).abs() < 1e-9));
+    assert_eq!(
+        cut.iter()
+            .map(|p| a.levels[p.level].z_mm)
+            .collect::<Vec<_>>(),
+        vec![-0.5, -1.0]
+    );
+
+    // LinuxCNC O-words: one subroutine called in a while loop cuts a 15 mm square at three
+    // depths; the canned drilling cycles make no pass.
+    let a = analyze_text(&dialect_fixture("linuxcnc_owords.ngc")).unwrap();
+    let cut: Vec<_> = a.passes.iter().filter(|p| p.closed).collect();
+    assert_eq!(
+        cut.iter()
+            .map(|p| a.levels[p.level].z_mm)
+            .collect::<Vec<_>>(),
+        vec![-0.5, -1.0, -1.5]
+    );
+    assert!(cut.iter().all(|p| (p.path.length() - 60.0).abs() < 1e-9));
+}
+
+#[test]
+fn passes_svg_has_a_title_a_scale_bar_pass_ids_and_the_classes_present() {
+    let dir = crate::run::tmp_dir("passes", "svg");
+    let out_svg = dir.join("tensile.svg");
+    let out = crate::run::feedopt(
+        &[
+            "passes",
+            "samples/tensile.nc",
+            "--svg",
+            out_svg.to_str().unwrap(),
+            "--svg-level",
+            "1",
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", crate::run::text(&out.stderr));
+    let svg = std::fs::read_to_string(&out_svg).unwrap();
+    let texts = crate::run::svg_texts(&svg);
+    assert!(
+        svg.contains(r#"font-weight="bold">tensile: level 1, Z -3.000 mm, 6 passes</text>"#),
+        "{texts:?}"
+    );
+    // Level 1 holds passes 6..=11, each labelled once.
+    for id in 6..12 {
+        assert!(
+            svg.contains(&format!(r#"paint-order="stroke">{id}</text>"#)),
+            "no label for pass {id}"
+        );
+    }
+    assert!(texts.contains(&"10 mm".to_string()), "{texts:?}");
+    assert!(svg.contains(r#"class="scale-bar""#));
+    for class in ["roughing", "semi-finishing", "finishing"] {
+        assert!(texts.contains(&class.to_string()), "{class}: {texts:?}");
+    }
+    assert!(!texts.contains(&"other".to_string()), "{texts:?}");
+
+    // A program with an open pass lists 'other', and only what it has.
+    let out = crate::run::feedopt(
+        &[
+            "passes",
+            "tests/data/dialects/jscut_links.gcode",
+            "--svg",
+            out_svg.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", crate::run::text(&out.stderr));
+    let texts = crate::run::svg_texts(&std::fs::read_to_string(&out_svg).unwrap());
+    assert!(texts.contains(&"other".to_string()), "{texts:?}");
+    assert!(!texts.contains(&"roughing".to_string()), "{texts:?}");
+}
+
+#[test]
+fn scale_bars_are_round_lengths() {
+    use feedopt::geom::svg::scale_bar_mm;
+    assert_eq!(scale_bar_mm(95.0), 10.0);
+    assert_eq!(scale_bar_mm(40.0), 5.0);
+    assert_eq!(scale_bar_mm(12.0), 2.0);
+    assert_eq!(scale_bar_mm(3.0), 0.5);
 }
 
 #[test]

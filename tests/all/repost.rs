@@ -2,7 +2,7 @@
 //! the geometry is proved unchanged by `diff`'s comparison, no F exceeds F_max, only the pass
 //! changes, and a program with nothing to change comes back byte for byte.
 
-use crate::common::corpus_dir;
+use crate::common::{corpus, dialect_fixture, dialect_fixtures};
 use feedopt::geom::passes::{PassSettings, analyze};
 use feedopt::interp::{Segment, Settings, interpret};
 use feedopt::post::diff::{DiffSettings, compare_geometry, feed_changes};
@@ -100,54 +100,101 @@ fn samples_repost_with_the_same_geometry() {
 fn corpus_contour_programs_repost_with_the_same_geometry() {
     // A Fusion 360 square profile, a LinuxCNC inch program with open zig-zags and closed
     // profiles, and CamBam's many small loops with 4-decimal coordinates.
+    let Some(c) = corpus("corpus_contour_programs_repost_with_the_same_geometry") else {
+        return;
+    };
     for (rel, passes) in [
         ("led_floor/cad/nc/6mm/1024_block_14bit.nc", &[0, 2][..]),
         ("linuxcnc/nc_files/cds.ngc", &[0, 2]),
         ("universal-gcode-sender/test_files/communicator.nc", &[0]),
     ] {
-        let src = std::fs::read(corpus_dir().join(rel)).unwrap();
-        check_program(rel, &src, passes);
+        check_program(rel, &c.read(rel), passes);
+    }
+}
+
+#[test]
+fn dialect_fixtures_repost_with_the_same_geometry() {
+    // The same kinds of program as the corpus's, written by us: a Fusion 360-like square
+    // profile, a LinuxCNC inch program with open zig-zags and closed profiles, CamBam-like
+    // small loops with 4-decimal coordinates and CR LF line ends, FreeCAD's grbl arcs with K0.
+    for (name, passes) in [
+        ("fusion360_square.nc", &[0, 2][..]),
+        ("linuxcnc_inch_pocket.ngc", &[0, 1, 5]),
+        ("cambam_loops.nc", &[0, 4]),
+        ("freecad_grbl_k0.nc", &[0, 1]),
+        ("jscut_links.gcode", &[1, 2]),
+    ] {
+        check_program(name, &dialect_fixture(name), passes);
+    }
+}
+
+/// Re-posts pass 0 of a program, its blocks split at 1.5 mm: true when it was re-posted with
+/// the same geometry and no feed over F_max, false when it was refused with a reason (never
+/// mangled).
+fn reposts_pass_0(name: &str, src: &[u8]) -> bool {
+    let prog = parse(src);
+    let options = RepostOptions {
+        split: Some(SplitSettings { max_block_mm: 1.5 }),
+        ..RepostOptions::default()
+    };
+    let before = interpret(&prog, &Settings::default());
+    match repost_pass(&prog, &Settings::default(), 0, &sinusoid(50.0), &options) {
+        Ok(out) => {
+            let after = segments(&out.text);
+            let m = compare_geometry(&before.segments, &after, &DiffSettings::default())
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            for c in feed_changes(&before.segments, &after, &m) {
+                assert!(c.new_mm_min <= 900.0 * (1.0 + REL_TOL), "{name}: {c:?}");
+            }
+            true
+        }
+        Err(e) => {
+            assert!(
+                matches!(
+                    e,
+                    ProfileError::BadProgram { .. }
+                        | ProfileError::Passes(_)
+                        | ProfileError::SharedBlock { .. }
+                ),
+                "{name}: {e}"
+            );
+            false
+        }
     }
 }
 
 #[test]
 fn every_reposting_corpus_program_keeps_its_geometry() {
-    // Pass 0 of every corpus program that interprets cleanly and has passes (24 of 39), its
-    // blocks split at 1.5 mm; the rest are refused with a reason, never mangled.
-    let (mut reposted, mut refused) = (0, 0);
-    for rel in crate::common::corpus_files() {
-        let src = std::fs::read(corpus_dir().join(&rel)).unwrap();
-        let prog = parse(&src);
-        let options = RepostOptions {
-            split: Some(SplitSettings { max_block_mm: 1.5 }),
-            ..RepostOptions::default()
-        };
-        let before = interpret(&prog, &Settings::default());
-        match repost_pass(&prog, &Settings::default(), 0, &sinusoid(50.0), &options) {
-            Ok(out) => {
-                let after = segments(&out.text);
-                let m = compare_geometry(&before.segments, &after, &DiffSettings::default())
-                    .unwrap_or_else(|e| panic!("{}: {e}", rel.display()));
-                for c in feed_changes(&before.segments, &after, &m) {
-                    assert!(
-                        c.new_mm_min <= 900.0 * (1.0 + REL_TOL),
-                        "{}: {c:?}",
-                        rel.display()
-                    );
-                }
-                reposted += 1;
-            }
-            Err(e) => {
-                assert!(
-                    matches!(e, ProfileError::BadProgram { .. } | ProfileError::Passes(_)),
-                    "{}: {e}",
-                    rel.display()
-                );
-                refused += 1;
-            }
-        }
-    }
-    assert!(reposted >= 20, "{reposted} re-posted, {refused} refused");
+    // Pass 0 of every corpus program that interprets cleanly and has passes (24 of 39); the
+    // rest are refused with a reason.
+    let Some(c) = corpus("every_reposting_corpus_program_keeps_its_geometry") else {
+        return;
+    };
+    let files = c.files();
+    let reposted = files
+        .iter()
+        .filter(|rel| reposts_pass_0(&rel.display().to_string(), &c.read(rel)))
+        .count();
+    assert!(reposted >= 20, "{reposted} of {} re-posted", files.len());
+}
+
+#[test]
+fn every_reposting_dialect_fixture_keeps_its_geometry() {
+    // The refused ones: an arc with a bad radius, feeds with no F in force, and a pass cut
+    // by a subroutine called in a loop (its blocks run more than once).
+    let refused: Vec<String> = dialect_fixtures()
+        .into_iter()
+        .filter(|(name, src)| !reposts_pass_0(name, src))
+        .map(|(name, _)| name)
+        .collect();
+    assert_eq!(
+        refused,
+        [
+            "tests/data/dialects/bad_arc.ngc",
+            "tests/data/dialects/freecad_linuxcnc_nofeed.ngc",
+            "tests/data/dialects/linuxcnc_owords.ngc"
+        ]
+    );
 }
 
 #[test]

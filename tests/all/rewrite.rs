@@ -1,19 +1,44 @@
 //! The F-word editor on the shared corpus: scaling by 1 is the identity, scaling by 1.1 and
 //! setting feeds change F values (and correct checksums) only.
 
-use crate::common::{corpus_dir, corpus_files};
+use crate::common::corpus;
 use feedopt::post::fwords::REL_TOL;
 use feedopt::post::{FeedWordEdit, PostError, scale_feed_words, set_feed_words};
 use feedopt::syntax::{self, Item, ItemKind, Program, Value};
 
-fn corpus() -> Vec<(String, Vec<u8>)> {
-    corpus_files()
-        .into_iter()
-        .map(|rel| {
-            let bytes = std::fs::read(corpus_dir().join(&rel)).unwrap();
-            (rel.display().to_string(), bytes)
-        })
-        .collect()
+/// Our own dialect fixtures (`tests/data/dialects`) and the corpus files when the corpus is
+/// there, named; and how many feeds of each kind a test must at least see in them (the
+/// corpus has thousands of literal feeds and some computed ones, the fixtures dozens and a
+/// few).
+fn programs(test: &str) -> (Vec<(String, Vec<u8>)>, Seen) {
+    let mut out = crate::common::dialect_fixtures();
+    let Some(c) = corpus(test) else {
+        return (
+            out,
+            Seen {
+                literals: 30,
+                exprs: 2,
+            },
+        );
+    };
+    out.extend(
+        c.files()
+            .into_iter()
+            .map(|rel| (rel.display().to_string(), c.read(&rel))),
+    );
+    (
+        out,
+        Seen {
+            literals: 1000,
+            exprs: 10,
+        },
+    )
+}
+
+/// Least counts of literal and computed feeds a test must see.
+struct Seen {
+    literals: usize,
+    exprs: usize,
 }
 
 fn is_f(item: &Item) -> bool {
@@ -107,7 +132,7 @@ fn assert_close(file: &str, line: u32, old: Option<&[u8]>, new: &[u8], expected:
 
 #[test]
 fn scaling_by_one_is_the_identity() {
-    for (file, bytes) in corpus() {
+    for (file, bytes) in programs("scaling_by_one_is_the_identity").0 {
         let p = syntax::parse(&bytes);
         assert!(scale_feed_words(&p, 1.0).unwrap() == bytes, "{file}");
     }
@@ -118,7 +143,8 @@ fn scaling_changes_only_feed_values() {
     let k = 1.1;
     let mut literals = 0;
     let mut exprs = 0;
-    for (file, bytes) in corpus() {
+    let (programs, seen) = programs("scaling_changes_only_feed_values");
+    for (file, bytes) in programs {
         let before = syntax::parse(&bytes);
         let out = scale_feed_words(&before, k).unwrap_or_else(|e| panic!("{file}: {e}"));
         let after = syntax::parse(&out);
@@ -190,9 +216,9 @@ fn scaling_changes_only_feed_values() {
             }
         }
     }
-    // The corpus has thousands of literal feeds and some computed ones; make sure both were seen.
-    assert!(literals > 1000, "{literals}");
-    assert!(exprs > 10, "{exprs}");
+    // Make sure both kinds were seen.
+    assert!(literals > seen.literals, "{literals}");
+    assert!(exprs > seen.exprs, "{exprs}");
 }
 
 /// Which lines of a program can take a feed: a word other than a program number, and no
@@ -207,7 +233,8 @@ fn editable(p: &Program, line: &syntax::Line) -> bool {
 fn setting_feeds_on_every_editable_line() {
     let mut inserted = 0;
     let mut replaced = 0;
-    for (file, bytes) in corpus() {
+    let (programs, seen) = programs("setting_feeds_on_every_editable_line");
+    for (file, bytes) in programs {
         let before = syntax::parse(&bytes);
         let edits: Vec<FeedWordEdit> = before
             .lines()
@@ -298,14 +325,14 @@ fn setting_feeds_on_every_editable_line() {
         }
     }
     assert!(
-        inserted > 1000 && replaced > 1000,
+        inserted > seen.literals && replaced > seen.literals,
         "{inserted} inserted, {replaced} replaced"
     );
 }
 
 #[test]
 fn lines_that_cannot_take_a_feed_are_named() {
-    for (file, bytes) in corpus() {
+    for (file, bytes) in programs("lines_that_cannot_take_a_feed_are_named").0 {
         let p = syntax::parse(&bytes);
         // One of each kind of refusal per file is enough.
         let mut seen = Vec::new();

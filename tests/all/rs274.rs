@@ -6,7 +6,7 @@
 //! machine mm, so each of our points is compared after subtracting the segment's offset and
 //! dividing by its units.
 
-use crate::common::{corpus_dir, corpus_files};
+use crate::common::corpus;
 use feedopt::interp::{self, Segment, SegmentKind, Settings, Units};
 use feedopt::syntax;
 use std::path::{Path, PathBuf};
@@ -255,12 +255,17 @@ const WE_REFUSE: &[(&str, u32, &str)] = &[
 
 #[test]
 fn corpus_motion_matches_linuxcnc() {
+    // Without the corpus, `probes_match_linuxcnc` still compares our motion with LinuxCNC's
+    // on the hand-written probes.
+    let Some(c) = corpus("corpus_motion_matches_linuxcnc") else {
+        return;
+    };
     let mut failures = Vec::new();
     let mut compared = 0;
-    for rel in corpus_files() {
+    for rel in c.files() {
         let name = rel.to_string_lossy().to_string();
         let canon = read_canon(&data_dir().join(fixture_name(&rel)));
-        let bytes = std::fs::read(corpus_dir().join(&rel)).unwrap();
+        let bytes = c.read(&rel);
         let prog = syntax::parse(&bytes);
         let out = interp::interpret(&prog, &Settings::default());
         let first_error = prog
