@@ -61,6 +61,7 @@ enum Command {
     Segments {
         /// G-code file (`-` for standard input).
         file: PathBuf,
+        /// Print one JSON object per segment per line instead of the table.
         #[arg(long)]
         json: bool,
     },
@@ -76,6 +77,7 @@ enum Command {
     Passes {
         /// G-code file (`-` for standard input).
         file: PathBuf,
+        /// Print one JSON object per pass per line instead of the tables.
         #[arg(long)]
         json: bool,
         /// Write an SVG drawing of one level to this file.
@@ -494,6 +496,7 @@ enum Command {
         a: PathBuf,
         /// The re-posted program.
         b: PathBuf,
+        /// Print the comparison as one JSON object instead of the text.
         #[arg(long)]
         json: bool,
         /// Largest distance between the two paths, mm.
@@ -564,8 +567,10 @@ enum Command {
     Predict {
         #[command(flatten)]
         part: PartArgs,
+        /// The pass to predict (id as `feedopt passes` prints it).
         #[arg(long)]
         pass: usize,
+        /// The model store `feedopt learn` wrote.
         #[arg(long, value_name = "MODEL.json")]
         model: PathBuf,
         /// Feed, mm/min (as in G-code F words).
@@ -574,6 +579,7 @@ enum Command {
         /// Override the store's strategy.
         #[arg(long, value_parser = parse_strategy)]
         strategy: Option<feedopt::learn::Strategy>,
+        /// Print one JSON object per point instead of the table.
         #[arg(long)]
         json: bool,
     },
@@ -1275,4 +1281,26 @@ fn parse_traj_arg(s: &str) -> Result<(char, usize, PathBuf), String> {
         return Err(bad());
     }
     Ok((side, pass, PathBuf::from(file)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Cli;
+    use clap::CommandFactory;
+
+    /// `feedopt COMMAND --help` explains every option: none is listed without a help text.
+    #[test]
+    fn every_option_has_a_help_text() {
+        let cli = Cli::command();
+        let mut missing = Vec::new();
+        for cmd in cli.get_subcommands() {
+            for arg in cmd.get_arguments() {
+                let id = arg.get_id().as_str();
+                if id != "help" && id != "version" && arg.get_help().is_none() {
+                    missing.push(format!("{} {id}", cmd.get_name()));
+                }
+            }
+        }
+        assert!(missing.is_empty(), "options without help: {missing:?}");
+    }
 }
