@@ -12,6 +12,7 @@ mod learn_twin;
 mod optimize;
 mod oracle;
 mod passes;
+mod readme;
 mod repost;
 mod rewrite;
 mod roundtrip;
