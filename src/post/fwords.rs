@@ -821,8 +821,12 @@ mod tests {
                 "FEEDOPT_REQUIRE_CORPUS=1 but there is no corpus at {}",
                 corpus.display()
             );
-            eprintln!(
-                "corpus part skipped: no shared corpus at {} (not part of the repository)",
+            // Past the test harness's capture, so that `cargo test` shows it.
+            use std::io::Write as _;
+            let _ = writeln!(
+                std::io::stderr(),
+                "formatting_with_factor_one_is_the_identity_on_the_corpus: corpus part \
+                 skipped: no shared corpus at {} (not part of the repository)",
                 corpus.display()
             );
         }

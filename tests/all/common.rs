@@ -8,6 +8,7 @@
 //! `FEEDOPT_REQUIRE_CORPUS=1`, under which a missing corpus fails the test instead, so CI
 //! cannot skip the corpus tests silently.
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 /// The environment variable under which a missing corpus is a test failure.
@@ -34,7 +35,9 @@ pub fn corpus(test: &str) -> Option<Corpus> {
         std::env::var(REQUIRE_CORPUS).as_deref() != Ok("1"),
         "{REQUIRE_CORPUS}=1 but {why}"
     );
-    eprintln!("{why}");
+    // Straight to standard error, past the test harness's capture, so that `cargo test`
+    // shows it for a test that passes.
+    let _ = writeln!(std::io::stderr(), "{why}");
     None
 }
 
