@@ -27,8 +27,9 @@ pub fn corpus(test: &str) -> Option<Corpus> {
         return Some(Corpus { dir });
     }
     let why = format!(
-        "{test}: skipped: the shared corpus of real G-code is not at {} (it sits beside the \
-         checkout and is not part of the repository; tests/data/ covers the same behaviours)",
+        "{test}: skipped on the shared corpus of real G-code: it is not at {} (it sits \
+         beside the checkout and is not part of the repository; the fixtures in tests/data/ \
+         cover the same behaviours)",
         dir.display()
     );
     assert!(
