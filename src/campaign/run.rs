@@ -670,88 +670,93 @@ fn pass_charts(
     };
     let mut out = vec![("feed.svg", plots::line_chart(&feed).map_err(err)?)];
     if let Some((predictor, measured, maxima)) = plotted {
-        let s = predictor.points_s_mm();
         for (name, quantity, limit, unit) in [
             (
                 "contour_error.svg",
-                0,
+                Quantity::ContourError,
                 limits.contour_error_um(pass.class),
                 "contour error (µm)",
             ),
-            ("torque.svg", 1, limits.torque_nm, "spindle torque (N·m)"),
+            (
+                "torque.svg",
+                Quantity::Torque,
+                limits.torque_nm,
+                "spindle torque (N·m)",
+            ),
         ] {
-            let (mut x, mut mean, mut lo, mut hi, mut meas, mut peak) = (
-                Vec::new(),
-                Vec::new(),
-                Vec::new(),
-                Vec::new(),
-                Vec::new(),
-                Vec::new(),
-            );
-            for (j, m) in measured.iter().enumerate() {
-                let Some(m) = m else { continue };
-                let p = predictor.predict(j, m.feed_mm_s);
-                let band = if quantity == 0 {
-                    p.contour_error_um
-                } else {
-                    p.torque_nm
-                };
-                let value = if quantity == 0 {
-                    Some(m.contour_error_um)
-                } else {
-                    m.torque_nm
-                };
-                let Some(value) = value else { continue };
-                x.push(s[j]);
-                mean.push((s[j], band.mean));
-                // Contour error is a distance: its band is clipped at zero below.
-                let lower = band.mean - 3.0 * band.sigma;
-                lo.push(if quantity == 0 { lower.max(0.0) } else { lower });
-                hi.push(band.bound());
-                meas.push((s[j], value));
-                peak.push((
-                    s[j],
-                    if quantity == 0 {
-                        maxima[j].0
-                    } else {
-                        maxima[j].1
-                    },
-                ));
-            }
             let chart = LineChart {
                 title: format!(
                     "{}: pass {}: predicted and measured {unit}",
                     part_stem(part),
                     pass.id
                 ),
-                x_label: "s (mm)".into(),
                 y_label: unit.into(),
-                series: vec![
-                    Series {
-                        label: "measured (mean at point)".into(),
-                        points: meas,
-                    },
-                    Series {
-                        label: "predicted mean".into(),
-                        points: mean,
-                    },
-                    Series {
-                        label: "measured peak".into(),
-                        points: peak,
-                    },
-                ],
-                shade: Some(Shade {
-                    label: "±3σ".into(),
-                    x,
-                    lower: lo,
-                    upper: hi,
-                }),
                 limits: vec![("limit".into(), limit)],
+                ..model_chart(quantity, predictor, measured, maxima)
             };
             out.push((name, plots::line_chart(&chart).map_err(err)?));
         }
     }
     Ok(out)
+}
+
+/// The quantity of a predicted-against-measured chart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Quantity {
+    ContourError,
+    Torque,
+}
+
+/// Predicted mean with its ±3σ band against the measured mean and peak at each sample point a
+/// log covered (the paper's Figs. 10–15), without title, y label or limit. Contour error is a
+/// distance, so its band is clipped at zero below.
+fn model_chart(
+    quantity: Quantity,
+    predictor: &PassPredictor,
+    measured: &[Option<learn::PointMeasurement>],
+    maxima: &[(f64, f64)],
+) -> LineChart {
+    let s = predictor.points_s_mm();
+    let (mut x, mut mean, mut lo, mut hi, mut meas, mut peak) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    for (j, m) in measured.iter().enumerate() {
+        let Some(m) = m else { continue };
+        let p = predictor.predict(j, m.feed_mm_s);
+        let (band, value, max) = match quantity {
+            Quantity::ContourError => (p.contour_error_um, Some(m.contour_error_um), maxima[j].0),
+            Quantity::Torque => (p.torque_nm, m.torque_nm, maxima[j].1),
+        };
+        let Some(value) = value else { continue };
+        let lower = band.mean - 3.0 * band.sigma;
+        x.push(s[j]);
+        mean.push((s[j], band.mean));
+        lo.push(match quantity {
+            Quantity::ContourError => lower.max(0.0),
+            Quantity::Torque => lower,
+        });
+        hi.push(band.bound());
+        meas.push((s[j], value));
+        peak.push((s[j], max));
+    }
+    let series = |label: &str, points| Series {
+        label: label.into(),
+        points,
+    };
+    LineChart {
+        x_label: "s (mm)".into(),
+        series: vec![
+            series("measured (mean at point)", meas),
+            series("predicted mean", mean),
+            series("measured peak", peak),
+        ],
+        shade: Some(Shade {
+            label: "±3σ".into(),
+            x,
+            lower: lo,
+            upper: hi,
+        }),
+        ..Default::default()
+    }
 }
 
 /// The part's name for a chart's title: the file stem of the program's path (`samples/gear.nc`
