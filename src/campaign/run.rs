@@ -527,9 +527,15 @@ pub fn run(
                 )?;
             }
             if settings.write_plots {
-                for (name, svg) in
-                    pass_charts(pass, &traj, &s_ref, &cons_traj, &limits, plotted.as_ref())?
-                {
+                for (name, svg) in pass_charts(
+                    input.name,
+                    pass,
+                    &traj,
+                    &s_ref,
+                    &cons_traj,
+                    &limits,
+                    plotted.as_ref(),
+                )? {
                     write(&pdir, name, svg.as_bytes(), &mut files, &rel)?;
                 }
             }
@@ -651,6 +657,7 @@ type Plotted = (
 /// model predicted the pass, predicted against measured contour error and torque with the
 /// 3σ band (the paper's Figs. 10–15).
 fn pass_charts(
+    part: &str,
     pass: &Pass,
     traj: &Trajectory,
     s_ref: &[f64],
@@ -675,7 +682,8 @@ fn pass_charts(
     let cons_s = reference_s_mm(conservative, pass.path.length());
     let feed = LineChart {
         title: format!(
-            "pass {} (level {}, {}): feed",
+            "{}: pass {} (level {}, {}): feed",
+            part_stem(part),
             pass.id,
             pass.level,
             class_name(pass.class)
@@ -691,77 +699,29 @@ fn pass_charts(
     };
     let mut out = vec![("feed.svg", plots::line_chart(&feed).map_err(err)?)];
     if let Some((predictor, measured, maxima)) = plotted {
-        let s = predictor.points_s_mm();
         for (name, quantity, limit, unit) in [
             (
                 "contour_error.svg",
-                0,
+                Quantity::ContourError,
                 limits.contour_error_um(pass.class),
                 "contour error (µm)",
             ),
-            ("torque.svg", 1, limits.torque_nm, "spindle torque (N·m)"),
+            (
+                "torque.svg",
+                Quantity::Torque,
+                limits.torque_nm,
+                "spindle torque (N·m)",
+            ),
         ] {
-            let (mut x, mut mean, mut lo, mut hi, mut meas, mut peak) = (
-                Vec::new(),
-                Vec::new(),
-                Vec::new(),
-                Vec::new(),
-                Vec::new(),
-                Vec::new(),
-            );
-            for (j, m) in measured.iter().enumerate() {
-                let Some(m) = m else { continue };
-                let p = predictor.predict(j, m.feed_mm_s);
-                let band = if quantity == 0 {
-                    p.contour_error_um
-                } else {
-                    p.torque_nm
-                };
-                let value = if quantity == 0 {
-                    Some(m.contour_error_um)
-                } else {
-                    m.torque_nm
-                };
-                let Some(value) = value else { continue };
-                x.push(s[j]);
-                mean.push((s[j], band.mean));
-                lo.push(band.mean - 3.0 * band.sigma);
-                hi.push(band.bound());
-                meas.push((s[j], value));
-                peak.push((
-                    s[j],
-                    if quantity == 0 {
-                        maxima[j].0
-                    } else {
-                        maxima[j].1
-                    },
-                ));
-            }
             let chart = LineChart {
-                title: format!("pass {}: predicted and measured {unit}", pass.id),
-                x_label: "s (mm)".into(),
+                title: format!(
+                    "{}: pass {}: predicted and measured {unit}",
+                    part_stem(part),
+                    pass.id
+                ),
                 y_label: unit.into(),
-                series: vec![
-                    Series {
-                        label: "measured (mean at point)".into(),
-                        points: meas,
-                    },
-                    Series {
-                        label: "predicted mean".into(),
-                        points: mean,
-                    },
-                    Series {
-                        label: "measured peak".into(),
-                        points: peak,
-                    },
-                ],
-                shade: Some(Shade {
-                    label: "±3σ".into(),
-                    x,
-                    lower: lo,
-                    upper: hi,
-                }),
                 limits: vec![("limit".into(), limit)],
+                ..model_chart(quantity, predictor, measured, maxima)
             };
             out.push((name, plots::line_chart(&chart).map_err(err)?));
         }
@@ -769,10 +729,83 @@ fn pass_charts(
     Ok(out)
 }
 
+/// The quantity of a predicted-against-measured chart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Quantity {
+    ContourError,
+    Torque,
+}
+
+/// Predicted mean with its ±3σ band against the measured mean and peak at each sample point a
+/// log covered (the paper's Figs. 10–15), without title, y label or limit. Contour error is a
+/// distance, so its band is clipped at zero below.
+fn model_chart(
+    quantity: Quantity,
+    predictor: &PassPredictor,
+    measured: &[Option<learn::PointMeasurement>],
+    maxima: &[(f64, f64)],
+) -> LineChart {
+    let s = predictor.points_s_mm();
+    let (mut x, mut mean, mut lo, mut hi, mut meas, mut peak) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    for (j, m) in measured.iter().enumerate() {
+        let Some(m) = m else { continue };
+        let p = predictor.predict(j, m.feed_mm_s);
+        let (band, value, max) = match quantity {
+            Quantity::ContourError => (p.contour_error_um, Some(m.contour_error_um), maxima[j].0),
+            Quantity::Torque => (p.torque_nm, m.torque_nm, maxima[j].1),
+        };
+        let Some(value) = value else { continue };
+        let lower = band.mean - 3.0 * band.sigma;
+        x.push(s[j]);
+        mean.push((s[j], band.mean));
+        lo.push(match quantity {
+            Quantity::ContourError => lower.max(0.0),
+            Quantity::Torque => lower,
+        });
+        hi.push(band.bound());
+        meas.push((s[j], value));
+        peak.push((s[j], max));
+    }
+    let series = |label: &str, points| Series {
+        label: label.into(),
+        points,
+    };
+    LineChart {
+        x_label: "s (mm)".into(),
+        series: vec![
+            series("measured (mean at point)", meas),
+            series("predicted mean", mean),
+            series("measured peak", peak),
+        ],
+        shade: Some(Shade {
+            label: "±3σ".into(),
+            x,
+            lower: lo,
+            upper: hi,
+        }),
+        ..Default::default()
+    }
+}
+
+/// The part's name for a chart's title: the file stem of the program's path (`samples/gear.nc`
+/// → `gear`), or the name itself when it has none.
+pub fn part_stem(part: &str) -> &str {
+    std::path::Path::new(part)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or(part)
+}
+
 /// Cycle time per pass against the conservative program (Fig. 16).
 pub fn cycle_time_chart(report: &CampaignReport) -> BarChart {
     BarChart {
-        title: format!("{} ({}): cycle time per pass", report.part, report.strategy),
+        title: format!(
+            "{} ({}): cycle time per pass",
+            part_stem(&report.part),
+            report.strategy
+        ),
+        x_label: "pass".into(),
         y_label: "cycle time (s)".into(),
         categories: report.passes.iter().map(|p| p.id.to_string()).collect(),
         series: vec![

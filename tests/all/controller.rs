@@ -2,7 +2,7 @@
 //! models: never slower than the original clamped to F_max, the geometry proved unchanged,
 //! caps kept on the controller's own motion, real CAM output read as its author meant it.
 
-use crate::common::{corpus_dir, corpus_files};
+use crate::common::{corpus, dialect_fixtures};
 use feedopt::geom::passes::{Pass, PassSettings, analyze};
 use feedopt::interp::{Segment, Settings, interpret};
 use feedopt::post::diff::{DiffSettings, compare_geometry};
@@ -49,22 +49,23 @@ fn fit_all(src: &[u8], planner: &PlannerSettings, fit: &FitSettings) -> Option<P
     )
 }
 
-#[test]
-fn every_corpus_program_with_passes_is_never_slower_on_either_controller() {
+/// Re-posts every program kinematic-only with raised feeds on both controllers and checks
+/// that none is slower, the geometry is the same and no bound is broken; returns how many had
+/// passes and prints the table's figures.
+fn never_slower(label: &str, programs_in: Vec<(String, Vec<u8>)>) -> usize {
     let (mut programs, mut refused, mut kept) = (0, Vec::new(), 0usize);
     let mut ratios: Vec<(f64, String)> = Vec::new();
-    for rel in corpus_files() {
-        let src = std::fs::read(corpus_dir().join(&rel)).unwrap();
+    for (rel, src) in programs_in {
         let prog = parse(&src);
         let before = interpret(&prog, &Settings::default());
         if let Some(d) = before.diagnostics.iter().find(|d| d.is_error()) {
             // Refused with a named reason: the line and the message.
             assert!(d.span.line > 0 || !d.message.is_empty());
-            refused.push(format!("{}: {}", rel.display(), d.message));
+            refused.push(format!("{rel}: {}", d.message));
             continue;
         }
         let Ok(analysis) = analyze(&before.segments, &PassSettings::default()) else {
-            refused.push(format!("{}: no cutting pass", rel.display()));
+            refused.push(format!("{rel}: no cutting pass"));
             continue;
         };
         programs += 1;
@@ -79,12 +80,11 @@ fn every_corpus_program_with_passes_is_never_slower_on_either_controller() {
                 &planner,
                 &raising(),
             )
-            .unwrap_or_else(|e| panic!("{}: {e}", rel.display()));
+            .unwrap_or_else(|e| panic!("{rel}: {e}"));
             for p in &f.passes {
                 assert!(
                     p.fitted_time_s <= p.baseline_time_s * (1.0 + 1e-9),
-                    "{} pass {} on {:?}: {} s against {} s",
-                    rel.display(),
+                    "{rel} pass {} on {:?}: {} s against {} s",
                     p.pass,
                     planner.controller,
                     p.fitted_time_s,
@@ -94,25 +94,55 @@ fn every_corpus_program_with_passes_is_never_slower_on_either_controller() {
             }
             assert!(f.reposted_total_s <= f.baseline_total_s * (1.0 + 1e-9));
             // Kinematic limits only: the controller never goes over F_max or a block's F.
-            assert!(f.excesses.is_empty(), "{}: {:?}", rel.display(), f.excesses);
+            assert!(f.excesses.is_empty(), "{rel}: {:?}", f.excesses);
             let after = segments(&f.text);
             compare_geometry(&before.segments, &after, &DiffSettings::default())
-                .unwrap_or_else(|e| panic!("{}: {e}", rel.display()));
-            ratios.push((
-                f.reposted_total_s / f.baseline_total_s,
-                rel.display().to_string(),
-            ));
+                .unwrap_or_else(|e| panic!("{rel}: {e}"));
+            ratios.push((f.reposted_total_s / f.baseline_total_s, rel.clone()));
         }
     }
     ratios.sort_by(|a, b| a.0.total_cmp(&b.0));
-    eprintln!(
-        "corpus: {programs} programs with passes, {} refused, {kept} passes kept; time ratio median {:.3}, worst {:.3} ({})",
-        refused.len(),
-        ratios[ratios.len() / 2].0,
-        ratios.last().unwrap().0,
-        ratios.last().unwrap().1
-    );
+    if let Some(worst) = ratios.last() {
+        eprintln!(
+            "{label}: {programs} programs with passes, {} refused, {kept} passes kept; time ratio median {:.3}, worst {:.3} ({})",
+            refused.len(),
+            ratios[ratios.len() / 2].0,
+            worst.0,
+            worst.1
+        );
+    }
+    programs
+}
+
+#[test]
+fn every_corpus_program_with_passes_is_never_slower_on_either_controller() {
+    let Some(c) = corpus("every_corpus_program_with_passes_is_never_slower_on_either_controller")
+    else {
+        return;
+    };
+    let files = c
+        .files()
+        .into_iter()
+        .map(|rel| (rel.display().to_string(), c.read(&rel)))
+        .collect();
+    let programs = never_slower("corpus", files);
     assert!(programs >= 20, "{programs} programs with passes");
+}
+
+#[test]
+fn every_dialect_fixture_and_sample_with_passes_is_never_slower_on_either_controller() {
+    let mut programs = dialect_fixtures();
+    for p in [
+        "tests/data/controller/fusion_tabs.nc",
+        "tests/data/controller/jscut_links.gcode",
+        "samples/airfoil.nc",
+        "samples/gear.nc",
+    ] {
+        programs.push((p.to_string(), std::fs::read(p).unwrap()));
+    }
+    let n = programs.len();
+    let with_passes = never_slower("fixtures", programs);
+    assert!(with_passes + 3 >= n, "{with_passes} of {n}");
 }
 
 #[test]

@@ -137,8 +137,12 @@ fn first_hour_usage_errors_exit_2_and_say_why() {
 
 #[test]
 fn first_hour_the_twin_refuses_a_diverging_run_and_long_work_stays_quiet_when_piped() {
-    let gates =
-        crate::common::corpus_dir().join("universal-gcode-sender/test_files/Gates_combined_R12.nc");
+    let Some(c) = crate::common::corpus(
+        "first_hour_the_twin_refuses_a_diverging_run_and_long_work_stays_quiet_when_piped",
+    ) else {
+        return;
+    };
+    let gates = c.path("universal-gcode-sender/test_files/Gates_combined_R12.nc");
     let dir = tmp_dir("first-hour", "twin");
     let out = feedopt(
         &[

@@ -15,6 +15,7 @@ mod learn_twin;
 mod optimize;
 mod oracle;
 mod passes;
+mod readme;
 mod repost;
 mod rewrite;
 mod roundtrip;

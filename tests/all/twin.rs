@@ -397,8 +397,10 @@ fn twin_at_a_low_spindle_speed_stays_physical() {
     // mode. The twin once reported −3.9·10⁶ rev/min, axes 200 mm off the path and 1.2 N·m
     // here and exited 0; now it either stays within what the machine can do or stops with a
     // divergence naming pass 0.
-    let path =
-        crate::common::corpus_dir().join("universal-gcode-sender/test_files/Gates_combined_R12.nc");
+    let Some(c) = crate::common::corpus("twin_at_a_low_spindle_speed_stays_physical") else {
+        return;
+    };
+    let path = c.path("universal-gcode-sender/test_files/Gates_combined_R12.nc");
     let m = machine();
     let (res, an) = run_program(&m, &path, 0, 40.0, None);
     match res {
