@@ -447,6 +447,12 @@ fn print_fit(f: &ProgramFit, planner: &PlannerSettings) {
         "program on the {name} model: {:.3} s -> {:.3} s ({total:+.1} %), against the original with its feeds clamped to F_max",
         f.baseline_total_s, f.reposted_total_s
     );
+    if f.blocks_split > 0 {
+        eprintln!(
+            "note: {} block(s) whose allowed feed varies split into {} sub-blocks (the geometry is proved the same)",
+            f.blocks_split, f.sub_blocks
+        );
+    }
     if f.clamped_blocks > 0 {
         eprintln!(
             "note: {} block(s) outside the passes had a feed above F_max and were clamped to it",
@@ -464,6 +470,8 @@ fn fit_json(f: &ProgramFit, planner: &PlannerSettings) -> serde_json::Value {
         "baseline_time_s": f.baseline_total_s,
         "reposted_time_s": f.reposted_total_s,
         "clamped_blocks": f.clamped_blocks,
+        "blocks_split": f.blocks_split,
+        "sub_blocks": f.sub_blocks,
         "passes": f.passes,
         "excesses": f.excesses,
     })

@@ -6,7 +6,8 @@ use anyhow::{Context, Result, bail};
 use feedopt::geom::passes::{self, Analysis, Pass};
 use feedopt::learn::{Geometry, LearnError, Log, Store, Strategy};
 use feedopt::limits::Limits;
-use feedopt::post::fit::{CapExcess, FeedCaps, FitSettings, ProgramFit, changes_of, fit_program};
+use feedopt::post::diff::{DiffSettings, compare_geometry, feed_changes};
+use feedopt::post::fit::{CapExcess, FeedCaps, FitSettings, ProgramFit, fit_program};
 use feedopt::post::planner::{ControllerKind, PlannerSettings};
 use serde::Deserialize;
 use std::collections::HashMap;
@@ -127,6 +128,9 @@ pub struct Outcome {
     pub reposted_time_s: f64,
     /// Where the re-posted program's planned motion breaks a learned bound.
     pub excesses: Vec<CapExcess>,
+    /// Blocks split so their F can follow the caps, and the sub-blocks they became.
+    pub blocks_split: usize,
+    pub sub_blocks: usize,
     pub out: String,
 }
 
@@ -145,15 +149,25 @@ pub struct RepostedPass {
     pub blocks_changed: usize,
 }
 
-/// Blocks whose F word the fit changed, per pass.
-fn fit_changes(f: &ProgramFit, segments: &[feedopt::interp::Segment]) -> HashMap<usize, usize> {
-    f.passes
+/// Blocks of each pass whose feed the re-posted program changes (its sub-blocks, where a
+/// block was split), from the proved matching of the two programs.
+fn fit_changes(
+    f: &ProgramFit,
+    an: &Analysis,
+    segments: &[feedopt::interp::Segment],
+) -> Result<HashMap<usize, usize>> {
+    let after = feedopt::interp::interpret(&feedopt::syntax::parse(&f.text), &Default::default());
+    let m = compare_geometry(segments, &after.segments, &DiffSettings::default())?;
+    let diffs = feed_changes(segments, &after.segments, &m);
+    Ok(f.passes
         .iter()
+        .filter_map(|p| an.passes.get(p.pass))
         .map(|p| {
-            let n = changes_of(std::slice::from_ref(p), segments).len();
-            (p.pass, n)
+            let lines = p.first_line..=p.last_line;
+            let n = diffs.iter().filter(|d| lines.contains(&d.a_line)).count();
+            (p.id, n)
         })
-        .collect()
+        .collect())
 }
 
 /// The controller, the machine file and the progress display every job shares.
@@ -241,7 +255,7 @@ fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>, shared: &Shared) 
         &fit,
     )
     .with_context(|| format!("cannot re-post {}", l.name))?;
-    let changes = fit_changes(&f, &l.interp.segments);
+    let changes = fit_changes(&f, &an, &l.interp.segments)?;
     let reposted = f
         .passes
         .iter()
@@ -266,6 +280,8 @@ fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>, shared: &Shared) 
         baseline_time_s: f.baseline_total_s,
         reposted_time_s: f.reposted_total_s,
         excesses: f.excesses,
+        blocks_split: f.blocks_split,
+        sub_blocks: f.sub_blocks,
         out: job.out.display().to_string(),
     })
 }
@@ -349,6 +365,12 @@ fn print_outcome(o: &Outcome, planner: &PlannerSettings) {
         "  program on the {name} model: {:.2} s -> {:.2} s, against the original with its feeds clamped to F_max",
         o.baseline_time_s, o.reposted_time_s
     );
+    if o.blocks_split > 0 {
+        println!(
+            "  {} block(s) whose allowed feed varies split into {} sub-blocks (the geometry is proved the same)",
+            o.blocks_split, o.sub_blocks
+        );
+    }
     for e in &o.excesses {
         eprintln!("warning: {}: {e}", o.program);
     }

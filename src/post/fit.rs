@@ -31,11 +31,13 @@
 //! # Units
 //! mm for arc length, mm/s for caps and speeds, mm/min for F words.
 
+use super::diff::{DiffSettings, compare_geometry};
 use super::feeds::{FeedChange, RepostError, rewrite_feeds};
 use super::fwords::REL_TOL;
 use super::planner::{Plan, PlanError, PlannerSettings, plan};
 use super::profile::{ProfileError, pass_extents};
-use crate::geom::passes::Pass;
+use super::split::{SplitSettings, split_pass_blocks};
+use crate::geom::passes::{Pass, PassSettings, analyze};
 use crate::interp::{Segment, SegmentKind, Settings, interpret};
 use crate::learn::Predictor;
 use crate::syntax::{Program, parse};
@@ -173,15 +175,21 @@ impl FeedCaps {
 
     /// The least cap over `[s0, s1]`, mm/s.
     pub fn min_over(&self, s0_mm: f64, s1_mm: f64) -> f64 {
+        self.caps_over(s0_mm, s1_mm).fold(f64::INFINITY, f64::min)
+    }
+
+    /// The highest cap of the points over `[s0, s1]` and the one before, mm/s.
+    pub fn max_over(&self, s0_mm: f64, s1_mm: f64) -> f64 {
+        self.caps_over(s0_mm, s1_mm).fold(0.0, f64::max)
+    }
+
+    fn caps_over(&self, s0_mm: f64, s1_mm: f64) -> impl Iterator<Item = f64> + '_ {
         let lo = self.s_mm.partition_point(|&p| p <= s0_mm).saturating_sub(1);
         let hi = self
             .s_mm
             .partition_point(|&p| p < s1_mm)
             .min(self.s_mm.len() - 1);
-        self.cap_mm_s[lo..=hi.max(lo)]
-            .iter()
-            .copied()
-            .fold(f64::INFINITY, f64::min)
+        self.cap_mm_s[lo..=hi.max(lo)].iter().copied()
     }
 }
 
@@ -201,6 +209,13 @@ pub struct FitSettings {
     pub tolerance: f64,
     /// Spacing of the points where speeds are checked against caps, mm. Default 0.05.
     pub check_step_mm: f64,
+    /// Split a block whose caps vary by more than this ratio (highest over lowest) into
+    /// sub-blocks of [`FitSettings::split_mm`], so that its F can follow them; `None` never
+    /// splits. Default 1.5. The split program is kept only where it plans faster.
+    pub split_ratio: Option<f64>,
+    /// Length of the sub-blocks of a split block, mm; only blocks over twice as long are
+    /// split. Default 2.
+    pub split_mm: f64,
 }
 
 impl Default for FitSettings {
@@ -212,6 +227,8 @@ impl Default for FitSettings {
             rounds: 6,
             tolerance: 1e-3,
             check_step_mm: 0.05,
+            split_ratio: Some(1.5),
+            split_mm: 2.0,
         }
     }
 }
@@ -223,6 +240,8 @@ impl FitSettings {
             ("floor_mm_s", self.floor_mm_s),
             ("tolerance", self.tolerance),
             ("check_step_mm", self.check_step_mm),
+            ("split_mm", self.split_mm),
+            ("split_ratio", self.split_ratio.unwrap_or(1.0)),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(FitError::Setting { name, value });
@@ -595,6 +614,9 @@ pub struct ProgramFit {
     pub reposted_total_s: f64,
     /// Where the re-posted program's planned motion exceeds a cap.
     pub excesses: Vec<CapExcess>,
+    /// Blocks split so their F can follow the caps, and the sub-blocks they became.
+    pub blocks_split: usize,
+    pub sub_blocks: usize,
 }
 
 /// Fits the F words of `passes` (each with its caps, or none for the kinematic limits alone)
@@ -609,14 +631,141 @@ pub fn fit_program(
     planner: &PlannerSettings,
     fit: &FitSettings,
 ) -> Result<ProgramFit, FitError> {
+    fit.validate()?;
+    let baseline = Baseline {
+        plan: plan(
+            &with_feeds(segments, &HashMap::new(), fit.max_feed_mm_s),
+            planner,
+        )?,
+        ranges: passes.iter().map(|(p, _)| p.segments.clone()).collect(),
+    };
+    let whole = fit_core(program, settings, segments, passes, planner, fit, &baseline)?;
+    let Some(split) = split_for_caps(program, settings, segments, passes, fit)? else {
+        return Ok(whole);
+    };
+    let split_passes: Vec<(&Pass, Option<&FeedCaps>)> = split
+        .analysis
+        .passes
+        .iter()
+        .zip(passes)
+        .map(|(p, &(_, caps))| (p, caps))
+        .collect();
+    let core = fit_core(
+        &split.program,
+        settings,
+        &split.segments,
+        &split_passes,
+        planner,
+        fit,
+        &baseline,
+    );
+    let Ok(mut parted) = core else {
+        return Ok(whole);
+    };
+    // The split program is held to the original's swept path.
+    let after = interpret(&parse(&parted.text), settings);
+    compare_geometry(segments, &after.segments, &DiffSettings::default())
+        .map_err(|e| FitError::Verify(e.to_string()))?;
+    parted.blocks_split = split.blocks_split;
+    parted.sub_blocks = split.sub_blocks;
+    let better = parted.reposted_total_s < whole.reposted_total_s
+        && parted.excesses.len() <= whole.excesses.len();
+    Ok(if better { parted } else { whole })
+}
+
+/// The original program, feeds clamped to F_max, as the controller plans it, and the segment
+/// ranges of its passes: what every re-posted pass is timed against.
+struct Baseline {
+    plan: Plan,
+    ranges: Vec<std::ops::Range<usize>>,
+}
+
+/// A program with the blocks split whose caps vary too much, read back and analysed.
+struct Split {
+    program: Program,
+    segments: Vec<Segment>,
+    analysis: crate::geom::passes::Analysis,
+    blocks_split: usize,
+    sub_blocks: usize,
+}
+
+/// Splits the blocks of `passes` whose caps vary by more than the split ratio; `None` when
+/// there are none, or when the split program does not read back into the same passes.
+fn split_for_caps(
+    program: &Program,
+    settings: &Settings,
+    segments: &[Segment],
+    passes: &[(&Pass, Option<&FeedCaps>)],
+    fit: &FitSettings,
+) -> Result<Option<Split>, FitError> {
+    let Some(ratio) = fit.split_ratio else {
+        return Ok(None);
+    };
+    let mut chosen = Vec::new();
+    for &(pass, caps) in passes {
+        let (Some(caps), Ok(extents)) = (caps, pass_extents(segments, pass)) else {
+            continue;
+        };
+        chosen.extend(extents.into_iter().filter(|e| {
+            e.s1_mm - e.s0_mm > 2.0 * fit.split_mm
+                && caps.max_over(e.s0_mm, e.s1_mm) > ratio * caps.min_over(e.s0_mm, e.s1_mm)
+        }));
+    }
+    if chosen.is_empty() {
+        return Ok(None);
+    }
+    let split = SplitSettings {
+        max_block_mm: fit.split_mm,
+    };
+    let s = split_pass_blocks(program, settings, segments, &chosen, &split)
+        .map_err(|e| FitError::Verify(e.to_string()))?;
+    if s.blocks_split == 0 {
+        return Ok(None);
+    }
+    let new = parse(&s.text);
+    let interp = interpret(&new, settings);
+    let Ok(analysis) = analyze(&interp.segments, &PassSettings::default()) else {
+        return Ok(None);
+    };
+    let same = analysis.passes.len() >= passes.len()
+        && passes.iter().all(|(p, _)| {
+            analysis.passes.get(p.id).is_some_and(|q| {
+                (q.path.length() - p.path.length()).abs() < 1e-6 && (q.z_mm - p.z_mm).abs() < 1e-9
+            })
+        });
+    if interp.has_errors() || !same {
+        return Ok(None);
+    }
+    let mut analysis = analysis;
+    // Keep the passes in the order the caller gave them.
+    analysis.passes = passes
+        .iter()
+        .filter_map(|(p, _)| analysis.passes.get(p.id).cloned())
+        .collect();
+    Ok(Some(Split {
+        program: new,
+        segments: interp.segments,
+        analysis,
+        blocks_split: s.blocks_split,
+        sub_blocks: s.sub_blocks,
+    }))
+}
+
+/// [`fit_program`] on one program, without splitting: passes timed against `baseline`.
+#[allow(clippy::too_many_arguments)]
+fn fit_core(
+    program: &Program,
+    settings: &Settings,
+    segments: &[Segment],
+    passes: &[(&Pass, Option<&FeedCaps>)],
+    planner: &PlannerSettings,
+    fit: &FitSettings,
+    baseline: &Baseline,
+) -> Result<ProgramFit, FitError> {
     let mut fits = passes
         .iter()
         .map(|&(pass, caps)| fit_pass(segments, pass, caps, planner, fit))
         .collect::<Result<Vec<_>, _>>()?;
-    let baseline = plan(
-        &with_feeds(segments, &HashMap::new(), fit.max_feed_mm_s),
-        planner,
-    )?;
     drop_unwritable(program, settings, segments, &mut fits, fit)?;
     for _ in 0..2 {
         let (text, clamped_blocks) = repost_text(program, settings, segments, &fits, fit)?;
@@ -630,8 +779,8 @@ pub fn fit_program(
         }
         let reposted = plan(&after.segments, planner)?;
         let mut slower = false;
-        for (f, &(pass, _)) in fits.iter_mut().zip(passes) {
-            f.baseline_time_s = baseline.time_of(pass.segments.clone());
+        for ((f, &(pass, _)), range) in fits.iter_mut().zip(passes).zip(&baseline.ranges) {
+            f.baseline_time_s = baseline.plan.time_of(range.clone());
             f.fitted_time_s = reposted.time_of(pass.segments.clone());
             if f.fitted_time_s > f.baseline_time_s && !f.kept_original {
                 keep_baseline(f, segments, pass, fit)?;
@@ -644,9 +793,11 @@ pub fn fit_program(
                 text,
                 passes: fits,
                 clamped_blocks,
-                baseline_total_s: baseline.total_s,
+                baseline_total_s: baseline.plan.total_s,
                 reposted_total_s: reposted.total_s,
                 excesses,
+                blocks_split: 0,
+                sub_blocks: 0,
             });
         }
     }

@@ -210,7 +210,11 @@ fn caps_hold_on_the_controllers_motion_and_corner_dips_do_not_hold_a_block_down(
     let caps = corner_caps(pass);
     let planner = PlannerSettings::for_controller(ControllerKind::Grbl);
     let passes = [(pass, Some(&caps))];
-    let fit = FitSettings::default();
+    // Unsplit, so that the raise alone is measured.
+    let fit = FitSettings {
+        split_ratio: None,
+        ..FitSettings::default()
+    };
     let f = fit_program(
         &parse(src),
         &Settings::default(),
@@ -413,4 +417,65 @@ fn a_pass_kept_at_its_original_feeds_names_every_block_over_a_cap() {
             .iter()
             .all(|e| e.constraint == Constraint::Torque && e.cap_mm_s == 3.0)
     );
+}
+
+#[test]
+fn a_block_whose_caps_vary_is_split_so_its_feed_can_follow_them() {
+    // Caps of 3 mm/s over 2 mm in the middle of the square's first side, 15 mm/s elsewhere:
+    // whole, the 20 mm side runs at 3 mm/s; split into 2 mm sub-blocks, only the middle ones.
+    let src = SQUARE.as_bytes();
+    let before = segments(src);
+    let analysis = analyze(&before, &PassSettings::default()).unwrap();
+    let pass = &analysis.passes[0];
+    let s: Vec<f64> = (0..=80).map(|k| k as f64).collect();
+    let cap: Vec<f64> = s
+        .iter()
+        .map(|&x| if (9.0..=11.0).contains(&x) { 3.0 } else { 15.0 })
+        .collect();
+    let binding = cap
+        .iter()
+        .map(|&c| {
+            if c < 15.0 {
+                Constraint::Torque
+            } else {
+                Constraint::FeedMax
+            }
+        })
+        .collect();
+    let caps = FeedCaps::new(s, cap, binding).unwrap();
+    let planner = PlannerSettings::for_controller(ControllerKind::Grbl);
+    let run = |fit: FitSettings| {
+        fit_program(
+            &parse(src),
+            &Settings::default(),
+            &before,
+            &[(pass, Some(&caps))],
+            &planner,
+            &fit,
+        )
+        .unwrap()
+    };
+    let whole = run(FitSettings {
+        split_ratio: None,
+        ..FitSettings::default()
+    });
+    let split = run(FitSettings::default());
+    assert_eq!((whole.blocks_split, split.blocks_split), (0, 1));
+    assert_eq!(split.sub_blocks, 10);
+    assert!(split.excesses.is_empty(), "{:?}", split.excesses);
+    assert!(
+        split.reposted_total_s < whole.reposted_total_s - 2.0,
+        "{} vs {}",
+        split.reposted_total_s,
+        whole.reposted_total_s
+    );
+    let after = segments(&split.text);
+    compare_geometry(&before, &after, &DiffSettings::default()).unwrap();
+    // Every re-posted feed is the cap of the sub-block it sets, or under it.
+    let slow: Vec<f64> = after
+        .iter()
+        .filter_map(|s| s.feed_mm_min)
+        .filter(|&f| f <= 3.0 * 60.0 + 1e-6)
+        .collect();
+    assert!(!slow.is_empty() && slow.len() <= 3, "{slow:?}");
 }
