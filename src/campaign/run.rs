@@ -40,6 +40,12 @@ pub struct CampaignSettings {
     /// The optimizer may compute a pass for at most this many times the pass's conservative
     /// cycle time before the pass falls back to the conservative profile. Default 0.25.
     pub compute_budget_factor: f64,
+    /// What the twin runs on an optimized pass: `None`, the optimizer's 1 kHz trajectory (a
+    /// drive interface); `Some(controller)`, what that controller makes of the re-posted
+    /// program — the pass's F words fitted to it under the model's caps
+    /// ([`crate::post::fit`]), planned by its model and sampled at the twin's rate — so the
+    /// learned bounds are checked on the motion a G-code user really gets. Default None.
+    pub execution: Option<crate::post::planner::PlannerSettings>,
     /// Also compute each pass's oracle yardstick ([`super::oracle`]) for the report. It
     /// runs the twin many more times per pass, for evaluation only, and changes nothing the
     /// campaign does. Default None.
@@ -67,6 +73,7 @@ impl Default for CampaignSettings {
             write_plots: true,
             compute_budget_factor: 0.25,
             optimizer: Optimizer::Caps,
+            execution: None,
             oracle: None,
         }
     }
@@ -251,6 +258,62 @@ pub(super) fn percent_profile(
         .map_err(|e| pass_err(pass.id, e.0))
 }
 
+/// What a controller makes of a pass re-posted for it: F words fitted under the model's caps
+/// ([`crate::post::fit::fit_pass`]), the pass planned by the controller model and sampled at
+/// the twin's rate, as a trajectory with `s_mm` and `feed_mm_s` columns.
+pub(super) fn controller_motion(
+    pass: &Pass,
+    part: &Part,
+    predictor: &dyn learn::Predictor,
+    limits: &Limits,
+    planner: &crate::post::planner::PlannerSettings,
+) -> Result<Trajectory, CampaignError> {
+    use crate::post::fit::{FeedCaps, FitSettings, fit_pass, with_feeds};
+    let err = |e: &dyn std::fmt::Display| pass_err(pass.id, e.to_string());
+    let caps = FeedCaps::from_model(
+        predictor,
+        limits.contour_error_um(pass.class),
+        limits.torque_nm,
+        limits.feed_mm_s,
+        limits.feed_mm_s * limits.conservative_fraction,
+    )
+    .map_err(|e| err(&e))?;
+    let fit = FitSettings {
+        max_feed_mm_s: limits.feed_mm_s,
+        ..FitSettings::default()
+    };
+    let f = fit_pass(&part.segments, pass, Some(&caps), planner, &fit).map_err(|e| err(&e))?;
+    let feeds = f.feeds_mm_min.iter().map(|&(l, v)| (l, v / 60.0)).collect();
+    let segs = with_feeds(
+        &part.segments[pass.segments.clone()],
+        &feeds,
+        limits.feed_mm_s,
+    );
+    let plan = crate::post::planner::plan(&segs, planner).map_err(|e| err(&e))?;
+    let motion = plan.sampled(&segs, 0..segs.len(), twin::TS_S);
+    let samples = motion
+        .iter()
+        .map(|m| {
+            let p = crate::post::diff::point_at(&segs[m.segment], m.u_mm);
+            traj::TrajSample {
+                t_s: m.t_s,
+                x_mm: p[0],
+                y_mm: p[1],
+                z_mm: p[2],
+                spindle_rpm: part.spindle_rpm,
+            }
+        })
+        .collect();
+    let extra = vec![
+        ("s_mm".to_string(), motion.iter().map(|m| m.s_mm).collect()),
+        (
+            "feed_mm_s".to_string(),
+            motion.iter().map(|m| m.speed_mm_s).collect(),
+        ),
+    ];
+    Ok(Trajectory { samples, extra })
+}
+
 /// The time of a pass at `percent` of F_max but the full acceleration and jerk limits, s: the
 /// conservative feed without the conservative profile's kinematic handicap.
 pub(super) fn full_kinematics_time_s(
@@ -389,6 +452,19 @@ pub fn run(
             full_kinematics_time_s(pass, &limits, protocol::FIRST_LEVEL_PERCENT)?;
         let mut fallback = None;
         let (mode, traj, windows, slp_iterations, backups) = match (plan[id], &predictor) {
+            (Mode::Optimized, Some(p)) if settings.execution.is_some() => {
+                let planner = settings.execution.unwrap_or_default();
+                let traj = controller_motion(pass, &part, p, &limits, &planner)?;
+                let t = traj.samples.last().map_or(0.0, |s| s.t_s);
+                if t <= conservative_time_s {
+                    (Mode::Optimized, traj, 0, 0, 0)
+                } else {
+                    fallback = Some(format!(
+                        "the controller's motion ({t:.2} s) is slower than the conservative profile ({conservative_time_s:.2} s)"
+                    ));
+                    (plan_fallback(), cons_traj.clone(), 0, 0, 0)
+                }
+            }
             (Mode::Optimized, Some(p)) => {
                 let mut opt = settings.optim.clone();
                 opt.max_compute_s = opt

@@ -29,6 +29,9 @@ pub struct CampaignArgs<'a> {
     pub json: bool,
     pub optimizer: run::Optimizer,
     pub oracle: bool,
+    /// The controller whose motion the twin runs on optimized passes (`--execution
+    /// controller`), or none for the optimizer's trajectory.
+    pub execution: Option<feedopt::post::planner::PlannerSettings>,
 }
 
 pub(super) fn read_machine(path: Option<&Path>) -> Result<Machine> {
@@ -161,6 +164,7 @@ pub fn campaign(args: &CampaignArgs) -> Result<ExitCode> {
         write_csv: !args.no_csv,
         write_plots: !args.no_plots,
         optimizer: args.optimizer,
+        execution: args.execution,
         oracle: args.oracle.then(|| OracleSettings {
             seed: args.seed,
             optimizer: args.optimizer,

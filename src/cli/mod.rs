@@ -361,6 +361,17 @@ enum Command {
         /// more times per pass and changes nothing the campaign does.
         #[arg(long)]
         oracle: bool,
+        /// What the twin runs on an optimized pass: `trajectory`, the optimizer's 1 kHz
+        /// trajectory (a drive interface), or `controller`, what the controller (the machine
+        /// file's, or --controller) makes of the pass re-posted for it (F words fitted under
+        /// the learned caps, planned by the controller model), so the learned bounds are
+        /// checked on the motion a G-code user really gets.
+        #[arg(long, value_name = "trajectory|controller", default_value = "trajectory", value_parser = ["trajectory", "controller"])]
+        execution: String,
+        /// The controller of --execution controller: grbl or linuxcnc (default: the machine
+        /// file's `controller` section, else grbl).
+        #[arg(long, value_name = "grbl|linuxcnc", value_parser = parse_controller)]
+        controller: Option<ControllerKind>,
     },
     /// The README's main command: the campaign for the three sample parts under both
     /// strategies, and the comparison table.
@@ -753,9 +764,15 @@ pub fn run() -> Result<ExitCode> {
             json,
             optimizer,
             oracle,
+            execution,
+            controller,
         } => campaign::campaign(&campaign::CampaignArgs {
             optimizer,
             oracle,
+            execution: match execution.as_str() {
+                "controller" => Some(optimize::machine_planner(Some(&machine), controller)?),
+                _ => None,
+            },
             program: &program,
             machine: &machine,
             strategy,

@@ -171,3 +171,41 @@ fn repost_refuses_bad_logs_and_models_and_overwrites_nothing() {
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn campaign_can_run_what_the_controller_makes_of_the_reposted_program() {
+    let source = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/samples/rounded_rectangle.nc"
+    ))
+    .unwrap();
+    let planner = feedopt::post::planner::PlannerSettings::default();
+    let settings = CampaignSettings {
+        max_levels: Some(2),
+        write_csv: false,
+        write_plots: false,
+        execution: Some(planner),
+        ..Default::default()
+    };
+    let report = run(
+        &PartInput {
+            name: "rounded_rectangle",
+            source: &source,
+        },
+        &machine(),
+        &settings,
+        None,
+        &mut |_| {},
+    )
+    .unwrap();
+    let last = &report.passes[3];
+    assert_eq!(last.mode, Mode::Optimized, "fell back: {:?}", last.fallback);
+    // Never slower than the conservative profile, never over a measured limit.
+    assert!(last.cycle_time_s <= last.conservative_time_s);
+    for p in &report.passes {
+        assert_eq!(p.violations.total(), 0, "pass {}: {:?}", p.id, p.violations);
+    }
+    // The honest baseline: the conservative feed with the full acceleration and jerk.
+    assert!(last.conservative_full_kinematics_time_s <= last.conservative_time_s);
+    assert!(report.total.conservative_full_kinematics_time_s > 0.0);
+}

@@ -309,6 +309,92 @@ impl MovePlan {
     }
 }
 
+impl MovePlan {
+    /// Where the move is `tau_s` after its start: distance along it (mm) and speed (mm/s),
+    /// on its trapezoid (accelerate at `a` to the peak, cruise, decelerate at `a`).
+    pub fn at_time(&self, tau_s: f64) -> (f64, f64) {
+        let m = &self.mv;
+        let (l, a) = (m.length_mm, m.acc_mm_s2);
+        let (v0, v1) = (
+            self.v_entry_mm_s.min(m.v_max_mm_s),
+            self.v_exit_mm_s.min(m.v_max_mm_s),
+        );
+        if !(a > 0.0) || l <= 0.0 {
+            return (l, v1);
+        }
+        let vp = (a * l + 0.5 * (v0 * v0 + v1 * v1)).sqrt().min(m.v_max_mm_s);
+        let (t1, d1) = ((vp - v0) / a, (vp * vp - v0 * v0) / (2.0 * a));
+        let d3 = (vp * vp - v1 * v1) / (2.0 * a);
+        let d2 = (l - d1 - d3).max(0.0);
+        let t2 = if vp > 0.0 { d2 / vp } else { 0.0 };
+        let tau = tau_s.max(0.0);
+        if tau < t1 {
+            (v0 * tau + 0.5 * a * tau * tau, v0 + a * tau)
+        } else if tau < t1 + t2 {
+            (d1 + vp * (tau - t1), vp)
+        } else {
+            let t = (tau - t1 - t2).min((vp - v1) / a);
+            ((d1 + d2 + vp * t - 0.5 * a * t * t).min(l), vp - a * t)
+        }
+    }
+}
+
+/// One sample of a plan in time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionSample {
+    pub t_s: f64,
+    /// Index into the segment list, and the distance along that segment, mm.
+    pub segment: usize,
+    pub u_mm: f64,
+    /// Distance from the start of the sampled range, mm.
+    pub s_mm: f64,
+    pub speed_mm_s: f64,
+}
+
+impl Plan {
+    /// The motion over `segments` (a range of the planned list) every `ts_s`, from its start,
+    /// ending with the range's last point. Times count from the range's start.
+    pub fn sampled(
+        &self,
+        segments: &[Segment],
+        range: std::ops::Range<usize>,
+        ts_s: f64,
+    ) -> Vec<MotionSample> {
+        let mut out = Vec::new();
+        let (mut t0, mut s0) = (0.0, 0.0);
+        let mut next = 0.0;
+        for i in range.clone() {
+            let len = segments.get(i).map_or(0.0, Segment::length_mm);
+            for m in self.moves_of(i) {
+                while next < t0 + m.time_s {
+                    let (x, v) = m.at_time(next - t0);
+                    out.push(MotionSample {
+                        t_s: next,
+                        segment: i,
+                        u_mm: m.mv.u0_mm + x,
+                        s_mm: s0 + m.mv.u0_mm + x,
+                        speed_mm_s: v,
+                    });
+                    next = out.len() as f64 * ts_s;
+                }
+                t0 += m.time_s;
+            }
+            s0 += len;
+        }
+        if let Some(last) = range.clone().rev().find(|&i| !self.moves_of(i).is_empty()) {
+            let len = segments.get(last).map_or(0.0, Segment::length_mm);
+            out.push(MotionSample {
+                t_s: out.len() as f64 * ts_s,
+                segment: last,
+                u_mm: len,
+                s_mm: s0,
+                speed_mm_s: 0.0,
+            });
+        }
+        out
+    }
+}
+
 /// The planned motion of one segment (the sum of its moves).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BlockPlan {
@@ -642,6 +728,33 @@ mod tests {
         assert!((p.speed_at(0, 50.0) - 10.0).abs() < 1e-12);
         assert!(p.speed_at(0, 100.0).abs() < 1e-9);
         assert!(p.speed_at(7, 1.0) == 0.0);
+    }
+
+    #[test]
+    fn a_plan_sampled_in_time_follows_its_trapezoids() {
+        let src = "G21 G1 X10 F600\nY10\n";
+        let i = interpret(&parse(src.as_bytes()), &Settings::default());
+        for s in both() {
+            let p = plan(&i.segments, &s).unwrap();
+            let m = p.sampled(&i.segments, 0..i.segments.len(), 0.001);
+            // As long as the plan, every step at most F·Ts, the speed its own derivative.
+            assert!(
+                (m.len() as f64 * 0.001 - p.total_s).abs() < 0.002,
+                "{}",
+                m.len()
+            );
+            for w in m.windows(2) {
+                let ds = w[1].s_mm - w[0].s_mm;
+                assert!((-1e-12..=10.0 * 0.001 + 1e-9).contains(&ds), "{ds}");
+                // The trapezoid rule is exact within a phase; across a phase change it is off
+                // by at most a·Ts²/2.
+                let mid = 0.5 * (w[0].speed_mm_s + w[1].speed_mm_s) * 0.001;
+                let last = w[1].t_s == m.last().unwrap().t_s;
+                assert!((ds - mid).abs() <= 0.5 * 500.0 * 1e-6 || last, "{ds} {mid}");
+            }
+            let last = m.last().unwrap();
+            assert!((last.s_mm - 20.0).abs() < 1e-9 && last.speed_mm_s == 0.0);
+        }
     }
 
     #[test]
