@@ -319,7 +319,7 @@ impl MovePlan {
             self.v_entry_mm_s.min(m.v_max_mm_s),
             self.v_exit_mm_s.min(m.v_max_mm_s),
         );
-        if !(a > 0.0) || l <= 0.0 {
+        if a.is_nan() || a <= 0.0 || l <= 0.0 {
             return (l, v1);
         }
         let vp = (a * l + 0.5 * (v0 * v0 + v1 * v1)).sqrt().min(m.v_max_mm_s);
