@@ -312,13 +312,96 @@ fn crash(p: &Problem, preferred: &[Con]) -> Option<Vec<Con>> {
     (out.len() == n).then_some(out)
 }
 
+/// Exponent spread (log₂) of the rows' or columns' largest entries above which the problem
+/// is equilibrated before solving: below it the solve is as exact unscaled (the SLP's rows,
+/// ratios to their limits, spread about 2¹⁶), so the copy is saved.
+const SCALE_SPREAD_LOG2: i32 = 20;
+
+/// Consecutive degenerate pivots (the duals do not move) after which the pivots follow
+/// Bland's rule (least index enters and leaves), which cannot cycle, until one moves again.
+const DEGENERATE_RUN: usize = 12;
+
+/// Power-of-two row and column scales that bring every row's and column's largest entry near
+/// 1 (geometric-mean equilibration, two sweeps), or `None` when the problem is scaled well
+/// enough as it is. Powers of two scale without rounding, so the scaled problem is exactly
+/// the given one.
+fn equilibrate(p: &Problem) -> Option<(Vec<f64>, Vec<f64>)> {
+    let n = p.c.len();
+    let m = p.rows.len();
+    let exp2 = |v: f64| v.abs().log2().round().clamp(-1000.0, 1000.0) as i32;
+    let spread = |e: &mut dyn Iterator<Item = i32>| {
+        let (lo, hi) = e.fold((i32::MAX, i32::MIN), |(a, b), v| (a.min(v), b.max(v)));
+        hi.saturating_sub(lo)
+    };
+    let row_max = |r: usize, col: &[f64]| {
+        let (idx, val, _) = p.rows.row(r);
+        idx.iter()
+            .zip(val)
+            .map(|(&i, &v)| (v * col[i as usize]).abs())
+            .fold(0.0f64, f64::max)
+    };
+    let ones = vec![1.0; n];
+    let rows_spread = spread(
+        &mut (0..m)
+            .map(|r| row_max(r, &ones))
+            .filter(|v| *v > 0.0)
+            .map(exp2),
+    );
+    let mut col_max = vec![0.0f64; n];
+    for r in 0..m {
+        let (idx, val, _) = p.rows.row(r);
+        for (&i, &v) in idx.iter().zip(val) {
+            col_max[i as usize] = col_max[i as usize].max(v.abs());
+        }
+    }
+    let cols_spread = spread(&mut col_max.iter().filter(|v| **v > 0.0).map(|&v| exp2(v)));
+    if rows_spread <= SCALE_SPREAD_LOG2 && cols_spread <= SCALE_SPREAD_LOG2 {
+        return None;
+    }
+    let pow2 = |e: i32| 2f64.powi(e);
+    let (mut row, mut col) = (vec![1.0; m], vec![1.0; n]);
+    for _ in 0..2 {
+        // Columns: the geometric mean of the largest and least entry (rows as scaled) to 1.
+        let mut range = vec![(f64::INFINITY, 0.0f64); n];
+        for (r, &rs) in row.iter().enumerate() {
+            let (idx, val, _) = p.rows.row(r);
+            for (&i, &v) in idx.iter().zip(val) {
+                let a = (v * rs).abs();
+                let e = &mut range[i as usize];
+                *e = (e.0.min(a), e.1.max(a));
+            }
+        }
+        for (c, (lo, hi)) in col.iter_mut().zip(range) {
+            if hi > 0.0 {
+                *c = pow2(-exp2((lo * hi).sqrt()));
+            }
+        }
+        // Rows: the largest entry (columns as scaled) to about 1.
+        for (r, rs) in row.iter_mut().enumerate() {
+            let mx = row_max(r, &col);
+            if mx > 0.0 && mx.is_finite() {
+                *rs = pow2(-exp2(mx));
+            }
+        }
+    }
+    Some((row, col))
+}
+
 /// Solves the LP with at most `max_pivots` pivots. `warm` lists constraints likely active at
 /// the optimum, in order of preference (the previous SLP iteration's working set); the start
 /// is the working set `crash` makes of them when it is dual feasible, else the box vertex.
+///
+/// A problem whose rows or columns differ in scale by more than 2²⁰ is equilibrated first
+/// (exactly, by powers of two; the working set's constraints keep their identities).
+/// Feasibility is tested relative to each row's terms, so scaling a row changes nothing.
+/// `Optimal` is returned only after a fresh factorization confirms the vertex feasible and
+/// its duals non-negative; `Infeasible` only when a fresh factorization confirms that no
+/// working-set change can satisfy the violated constraint (a Farkas certificate).
 pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
     let n = p.c.len();
-    debug_assert!(p.lo.len() == n && p.hi.len() == n);
     if n == 0
+        || p.lo.len() != n
+        || p.hi.len() != n
         || p.lo
             .iter()
             .zip(p.hi)
@@ -326,161 +409,316 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
     {
         return Outcome::Failed;
     }
-    let c_scale = p.c.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
-    let dual_tol = 1e-9 * c_scale;
-    let usable = |w: &[Con]| {
-        if w.len() != n {
-            return None;
-        }
-        let (inv, h) = factor(p, w)?;
-        let mut lambda = vec![0.0; n];
-        inv.solve_t(p.c, &mut lambda);
-        lambda
-            .iter()
-            .all(|&l| l >= -dual_tol)
-            .then_some((inv, h, lambda))
+    let Some((row, col)) = equilibrate(p) else {
+        return solve_scaled(p, warm, max_pivots);
     };
-    // A warm list that is already a working set (n distinct valid constraints) is tried as
-    // it is before `crash` sorts out a dependent or short one.
-    let as_is = |w: &[Con]| {
-        let valid = w.len() == n
-            && w.iter().enumerate().all(|(k, c)| {
-                (match *c {
-                    Con::Lower(i) | Con::Upper(i) => i < n,
-                    Con::Row(r) => r < p.rows.len(),
-                }) && !w[..k].contains(c)
-            });
-        valid.then(|| usable(w).map(|s| (w.to_vec(), s))).flatten()
-    };
-    let (mut w, warm_used, mut state) = match warm
-        .and_then(|w| as_is(w).or_else(|| crash(p, w).and_then(|w| usable(&w).map(|s| (w, s)))))
-    {
-        Some((w, s)) => (w, true, s),
-        None => {
-            let w = box_start(p);
-            let Some(s) = usable(&w) else {
-                return Outcome::Failed;
-            };
-            (w, false, s)
-        }
-    };
-    let mut in_w_row = vec![false; p.rows.len()];
-    let mut bound_in_w = vec![None; n];
-    for &con in &w {
-        match con {
-            Con::Row(r) => in_w_row[r] = true,
-            Con::Lower(i) | Con::Upper(i) => bound_in_w[i] = Some(con),
-        }
+    // x = D y: c' = D c, lo' = lo / D, hi' = hi / D, a'_r = R_r a_r D, b'_r = R_r b_r.
+    let c: Vec<f64> = p.c.iter().zip(&col).map(|(c, d)| c * d).collect();
+    let lo: Vec<f64> = p.lo.iter().zip(&col).map(|(l, d)| l / d).collect();
+    let hi: Vec<f64> = p.hi.iter().zip(&col).map(|(h, d)| h / d).collect();
+    let mut rows = Rows::new();
+    for (r, &rs) in row.iter().enumerate() {
+        let (idx, val, b) = p.rows.row(r);
+        rows.push(
+            idx.iter()
+                .zip(val)
+                .map(|(&i, &v)| (i as usize, v * rs * col[i as usize])),
+            b * rs,
+        );
     }
-    let mut a_enter = vec![0.0; n];
-    let (mut x, mut u, mut scratch) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    let violation = |r: usize, x: &[f64]| {
-        let v = p.rows.dot(r, x) - p.rows.b[r];
-        (v > FEAS_TOL * (1.0 + p.rows.b[r].abs())).then_some(v)
+    let scaled = Problem {
+        c: &c,
+        lo: &lo,
+        hi: &hi,
+        rows: &rows,
     };
-    state.0.solve(&state.1, &mut x);
-    for pivots in 0..=max_pivots {
-        let (inv, _, lambda) = &state;
-        // The most violated constraint, by distance to its hyperplane.
+    match solve_scaled(&scaled, warm, max_pivots) {
+        Outcome::Optimal {
+            x,
+            active,
+            pivots,
+            warm,
+        } => Outcome::Optimal {
+            x: x.iter().zip(&col).map(|(y, d)| y * d).collect(),
+            active,
+            pivots,
+            warm,
+        },
+        other => other,
+    }
+}
+
+/// The solver's state: the working set, its factorization, the vertex and the duals.
+struct State<'a> {
+    p: &'a Problem<'a>,
+    w: Vec<Con>,
+    inv: Inv,
+    h: Vec<f64>,
+    x: Vec<f64>,
+    lambda: Vec<f64>,
+    in_w_row: Vec<bool>,
+    bound_in_w: Vec<Option<Con>>,
+    /// Pivots since the last fresh factorization.
+    since_factor: usize,
+    dual_tol: f64,
+}
+
+impl<'a> State<'a> {
+    /// The start: the warm list as it is when it is a working set, else as `crash`
+    /// completes it, else the box vertex; `None` when none is usable. Also whether the warm
+    /// list was used.
+    fn start(p: &'a Problem<'a>, warm: Option<&[Con]>) -> Option<(State<'a>, bool)> {
+        let n = p.c.len();
+        let c_scale = p.c.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+        let dual_tol = 1e-9 * c_scale;
+        let valid = |c: &Con| match *c {
+            Con::Lower(i) | Con::Upper(i) => i < n,
+            Con::Row(r) => r < p.rows.len(),
+        };
+        let usable = |w: Vec<Con>| {
+            if w.len() != n {
+                return None;
+            }
+            let (inv, h) = factor(p, &w)?;
+            let mut lambda = vec![0.0; n];
+            inv.solve_t(p.c, &mut lambda);
+            lambda
+                .iter()
+                .all(|&l| l >= -dual_tol)
+                .then_some((w, inv, h, lambda))
+        };
+        let as_is = |w: &[Con]| {
+            let ok = w.len() == n
+                && w.iter()
+                    .enumerate()
+                    .all(|(k, c)| valid(c) && !w[..k].contains(c));
+            ok.then(|| usable(w.to_vec())).flatten()
+        };
+        let from_warm = warm.and_then(|w| as_is(w).or_else(|| crash(p, w).and_then(&usable)));
+        let warm_used = from_warm.is_some();
+        let (w, inv, h, lambda) = from_warm.or_else(|| usable(box_start(p)))?;
+        let mut in_w_row = vec![false; p.rows.len()];
+        let mut bound_in_w = vec![None; n];
+        for &con in &w {
+            match con {
+                Con::Row(r) => in_w_row[r] = true,
+                Con::Lower(i) | Con::Upper(i) => bound_in_w[i] = Some(con),
+            }
+        }
+        let mut x = vec![0.0; n];
+        inv.solve(&h, &mut x);
+        let state = State {
+            p,
+            w,
+            inv,
+            h,
+            x,
+            lambda,
+            in_w_row,
+            bound_in_w,
+            since_factor: 0,
+            dual_tol,
+        };
+        Some((state, warm_used))
+    }
+
+    /// The violation of row `r` at the vertex beyond its tolerance, relative to the row's
+    /// own terms (so scaling a row scales its tolerance with it).
+    fn row_violation(&self, r: usize) -> Option<f64> {
+        let (idx, val, b) = self.p.rows.row(r);
+        let (mut ax, mut mag) = (0.0, b.abs());
+        for (&i, &v) in idx.iter().zip(val) {
+            let t = v * self.x[i as usize];
+            ax += t;
+            mag += t.abs();
+        }
+        let v = ax - b;
+        (v > FEAS_TOL * mag + 1e-300).then_some(v)
+    }
+
+    /// A violated constraint not in the working set: the most violated (by distance to its
+    /// hyperplane), or with `bland` the first in index order (bounds by variable, then rows).
+    /// `Err` for a violated row with no entries (0 ≤ b < 0).
+    fn entering(&self, bland: bool) -> Result<Option<Con>, ()> {
+        let (p, x) = (self.p, &self.x);
         let mut enter: Option<(Con, f64)> = None;
-        let better = |con: Con, score: f64, enter: &mut Option<(Con, f64)>| {
-            if enter.is_none_or(|e| score > e.1) {
-                *enter = Some((con, score));
+        let mut better = |con: Con, score: f64| {
+            if enter.is_none_or(|e| !bland && score > e.1) {
+                enter = Some((con, score));
             }
         };
-        for i in 0..n {
+        for (i, &xi) in x.iter().enumerate() {
             let tol = FEAS_TOL * (1.0 + p.hi[i].abs().max(p.lo[i].abs()));
-            if x[i] > p.hi[i] + tol && bound_in_w[i] != Some(Con::Upper(i)) {
-                better(Con::Upper(i), x[i] - p.hi[i], &mut enter);
+            if xi > p.hi[i] + tol && self.bound_in_w[i] != Some(Con::Upper(i)) {
+                better(Con::Upper(i), xi - p.hi[i]);
             }
-            if x[i] < p.lo[i] - tol && bound_in_w[i] != Some(Con::Lower(i)) {
-                better(Con::Lower(i), p.lo[i] - x[i], &mut enter);
+            if xi < p.lo[i] - tol && self.bound_in_w[i] != Some(Con::Lower(i)) {
+                better(Con::Lower(i), p.lo[i] - xi);
             }
         }
-        for (r, _) in in_w_row.iter().enumerate().filter(|(_, w)| !**w) {
-            if let Some(v) = violation(r, &x) {
+        for r in 0..p.rows.len() {
+            if self.in_w_row[r] {
+                continue;
+            }
+            if let Some(v) = self.row_violation(r) {
                 let nn = p.rows.norm[r];
-                if nn > 0.0 {
-                    better(Con::Row(r), v / nn, &mut enter);
-                } else {
-                    // 0 ≤ b < 0: nothing can satisfy it.
-                    return Outcome::Infeasible;
+                if nn == 0.0 {
+                    return Err(());
                 }
+                better(Con::Row(r), v / nn);
             }
         }
-        let Some((con, _)) = enter else {
-            if x.iter().any(|v| !v.is_finite()) {
+        Ok(enter.map(|e| e.0))
+    }
+
+    /// Inverts the working set afresh and recomputes the vertex and the duals.
+    fn refactor(&mut self) -> bool {
+        let Some((inv, h)) = factor(self.p, &self.w) else {
+            return false;
+        };
+        (self.inv, self.h) = (inv, h);
+        self.inv.solve(&self.h, &mut self.x);
+        self.inv.solve_t(self.p.c, &mut self.lambda);
+        self.since_factor = 0;
+        true
+    }
+
+    /// The dual ratio test for the entering normal's `u = M⁻ᵀ a`: the position leaving and the
+    /// dual step, `None` when no u_k is positive (the LP is infeasible). Ties go to the larger
+    /// u_k, or with `bland` to the constraint first in index order.
+    fn leaving(&self, u: &[f64], bland: bool) -> Option<(usize, f64)> {
+        let u_scale = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let piv_tol = 1e-9 * u_scale;
+        let order = |c: Con| match c {
+            Con::Lower(i) => (0, 2 * i),
+            Con::Upper(i) => (0, 2 * i + 1),
+            Con::Row(r) => (1, r),
+        };
+        let mut leave: Option<(usize, f64)> = None;
+        for k in 0..u.len() {
+            if u[k] <= piv_tol {
+                continue;
+            }
+            let t = self.lambda[k].max(0.0) / u[k];
+            let take = match leave {
+                None => true,
+                Some((b, bt)) => {
+                    let eps = 1e-12 * (1.0 + bt);
+                    t < bt - eps
+                        || (t <= bt + eps
+                            && if bland {
+                                order(self.w[k]) < order(self.w[b])
+                            } else {
+                                u[k] > u[b]
+                            })
+                }
+            };
+            if take {
+                leave = Some((k, t));
+            }
+        }
+        leave
+    }
+
+    /// Replaces working-set position `k` by `con` (u = M⁻ᵀ a_con), refactoring every
+    /// [`REFACTOR_PIVOTS`] pivots.
+    fn pivot(&mut self, k: usize, con: Con, u: &[f64], scratch: &mut [f64]) -> bool {
+        let n = self.x.len();
+        let mut a = vec![0.0; n];
+        let b = normal(self.p, con, &mut a);
+        let excess: f64 = a.iter().zip(&self.x).map(|(a, xi)| a * xi).sum();
+        match self.w[k] {
+            Con::Row(r) => self.in_w_row[r] = false,
+            Con::Lower(i) | Con::Upper(i) => self.bound_in_w[i] = None,
+        }
+        match con {
+            Con::Row(r) => self.in_w_row[r] = true,
+            Con::Lower(i) | Con::Upper(i) => self.bound_in_w[i] = Some(con),
+        }
+        self.w[k] = con;
+        self.since_factor += 1;
+        if self.since_factor >= REFACTOR_PIVOTS {
+            return self.refactor();
+        }
+        // Rank-one updates between refactorizations: with col = M⁻¹e_k (before the change),
+        // x' = x + col (b − a·x) / u_k; the duals λ'_k = λ_k / u_k = t and λ'_i = λ_i − t u_i.
+        let f = (b - excess) / u[k];
+        for (i, xi) in self.x.iter_mut().enumerate() {
+            *xi += f * self.inv.m[i * n + k];
+        }
+        self.inv.replace(k, u, scratch);
+        self.h[k] = b;
+        let t = self.lambda[k] / u[k];
+        self.lambda
+            .iter_mut()
+            .zip(u)
+            .for_each(|(l, ui)| *l -= t * ui);
+        self.lambda[k] = t;
+        true
+    }
+}
+
+/// [`solve`] on a problem already scaled (or scaled well enough).
+fn solve_scaled(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
+    let n = p.c.len();
+    let Some((mut st, warm_used)) = State::start(p, warm) else {
+        return Outcome::Failed;
+    };
+    let (mut a, mut u, mut scratch) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut degenerate = 0usize;
+    let mut pivots = 0usize;
+    loop {
+        let bland = degenerate >= DEGENERATE_RUN;
+        let Ok(enter) = st.entering(bland) else {
+            return Outcome::Infeasible;
+        };
+        let Some(con) = enter else {
+            // Optimal as updated: confirmed on a fresh factorization, or pivoting goes on.
+            if st.since_factor > 0 {
+                if !st.refactor() {
+                    return Outcome::Failed;
+                }
+                continue;
+            }
+            if st.x.iter().any(|v| !v.is_finite())
+                || st.lambda.iter().any(|&l| l.is_nan() || l < -st.dual_tol)
+            {
                 return Outcome::Failed;
             }
             return Outcome::Optimal {
-                x,
-                active: w,
+                x: st.x,
+                active: st.w,
                 pivots,
                 warm: warm_used,
             };
         };
         if pivots == max_pivots {
-            break;
+            return Outcome::Failed;
         }
-        // Dual ratio test: the entering normal a = Mᵀ u; the duals move as λ − t u.
-        normal(p, con, &mut a_enter);
-        inv.solve_t(&a_enter, &mut u);
-        let u_scale = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let piv_tol = 1e-9 * u_scale;
-        let mut leave: Option<(usize, f64, f64)> = None;
-        for k in 0..n {
-            if u[k] > piv_tol {
-                let t = lambda[k].max(0.0) / u[k];
-                let take = match leave {
-                    None => true,
-                    Some((_, bt, bu)) => {
-                        t < bt - 1e-12 * (1.0 + bt) || (t <= bt + 1e-12 * (1.0 + bt) && u[k] > bu)
-                    }
-                };
-                if take {
-                    leave = Some((k, t, u[k]));
+        normal(p, con, &mut a);
+        st.inv.solve_t(&a, &mut u);
+        let Some((k, t)) = st.leaving(&u, bland) else {
+            // No u_k > 0: the entering row is a non-positive combination of the working set's,
+            // whose vertex already violates it; confirmed on a fresh factorization.
+            if st.since_factor > 0 {
+                if !st.refactor() {
+                    return Outcome::Failed;
                 }
+                continue;
             }
-        }
-        let Some((k, _, _)) = leave else {
             return Outcome::Infeasible;
         };
-        let entering_excess = a_enter.iter().zip(&x).map(|(a, xi)| a * xi).sum::<f64>();
-        match w[k] {
-            Con::Row(r) => in_w_row[r] = false,
-            Con::Lower(i) | Con::Upper(i) => bound_in_w[i] = None,
-        }
-        match con {
-            Con::Row(r) => in_w_row[r] = true,
-            Con::Lower(i) | Con::Upper(i) => bound_in_w[i] = Some(con),
-        }
-        w[k] = con;
-        let (inv, h, lambda) = &mut state;
-        if (pivots + 1) % REFACTOR_PIVOTS == 0 {
-            let Some((fresh, fresh_h)) = factor(p, &w) else {
-                return Outcome::Failed;
-            };
-            *inv = fresh;
-            *h = fresh_h;
-            inv.solve(h, &mut x);
-            inv.solve_t(p.c, lambda);
+        let c_scale = st.dual_tol * 1e9;
+        degenerate = if t * u[k] <= 1e-12 * c_scale {
+            degenerate + 1
         } else {
-            // Rank-one updates between refactorizations: with col = M⁻¹e_k (before the
-            // change), x' = x + col (b − a·x) / u_k; the duals λ'_k = λ_k / u_k = t and
-            // λ'_i = λ_i − t u_i.
-            let b = normal(p, con, &mut a_enter);
-            let f = (b - entering_excess) / u[k];
-            for (i, xi) in x.iter_mut().enumerate() {
-                *xi += f * inv.m[i * n + k];
-            }
-            inv.replace(k, &u, &mut scratch);
-            h[k] = b;
-            let t = lambda[k] / u[k];
-            lambda.iter_mut().zip(&u).for_each(|(l, ui)| *l -= t * ui);
-            lambda[k] = t;
+            0
+        };
+        if !st.pivot(k, con, &u, &mut scratch) {
+            return Outcome::Failed;
         }
+        pivots += 1;
     }
-    Outcome::Failed
 }
 
 #[cfg(test)]

@@ -415,7 +415,7 @@ pub(crate) struct LpStats {
     pub time_s: f64,
     /// Active-set pivots over the window's LPs.
     pub pivots: usize,
-    /// LPs the active-set solver gave up on and clarabel solved.
+    /// LPs the active-set solver gave up on or found infeasible, which clarabel then solved.
     pub fallbacks: usize,
 }
 
@@ -516,8 +516,27 @@ fn solve_clarabel(p: &lp::Problem, stats: &mut LpStats) -> Lp {
     out
 }
 
+/// What the reference solver (clarabel) makes of an LP.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReferenceOutcome {
+    Optimal(Vec<f64>),
+    Infeasible,
+    /// clarabel's iteration limit or numerics.
+    Failed,
+}
+
+/// Solves an LP of [`lp`]'s form with clarabel, the reference the active-set solver is held
+/// to (tests, probes).
+pub fn solve_reference(p: &lp::Problem) -> ReferenceOutcome {
+    match solve_clarabel(p, &mut LpStats::default()) {
+        Lp::Solved(x, _) => ReferenceOutcome::Optimal(x),
+        Lp::Infeasible => ReferenceOutcome::Infeasible,
+        Lp::Failed => ReferenceOutcome::Failed,
+    }
+}
+
 /// Solves the window LP with the configured solver; the active-set solver hands an LP it gives
-/// up on to clarabel.
+/// up on, or finds infeasible, to clarabel, whose verdict stands.
 fn solve_lp(p: &lp::Problem, warm: Option<&[Con]>, set: &OptimSettings, stats: &mut LpStats) -> Lp {
     match set.lp_solver {
         LpSolver::Clarabel => solve_clarabel(p, stats),
@@ -534,8 +553,9 @@ fn solve_lp(p: &lp::Problem, warm: Option<&[Con]>, set: &OptimSettings, stats: &
                     stats.pivots += pivots;
                     Lp::Solved(x, Some(active))
                 }
-                lp::Outcome::Infeasible => Lp::Infeasible,
-                lp::Outcome::Failed => {
+                // Neither an infeasibility nor a give-up sends a window to the backup on this
+                // solver's word alone: clarabel confirms it (or solves the LP).
+                lp::Outcome::Infeasible | lp::Outcome::Failed => {
                     stats.fallbacks += 1;
                     solve_clarabel(p, stats)
                 }
