@@ -61,7 +61,11 @@ pub(super) fn machine_limits(machine: Option<&Path>) -> Result<Limits> {
             let (name, bytes) = io::read_input(path)?;
             let v: serde_json::Value = serde_json::from_slice(&bytes)
                 .with_context(|| format!("cannot read machine file {name}"))?;
-            Limits::from_machine_json(&v).map_err(|e| anyhow::anyhow!("machine file {name}: {e}"))
+            let m =
+                Limits::read_machine_json(&v).with_context(|| format!("machine file {name}"))?;
+            m.defaults_note()
+                .inspect(|n| eprintln!("note: machine file {name}: {n}"));
+            Ok(m.limits)
         }
         None => Ok(Limits::default()),
     }

@@ -9,6 +9,7 @@ mod grammar;
 mod interp_props;
 mod learn;
 mod learn_twin;
+mod limits;
 mod lp;
 mod optimize;
 mod oracle;

@@ -1,0 +1,99 @@
+//! Limits a machine file may give: every accepted limit set is one the optimizers hold.
+
+use feedopt::geom::passes::PassClass;
+use feedopt::geom::path::{Path, PathSettings, Piece};
+use feedopt::limits::{ContourErrorLimits, Limits, RANGES};
+use feedopt::optim::{self, OptimSettings, PassResult};
+use proptest::prelude::*;
+
+/// A short path of the sample parts' features, scaled by `l_mm`: a straight, a tangent
+/// quarter arc of radius l/8, a straight and a 30° corner into a last straight.
+fn short_path(l_mm: f64) -> Path {
+    let (a, r, b, c) = (0.4 * l_mm, 0.125 * l_mm, 0.2 * l_mm, 0.2 * l_mm);
+    let (sin, cos) = 30f64.to_radians().sin_cos();
+    let corner = [a + r, r + b];
+    Path::new(
+        vec![
+            Piece::line([0.0, 0.0], [a, 0.0]),
+            Piece::arc(
+                [a, r],
+                r,
+                -std::f64::consts::FRAC_PI_2,
+                std::f64::consts::FRAC_PI_2,
+            ),
+            Piece::line([a + r, r], corner),
+            Piece::line(corner, [corner[0] - c * sin, corner[1] + c * cos]),
+        ],
+        PathSettings::default(),
+    )
+}
+
+/// The kinematic limits a factor of up to 2 either way from the paper's machine (log-uniform,
+/// `u` in [0, 1]; `LIMIT_SPREAD` sets another factor), the conservative fraction over its
+/// whole range. (At a factor of 4 the SLP breaks its limits: see ARCHITECTURE.md.)
+fn limits_at(u: [f64; 5]) -> Limits {
+    let paper = Limits::default();
+    let spread: f64 = std::env::var("LIMIT_SPREAD")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2.0);
+    let near = |v: f64, u: f64| v * spread.powf(2.0 * u - 1.0);
+    let r = &RANGES[7];
+    Limits {
+        feed_mm_s: near(paper.feed_mm_s, u[0]),
+        acc_mm_s2: near(paper.acc_mm_s2, u[1]),
+        jerk_mm_s3: near(paper.jerk_mm_s3, u[2]),
+        torque_nm: 0.075,
+        contour_error: ContourErrorLimits::default(),
+        conservative_fraction: r.min + u[3] * (r.max - r.min),
+    }
+}
+
+/// The exact check within 1 %, monotone, ending exactly at the end.
+fn holds(r: &PassResult) -> Result<(), String> {
+    let c = &r.check;
+    if !(c.monotone && c.end_error_mm == 0.0 && c.max_ratio.max() <= 1.01) {
+        return Err(format!(
+            "monotone {}, end error {} mm, ratios {:?}",
+            c.monotone, c.end_error_mm, c.max_ratio
+        ));
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: std::env::var("LIMIT_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(12), ..ProptestConfig::default() })]
+
+    /// Both optimizers keep every exact ratio within 1.01 under any accepted limits, on a
+    /// path that takes them about two seconds (longer, the SLP's windows would make the
+    /// test slow at the lowest feeds).
+    #[test]
+    fn every_accepted_limit_set_is_held(
+        u in prop::array::uniform5(0.0..=1.0f64),
+        extreme in prop::array::uniform4(prop::option::of(prop::bool::ANY)),
+    ) {
+        let mut u = u;
+        // A third of the draws put a limit at an end of its range.
+        for (ui, e) in u.iter_mut().zip(extreme) {
+            if let Some(high) = e {
+                *ui = if high { 1.0 } else { 0.0 };
+            }
+        }
+        let limits = limits_at(u);
+        prop_assert!(limits.validate().is_ok());
+        let l_mm = (2.0 * limits.feed_mm_s)
+            .min(limits.acc_mm_s2)
+            .min(0.25 * limits.jerk_mm_s3);
+        let path = short_path(l_mm);
+        let slp = optim::optimize_pass(
+            &path, 0.0, PassClass::Roughing, &limits, None, &OptimSettings::default(),
+        );
+        let slp = slp.map_err(|e| TestCaseError::fail(format!("slp: {e}")))?;
+        holds(&slp).map_err(|e| TestCaseError::fail(format!("slp {limits:?}: {e}")))?;
+        let (caps, _) = optim::caps::optimize_caps(
+            &path, 0.0, PassClass::Roughing, &limits, None, 1e-3,
+        )
+        .map_err(|e| TestCaseError::fail(format!("caps: {e}")))?;
+        holds(&caps).map_err(|e| TestCaseError::fail(format!("caps {limits:?}: {e}")))?;
+    }
+}
