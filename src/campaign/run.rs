@@ -37,9 +37,13 @@ pub struct CampaignSettings {
     pub write_plots: bool,
     /// Which optimizer plans the optimized passes. Default: the cap planner.
     pub optimizer: Optimizer,
-    /// The optimizer may compute a pass for at most this many times the pass's conservative
-    /// cycle time before the pass falls back to the conservative profile. Default 0.25.
-    pub compute_budget_factor: f64,
+    /// The SLP may take at most this many iterations per second of the pass's conservative
+    /// cycle time before the pass falls back to the conservative profile
+    /// ([`OptimSettings::max_pass_iterations`]). Default 1500: about a quarter of the
+    /// conservative time of compute on a current 2-core machine (an SLP iteration takes
+    /// 0.1–0.2 ms on the sample parts). An iteration count, not a clock, so that a campaign
+    /// gives the same report on any machine under any load.
+    pub iteration_budget_per_s: f64,
     /// Also compute each pass's oracle yardstick ([`super::oracle`]) for the report. It
     /// runs the twin many more times per pass, for evaluation only, and changes nothing the
     /// campaign does. Default None.
@@ -65,7 +69,7 @@ impl Default for CampaignSettings {
             max_levels: None,
             write_csv: true,
             write_plots: true,
-            compute_budget_factor: 0.25,
+            iteration_budget_per_s: 1500.0,
             optimizer: Optimizer::Caps,
             oracle: None,
         }
@@ -372,9 +376,10 @@ pub fn run(
         let (mode, traj, windows, slp_iterations, backups) = match (plan[id], &predictor) {
             (Mode::Optimized, Some(p)) => {
                 let mut opt = settings.optim.clone();
-                opt.max_compute_s = opt
-                    .max_compute_s
-                    .min(settings.compute_budget_factor * conservative_time_s);
+                // (The cast saturates: an infinite budget is no limit.)
+                let budget =
+                    (settings.iteration_budget_per_s * conservative_time_s).ceil() as usize;
+                opt.max_pass_iterations = opt.max_pass_iterations.min(budget.max(1));
                 let result = optimize(pass, &limits, Some(p), settings.optimizer, &opt);
                 match result {
                     Ok((r, backups))

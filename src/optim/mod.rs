@@ -113,10 +113,13 @@ pub struct OptimSettings {
     pub feed_caps: bool,
     /// The window LP's solver. Default [`LpSolver::ActiveSet`].
     pub lp_solver: LpSolver,
-    /// Give up when the optimization has computed for longer than this, s (checked after
-    /// each window). Default: no limit. A caller that must finish in bounded time (the
-    /// campaign) sets it and falls back to the conservative profile.
-    pub max_compute_s: f64,
+    /// Give up when the windows of the pass have taken more SLP iterations than this in all
+    /// (checked after each window, the last included). Default: no limit. A caller that must finish in bounded
+    /// time (the campaign) sets it and falls back to the conservative profile. The budget
+    /// counts iterations, not seconds, so that the same input gives the same result on any
+    /// machine under any load; an iteration's compute is bounded (its LPs by their pivot
+    /// limit), so compute time stays bounded too.
+    pub max_pass_iterations: usize,
 }
 
 impl Default for OptimSettings {
@@ -137,7 +140,7 @@ impl Default for OptimSettings {
             trust_region: true,
             accept_tol: 1e-3,
             max_duration_factor: 50.0,
-            max_compute_s: f64::INFINITY,
+            max_pass_iterations: usize::MAX,
             lp_solver: LpSolver::ActiveSet,
             feed_caps: true,
             corner_deg: 15.0,
@@ -185,8 +188,8 @@ impl OptimSettings {
         if self.max_slp_iterations == 0 {
             return bad("`max_slp_iterations` must be at least 1");
         }
-        if self.max_compute_s.is_nan() || self.max_compute_s <= 0.0 {
-            return bad("`max_compute_s` must be positive (infinite for no limit)");
+        if self.max_pass_iterations == 0 {
+            return bad("`max_pass_iterations` must be at least 1");
         }
         if !(self.row_threshold.is_finite() && self.row_threshold <= 1.0) {
             return bad("`row_threshold` must be a finite number at most 1");
@@ -222,9 +225,11 @@ pub enum OptimError {
     Predictor(String),
     #[error("no progress: the trajectory passed {t_s:.1} s at s = {s_mm:.3} of {length_mm:.3} mm")]
     NoProgress { t_s: f64, s_mm: f64, length_mm: f64 },
-    #[error("compute budget of {budget_s:.1} s spent at s = {s_mm:.3} of {length_mm:.3} mm")]
-    ComputeBudget {
-        budget_s: f64,
+    #[error(
+        "iteration budget of {budget} SLP iterations spent at s = {s_mm:.3} of {length_mm:.3} mm"
+    )]
+    IterationBudget {
+        budget: usize,
         s_mm: f64,
         length_mm: f64,
     },
@@ -248,7 +253,8 @@ pub struct WindowRecord {
     pub lp_time_s: f64,
     /// Active-set pivots over the window's LPs.
     pub lp_pivots: usize,
-    /// LPs the active-set solver gave up on and clarabel solved.
+    /// LPs the active-set solver gave up on or found infeasible, which clarabel then solved
+    /// (an infeasible window is always clarabel's verdict).
     pub lp_fallbacks: usize,
 }
 
@@ -451,6 +457,8 @@ pub fn optimize_pass(
     let mut previous: Option<(usize, Vec<f64>)> = None;
     let mut forced_backup = false;
     let mut lp_time = 0.0;
+    // SLP iterations over every window solved, a backtracked one's included.
+    let mut iterations_spent = 0usize;
     loop {
         let first_var = k0 / nc + d;
         // The backup after the first `keep.len()` points of the last plan, fitted into `cps`.
@@ -617,6 +625,7 @@ pub fn optimize_pass(
                 record(out.iterations, out.status, backup_used, &out.stats, &cps),
             )
         };
+        iterations_spent = iterations_spent.saturating_add(rec.iterations);
         if ratio > 1.0 + set.accept_tol
             && let Some(prev) = previous.take()
         {
@@ -630,6 +639,13 @@ pub fn optimize_pass(
             forced_backup = true;
             continue;
         }
+        if iterations_spent > set.max_pass_iterations {
+            return Err(OptimError::IterationBudget {
+                budget: set.max_pass_iterations,
+                s_mm: basis.eval(&cps, 0, k0),
+                length_mm: length,
+            });
+        }
         previous = (rec.status != WindowStatus::Backtracked).then_some(start);
         windows.push(rec);
         let s_last = basis.eval(&cps, 0, k0 + nw);
@@ -641,13 +657,6 @@ pub fn optimize_pass(
         tail = cps[first_var + n_commit..].to_vec();
         cps.truncate(first_var + n_commit);
         k0 += set.commit_samples;
-        if t_start.elapsed().as_secs_f64() > set.max_compute_s {
-            return Err(OptimError::ComputeBudget {
-                budget_s: set.max_compute_s,
-                s_mm: basis.eval(&cps, 0, k0),
-                length_mm: length,
-            });
-        }
         if k0 as f64 * set.ts_s > max_t {
             return Err(OptimError::NoProgress {
                 t_s: k0 as f64 * set.ts_s,

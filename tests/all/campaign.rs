@@ -21,7 +21,7 @@ fn campaign_small_part_optimizes_faster_within_limits() {
     let dir = std::env::temp_dir().join(format!("feedopt-campaign-test-{}", std::process::id()));
     let settings = CampaignSettings {
         max_levels: Some(2),
-        compute_budget_factor: 20.0,
+        iteration_budget_per_s: 1e5,
         ..Default::default()
     };
     let mut calls = 0;

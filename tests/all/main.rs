@@ -1,5 +1,6 @@
 //! All integration tests, compiled into one test binary.
 
+mod budget;
 mod campaign;
 mod cli;
 mod common;
