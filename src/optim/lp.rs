@@ -23,8 +23,29 @@
 //! else as `crash` completes it), or the box vertex (each variable at the bound its
 //! objective coefficient points to), which always is, since the bounds are finite. The result
 //! reports the pivots and how it started. clarabel stays the reference ([`super::LpSolver`]):
-//! when this solver fails (pivot limit, singular working set) the caller solves the same LP
-//! with clarabel, and the tests compare the two on random and on real window problems.
+//! when this solver fails (pivot limit, singular working set) or finds the LP infeasible, the
+//! caller solves the same LP with clarabel, and the tests compare the two on random and on
+//! real window problems.
+//!
+//! # Numerics
+//!
+//! - **Scaling.** A problem whose rows' (or columns') largest entries spread over 2²⁰ is
+//!   equilibrated first: power-of-two column scales D from the geometric mean of each
+//!   column's entries, then row scales R bringing each row's largest entry to about 1, two
+//!   sweeps; the solve runs on `max (Dc)·y, lo/D ≤ y ≤ hi/D, (R A D) y ≤ R b` and returns
+//!   `x = D y`. Powers of two make the scaled problem exactly the given one.
+//! - **Relative tolerances.** A row counts as violated when `a·x − b` exceeds 10⁻⁹ of
+//!   `|b| + Σ|a_i x_i|`, so scaling a row scales its tolerance; the duals' tolerance is
+//!   relative to the largest objective coefficient, the ratio test's to the largest `u_k`.
+//! - **Anti-cycling.** After 12 consecutive degenerate pivots (the leaving dual is zero) the
+//!   entering constraint is the first violated one in index order and ties of the ratio test
+//!   go to the first in index order (Bland's rule, which cannot cycle), until a pivot moves
+//!   the duals again.
+//! - **Confirmed exits.** `Optimal` is returned only from a fresh factorization of the final
+//!   working set on which the vertex is feasible and every dual non-negative (else pivoting
+//!   goes on, or `Failed`); `Infeasible` only when, on a fresh factorization, the violated
+//!   constraint's `u = M⁻ᵀ a` has no positive entry: then `a = Mᵀ u` with `u ≤ 0` proves
+//!   `a·x ≥ a·x_W > b` for every feasible x (a Farkas certificate).
 
 /// Sparse rows `a_r · x ≤ b_r` in compressed-row form.
 #[derive(Debug, Clone, Default)]
