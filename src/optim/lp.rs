@@ -29,13 +29,14 @@
 //!
 //! # Numerics
 //!
-//! - **Scaling.** A problem whose rows' (or columns') largest entries spread over 2²⁰ is
-//!   equilibrated first: power-of-two column scales D from the geometric mean of each
+//! - **Scaling.** A problem with a row or column whose largest entry is outside 2⁻¹⁰–2²⁰
+//!   is equilibrated first: power-of-two column scales D from the geometric mean of each
 //!   column's entries, then row scales R bringing each row's largest entry to about 1, two
 //!   sweeps; the solve runs on `max (Dc)·y, lo/D ≤ y ≤ hi/D, (R A D) y ≤ R b` and returns
 //!   `x = D y`. Powers of two make the scaled problem exactly the given one.
 //! - **Relative tolerances.** A row counts as violated when `a·x − b` exceeds 10⁻⁹ of
-//!   `|b| + Σ|a_i x_i|`, so scaling a row scales its tolerance; the duals' tolerance is
+//!   `1 + |b|` in the units solved, where every row's largest entry is within 2⁻¹⁰–2²⁰ (or
+//!   about 1, equilibrated), so scaling a row scales its tolerance; the duals' tolerance is
 //!   relative to the largest objective coefficient, the ratio test's to the largest `u_k`.
 //! - **Anti-cycling.** After 12 consecutive degenerate pivots (the leaving dual is zero) the
 //!   entering constraint is the first violated one in index order and ties of the ratio test
@@ -333,27 +334,25 @@ fn crash(p: &Problem, preferred: &[Con]) -> Option<Vec<Con>> {
     (out.len() == n).then_some(out)
 }
 
-/// Exponent spread (log₂) of the rows' or columns' largest entries above which the problem
-/// is equilibrated before solving: below it the solve is as exact unscaled (the SLP's rows,
-/// ratios to their limits, spread about 2¹⁶), so the copy is saved.
-const SCALE_SPREAD_LOG2: i32 = 20;
+/// The range of binary exponents of every row's and column's largest entry within which the
+/// problem is solved as given (the SLP's rows, ratios to their limits, span 2⁰–2¹⁶): the
+/// absolute feasibility tolerance is then relative to each row within that factor. Outside
+/// it the problem is equilibrated first.
+const NATURAL_EXP: std::ops::RangeInclusive<i32> = -10..=20;
 
 /// Consecutive degenerate pivots (the duals do not move) after which the pivots follow
 /// Bland's rule (least index enters and leaves), which cannot cycle, until one moves again.
 const DEGENERATE_RUN: usize = 12;
 
 /// Power-of-two row and column scales that bring every row's and column's largest entry near
-/// 1 (geometric-mean equilibration, two sweeps), or `None` when the problem is scaled well
-/// enough as it is. Powers of two scale without rounding, so the scaled problem is exactly
+/// 1 (geometric-mean equilibration, two sweeps), or `None` when every such entry is within
+/// [`NATURAL_EXP`] as it is. Powers of two scale without rounding, so the scaled problem is exactly
 /// the given one.
 fn equilibrate(p: &Problem) -> Option<(Vec<f64>, Vec<f64>)> {
     let n = p.c.len();
     let m = p.rows.len();
     let exp2 = |v: f64| v.abs().log2().round().clamp(-1000.0, 1000.0) as i32;
-    let spread = |e: &mut dyn Iterator<Item = i32>| {
-        let (lo, hi) = e.fold((i32::MAX, i32::MIN), |(a, b), v| (a.min(v), b.max(v)));
-        hi.saturating_sub(lo)
-    };
+    let natural = |v: f64| v == 0.0 || NATURAL_EXP.contains(&exp2(v));
     let row_max = |r: usize, col: &[f64]| {
         let (idx, val, _) = p.rows.row(r);
         idx.iter()
@@ -362,12 +361,7 @@ fn equilibrate(p: &Problem) -> Option<(Vec<f64>, Vec<f64>)> {
             .fold(0.0f64, f64::max)
     };
     let ones = vec![1.0; n];
-    let rows_spread = spread(
-        &mut (0..m)
-            .map(|r| row_max(r, &ones))
-            .filter(|v| *v > 0.0)
-            .map(exp2),
-    );
+    let rows_natural = (0..m).all(|r| natural(row_max(r, &ones)));
     let mut col_max = vec![0.0f64; n];
     for r in 0..m {
         let (idx, val, _) = p.rows.row(r);
@@ -375,8 +369,8 @@ fn equilibrate(p: &Problem) -> Option<(Vec<f64>, Vec<f64>)> {
             col_max[i as usize] = col_max[i as usize].max(v.abs());
         }
     }
-    let cols_spread = spread(&mut col_max.iter().filter(|v| **v > 0.0).map(|&v| exp2(v)));
-    if rows_spread <= SCALE_SPREAD_LOG2 && cols_spread <= SCALE_SPREAD_LOG2 {
+    let cols_natural = col_max.iter().all(|&v| natural(v));
+    if rows_natural && cols_natural {
         return None;
     }
     let pow2 = |e: i32| 2f64.powi(e);
@@ -412,9 +406,9 @@ fn equilibrate(p: &Problem) -> Option<(Vec<f64>, Vec<f64>)> {
 /// the optimum, in order of preference (the previous SLP iteration's working set); the start
 /// is the working set `crash` makes of them when it is dual feasible, else the box vertex.
 ///
-/// A problem whose rows or columns differ in scale by more than 2²⁰ is equilibrated first
-/// (exactly, by powers of two; the working set's constraints keep their identities).
-/// Feasibility is tested relative to each row's terms, so scaling a row changes nothing.
+/// A problem with a row or column whose largest entry is outside 2⁻¹⁰–2²⁰ is equilibrated
+/// first (exactly, by powers of two; the working set's constraints keep their identities),
+/// so the feasibility tolerance is relative to each row's scale.
 /// `Optimal` is returned only after a fresh factorization confirms the vertex feasible and
 /// its duals non-negative; `Infeasible` only when a fresh factorization confirms that no
 /// working-set change can satisfy the violated constraint (a Farkas certificate).
@@ -543,18 +537,16 @@ impl<'a> State<'a> {
         Some((state, warm_used))
     }
 
-    /// The violation of row `r` at the vertex beyond its tolerance, relative to the row's
-    /// own terms (so scaling a row scales its tolerance with it).
+    /// The violation of row `r` at the vertex beyond its tolerance, 10⁻⁹ of `1 + |b|` in the
+    /// units of the problem solved: the rows as given when their entries are near 1 (the
+    /// SLP's rows are ratios to their limits), else the equilibrated rows, whose largest
+    /// entry is about 1, so the tolerance is relative to the row's own scale either way.
+    /// (Relative to the row's terms alone it would be zero for a row at its limit, and
+    /// rounding noise there kept the solver pivoting to its limit on the gear's windows.)
     fn row_violation(&self, r: usize) -> Option<f64> {
-        let (idx, val, b) = self.p.rows.row(r);
-        let (mut ax, mut mag) = (0.0, b.abs());
-        for (&i, &v) in idx.iter().zip(val) {
-            let t = v * self.x[i as usize];
-            ax += t;
-            mag += t.abs();
-        }
-        let v = ax - b;
-        (v > FEAS_TOL * mag + 1e-300).then_some(v)
+        let (_, _, b) = self.p.rows.row(r);
+        let v = self.p.rows.dot(r, &self.x) - b;
+        (v > FEAS_TOL * (1.0 + b.abs())).then_some(v)
     }
 
     /// A violated constraint not in the working set: the most violated (by distance to its
