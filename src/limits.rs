@@ -299,7 +299,7 @@ mod tests {
         let e = Limits::from_machine_json(&serde_json::json!({"limits": {"feed_mm_s": 1e9}}))
             .unwrap_err();
         assert!(
-            e.contains("`feed_mm_s` must be from 0.01 to 2000 mm/s"),
+            e.contains("`feed_mm_s` must be from 0.1 to 500 mm/s"),
             "{e}"
         );
         assert!(e.contains("got 1000000000"), "{e}");
@@ -309,7 +309,7 @@ mod tests {
         };
         let e = l.validate().unwrap_err().to_string();
         assert!(
-            e.starts_with("limit `conservative_fraction` must be from 0.05 to 1 ("),
+            e.starts_with("limit `conservative_fraction` must be from 0.05 to 0.8 ("),
             "{e}"
         );
         assert!(e.ends_with("got 2"), "{e}");
