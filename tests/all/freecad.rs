@@ -59,7 +59,7 @@ fn feedopt_post_in_real_freecad() {
     assert!(passed >= 60, "{report}");
     // The error cases reached the report view with feedopt's reason and the block.
     for expected in [
-        "limit `feed_mm_s` must be a positive finite number, got -3",
+        "limit `feed_mm_s` must be from 0.1 to 500 mm/s",
         "nothing written to",
         "<FreeCAD linuxcnc post of error_arc.nc>:8:1: error: radius to end of arc differs",
         "8 | G2 X10 Y0 I3 J0",

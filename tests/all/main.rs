@@ -1,5 +1,6 @@
 //! All integration tests, compiled into one test binary.
 
+mod budget;
 mod campaign;
 mod cli;
 mod common;
@@ -12,6 +13,8 @@ mod grammar;
 mod interp_props;
 mod learn;
 mod learn_twin;
+mod limits;
+mod lp;
 mod optimize;
 mod oracle;
 mod passes;
