@@ -48,7 +48,22 @@ pub(super) fn read_machine(path: Option<&Path>) -> Result<Machine> {
             NOMAD3_JSON.to_string(),
         ),
     };
-    Machine::from_json(&text).with_context(|| format!("cannot use machine file {name}"))
+    let machine =
+        Machine::from_json(&text).with_context(|| format!("cannot use machine file {name}"))?;
+    defaults_note(&name, &text);
+    Ok(machine)
+}
+
+/// Prints which limits a machine file left out and took the paper's values for (the twin's
+/// reader has checked the file already, so a file that does not read prints nothing).
+pub(super) fn defaults_note(name: &str, text: &str) {
+    let note = serde_json::from_str::<serde_json::Value>(text)
+        .ok()
+        .and_then(|v| feedopt::limits::Limits::read_machine_json(&v).ok())
+        .and_then(|m| m.defaults_note());
+    if let Some(n) = note {
+        eprintln!("note: machine file {name}: {n}");
+    }
 }
 
 fn on_pass(b: &Progress) -> impl FnMut(&PassDone) + '_ {

@@ -63,6 +63,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let (mname, mbytes) = io::read_input(args.machine)?;
     let mtext = String::from_utf8(mbytes).with_context(|| format!("{mname} is not UTF-8"))?;
     let machine = Machine::from_json(&mtext).with_context(|| format!("cannot use {mname}"))?;
+    super::campaign::defaults_note(&mname, &mtext);
     let l = Loaded::read(args.program)?;
     print_diagnostics(&l);
     if l.has_errors() {

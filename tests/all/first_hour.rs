@@ -336,3 +336,36 @@ fn first_hour_learn_refuses_its_log_as_the_model_store() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn first_hour_simulate_names_the_limits_a_machine_file_leaves_out() {
+    let dir = tmp_dir("first-hour", "defaults");
+    let mut m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string("samples/nomad3.json").unwrap()).unwrap();
+    m["limits"].as_object_mut().unwrap().remove("torque_nm");
+    let machine = dir.join("m.json");
+    std::fs::write(&machine, m.to_string()).unwrap();
+    let out = feedopt(
+        &[
+            "simulate",
+            "--machine",
+            s(&machine),
+            "--program",
+            "samples/rounded_rectangle.nc",
+            "--feed-percent",
+            "40",
+            "--pass",
+            "0",
+            "--out",
+            s(&dir.join("logs")),
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("torque_nm = 0.075"),
+        "{}",
+        text(&out.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
