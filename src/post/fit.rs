@@ -23,6 +23,10 @@
 //!    speeds), so one reset makes the program safe.
 //! 4. **Never slower**: when the fitted pass does not plan faster than the baseline (the
 //!    original's feeds clamped to F_max), the pass keeps the baseline and says so.
+//! 5. **Split** where one F cannot follow the caps: a block over twice
+//!    [`FitSettings::split_mm`] long whose caps vary by more than
+//!    [`FitSettings::split_ratio`] becomes exact sub-blocks ([`crate::post::split`]); the split
+//!    program is kept where it plans faster and is proved to sweep the original's path.
 //!
 //! Without a model the caps are F_max alone; [`FitSettings::raise_feeds`] decides whether a
 //! block may go above its own programmed feed (the CAM engineer chose that feed for the cut,
@@ -622,7 +626,10 @@ pub struct ProgramFit {
 /// Fits the F words of `passes` (each with its caps, or none for the kinematic limits alone)
 /// and re-posts the program; every other feed above F_max is clamped to it. The result is
 /// planned whole on the controller model: a pass that plans slower there than in the
-/// baseline keeps the baseline's feeds, and the points over a cap are listed.
+/// baseline keeps the baseline's feeds, and the points over a cap are listed. With caps,
+/// blocks whose caps vary by more than [`FitSettings::split_ratio`] are split first; the split
+/// program is returned only when it plans faster, and only once it is proved to sweep the
+/// original's path.
 pub fn fit_program(
     program: &Program,
     settings: &Settings,
