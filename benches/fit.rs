@@ -10,7 +10,6 @@
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use feedopt::geom::passes::{self, Analysis, Pass};
 use feedopt::interp::{Interpretation, Settings};
-use feedopt::learn::{Band, PointPrediction, Predictor};
 use feedopt::post::fit::{FeedCaps, FitSettings, ProgramFit, fit_program};
 use feedopt::post::planner::{ControllerKind, PlannerSettings};
 use feedopt::syntax::Program;
@@ -35,64 +34,16 @@ fn part(name: &'static str) -> Part {
     }
 }
 
-/// A model like the twin's regime (as in the optimizer's bench): contour error grows with
-/// feed² and curvature, torque stays under its limit.
-struct Model {
-    points: Vec<f64>,
-    curvature: Vec<f64>,
-}
-
-impl Model {
-    fn new(pass: &Pass) -> Model {
-        let l = pass.path.length();
-        let points: Vec<f64> = (0..=100).map(|k| l * k as f64 / 100.0).collect();
-        let curvature = points
-            .iter()
-            .map(|&s| pass.path.curvature(s).abs())
-            .collect();
-        Model { points, curvature }
-    }
-}
-
-impl Predictor for Model {
-    fn points_s_mm(&self) -> &[f64] {
-        &self.points
-    }
-    fn predict(&self, j: usize, v: f64) -> PointPrediction {
-        let g = 0.05 * (1.0 + 20.0 * self.curvature[j]);
-        let m = g * v * v;
-        PointPrediction {
-            contour_error_um: Band {
-                mean: m,
-                sigma: 0.1 * m + 0.5,
-                d_mean_d_feed: 2.0 * g * v,
-                d_sigma_d_feed: 0.2 * g * v,
-            },
-            torque_nm: Band {
-                mean: 0.02 + 0.002 * v,
-                sigma: 0.002,
-                d_mean_d_feed: 0.002,
-                d_sigma_d_feed: 0.0,
-            },
-        }
-    }
-}
+#[path = "support/model.rs"]
+mod model;
+use model::Model;
 
 fn caps_of(p: &Part) -> Vec<FeedCaps> {
     let limits = feedopt::limits::Limits::default();
     p.analysis
         .passes
         .iter()
-        .map(|pass| {
-            FeedCaps::from_model(
-                &Model::new(pass),
-                limits.contour_error_um(pass.class),
-                limits.torque_nm,
-                limits.feed_mm_s,
-                limits.feed_mm_s * limits.conservative_fraction,
-            )
-            .unwrap()
-        })
+        .map(|pass| FeedCaps::for_pass(&Model::new(pass), &limits, pass.class).unwrap())
         .collect()
 }
 

@@ -274,14 +274,7 @@ pub(super) fn controller_motion(
 ) -> Result<Trajectory, CampaignError> {
     use crate::post::fit::{FeedCaps, FitSettings, fit_pass, with_feeds};
     let err = |e: &dyn std::fmt::Display| pass_err(pass.id, e.to_string());
-    let caps = FeedCaps::from_model(
-        predictor,
-        limits.contour_error_um(pass.class),
-        limits.torque_nm,
-        limits.feed_mm_s,
-        limits.feed_mm_s * limits.conservative_fraction,
-    )
-    .map_err(|e| err(&e))?;
+    let caps = FeedCaps::for_pass(predictor, limits, pass.class).map_err(|e| err(&e))?;
     let fit = FitSettings {
         max_feed_mm_s: limits.feed_mm_s,
         ..FitSettings::default()

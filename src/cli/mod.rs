@@ -366,8 +366,8 @@ enum Command {
         /// file's, or --controller) makes of the pass re-posted for it (F words fitted under
         /// the learned caps, planned by the controller model), so the learned bounds are
         /// checked on the motion a G-code user really gets.
-        #[arg(long, value_name = "trajectory|controller", default_value = "trajectory", value_parser = ["trajectory", "controller"])]
-        execution: String,
+        #[arg(long, value_enum, default_value_t = Execution::Trajectory)]
+        execution: Execution,
         /// The controller of --execution controller: grbl or linuxcnc (default: the machine
         /// file's `controller` section, else grbl).
         #[arg(long, value_name = "grbl|linuxcnc", value_parser = parse_controller)]
@@ -667,6 +667,15 @@ impl PartArgs {
     }
 }
 
+/// What the twin runs on a campaign's optimized passes (`campaign --execution`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Execution {
+    /// The optimizer's 1 kHz trajectory.
+    Trajectory,
+    /// What the controller makes of the pass re-posted for it.
+    Controller,
+}
+
 fn parse_controller(s: &str) -> Result<ControllerKind, String> {
     ControllerKind::parse(s).ok_or_else(|| format!("expected `grbl` or `linuxcnc`, got `{s}`"))
 }
@@ -769,9 +778,11 @@ pub fn run() -> Result<ExitCode> {
         } => campaign::campaign(&campaign::CampaignArgs {
             optimizer,
             oracle,
-            execution: match execution.as_str() {
-                "controller" => Some(optimize::machine_planner(Some(&machine), controller)?),
-                _ => None,
+            execution: match execution {
+                Execution::Controller => {
+                    Some(optimize::machine_planner(Some(&machine), controller)?)
+                }
+                Execution::Trajectory => None,
             },
             program: &program,
             machine: &machine,

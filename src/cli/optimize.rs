@@ -375,18 +375,11 @@ fn fit_gcode(
     limits: &Limits,
     planner: &PlannerSettings,
 ) -> Result<ProgramFit> {
-    let fallback = limits.feed_mm_s * limits.conservative_fraction;
     let mut caps = Vec::with_capacity(ids.len());
     for &id in ids {
         let pass = &analysis.passes[id];
         caps.push(match predictor_for(model, pass)? {
-            Some(p) => Some(FeedCaps::from_model(
-                p.as_ref(),
-                limits.contour_error_um(pass.class),
-                limits.torque_nm,
-                limits.feed_mm_s,
-                fallback,
-            )?),
+            Some(p) => Some(FeedCaps::for_pass(p.as_ref(), limits, pass.class)?),
             None => None,
         });
     }

@@ -219,7 +219,6 @@ fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>, shared: &Shared) 
         }
     }
     let last_cut = logs.iter().map(|(id, _)| *id).max().unwrap_or(0);
-    let fallback = limits.feed_mm_s * limits.conservative_fraction;
     let mut caps = Vec::new();
     let todo: Vec<_> = an.passes.iter().filter(|p| p.id > last_cut).collect();
     let progress = super::progress::Progress::new(Some(multi), l.name.clone(), "passes");
@@ -229,14 +228,8 @@ fn one(job: &Job, limits: &Limits, strategy: Option<Strategy>, shared: &Shared) 
             continue;
         }
         let predictor = store.predictor(&geom, pass.id)?;
-        let c = FeedCaps::from_model(
-            &predictor,
-            limits.contour_error_um(pass.class),
-            limits.torque_nm,
-            limits.feed_mm_s,
-            fallback,
-        )
-        .with_context(|| format!("pass {}", pass.id))?;
+        let c = FeedCaps::for_pass(&predictor, limits, pass.class)
+            .with_context(|| format!("pass {}", pass.id))?;
         caps.push((pass, c));
     }
     progress.finish();

@@ -165,6 +165,23 @@ impl FeedCaps {
         FeedCaps::new(predictor.points_s_mm().to_vec(), caps, binding)
     }
 
+    /// [`FeedCaps::from_model`] under a machine's limits for a pass of `class`: its
+    /// contour-error limit, the torque limit, F_max, and the conservative feed as the
+    /// fallback.
+    pub fn for_pass(
+        predictor: &dyn Predictor,
+        limits: &crate::limits::Limits,
+        class: crate::geom::passes::PassClass,
+    ) -> Result<FeedCaps, FitError> {
+        FeedCaps::from_model(
+            predictor,
+            limits.contour_error_um(class),
+            limits.torque_nm,
+            limits.feed_mm_s,
+            limits.feed_mm_s * limits.conservative_fraction,
+        )
+    }
+
     /// The cap at arc length `s`, mm/s, and what sets it.
     pub fn at(&self, s_mm: f64) -> (f64, Constraint) {
         let k = self.s_mm.partition_point(|&p| p <= s_mm);
@@ -773,9 +790,14 @@ fn fit_core(
         .iter()
         .map(|&(pass, caps)| fit_pass(segments, pass, caps, planner, fit))
         .collect::<Result<Vec<_>, _>>()?;
-    drop_unwritable(program, settings, segments, &mut fits, fit)?;
     for _ in 0..2 {
-        let (text, clamped_blocks) = repost_text(program, settings, segments, &fits, fit)?;
+        let (text, clamped_blocks) = match repost_text(program, settings, segments, &fits, fit) {
+            Err(FitError::Repost(_)) => {
+                drop_unwritable(program, settings, segments, &mut fits, fit);
+                repost_text(program, settings, segments, &fits, fit)?
+            }
+            written => written?,
+        };
         let after = interpret(&parse(&text), settings);
         if after.segments.len() != segments.len() {
             return Err(FitError::Verify(format!(
@@ -813,8 +835,8 @@ fn fit_core(
     ))
 }
 
-/// When the fitted feeds cannot all be written (a pass whose F words the blocks after it, run
-/// from a loop or subroutine at other feeds, cannot restore), the passes that cannot be
+/// For fitted feeds that cannot all be written (a pass whose F words the blocks after it, run
+/// from a loop or subroutine at other feeds, cannot restore): the passes that cannot be
 /// written alone keep the program's feeds, with the writer's reason.
 fn drop_unwritable(
     program: &Program,
@@ -822,10 +844,7 @@ fn drop_unwritable(
     segments: &[Segment],
     fits: &mut [PassFit],
     fit: &FitSettings,
-) -> Result<(), FitError> {
-    if repost_text(program, settings, segments, fits, fit).is_ok() {
-        return Ok(());
-    }
+) {
     for f in fits.iter_mut() {
         let alone = std::slice::from_ref(&*f);
         if let Err(FitError::Repost(e)) = repost_text(program, settings, segments, alone, fit) {
@@ -834,7 +853,6 @@ fn drop_unwritable(
             f.reason = Some(e.to_string());
         }
     }
-    Ok(())
 }
 
 /// Sets a pass back to the baseline feeds (the original's, clamped to F_max).
