@@ -67,6 +67,11 @@ use std::time::Instant;
 /// where they are found by sampling.)
 const MIN_CAP_SHARE: f64 = 0.02;
 
+/// Grid of the SLP's geometric guide caps, mm: a low cap holds over a cell or two, so at a
+/// sharp corner (a crawl under 1 mm/s) each µm of cell costs ms. On the cap planner's
+/// 20 µm grid the gear's tooth roots took 70–160 ms longer each than the reference.
+const GUIDE_STEP_MM: f64 = 0.002;
+
 /// Share of the machine's acceleration and jerk limits the caps' braking envelope assumes.
 const ENVELOPE_SHARE: f64 = 0.8;
 
@@ -956,8 +961,7 @@ fn feed_caps_of(
     // the features past its end. The backup and the warm start target them too.
     let feed_caps: Vec<(f64, f64)> = if set.feed_caps {
         let floor = MIN_CAP_SHARE * limits.feed_mm_s;
-        let geometric =
-            caps::geometric_caps(reference, length, limits, set.ts_s, caps::CAP_STEP_MM);
+        let geometric = caps::geometric_caps(reference, length, limits, set.ts_s, GUIDE_STEP_MM);
         let model_cap: Box<dyn Fn(f64) -> f64> = match model {
             Some((p, e_max, t_max)) => {
                 let conservative = limits.feed_mm_s * limits.conservative_fraction;
@@ -970,12 +974,13 @@ fn feed_caps_of(
             }
             None => Box::new(|_| f64::INFINITY),
         };
-        let m = (length / caps::CAP_STEP_MM).ceil() as usize;
+        let m = (length / GUIDE_STEP_MM).ceil() as usize;
         let at = |i: usize| length * i as f64 / m as f64;
+        let tight_feed = caps::SIM_SHARE * limits.feed_mm_s;
         let mut grid: Vec<f64> = (0..=m)
             .map(|i| {
                 let g = geometric(at(i));
-                if g < caps::SIM_SHARE * limits.feed_mm_s {
+                if g < tight_feed {
                     tight_mm.push(at(i));
                 }
                 g.min(model_cap(at(i)))
@@ -988,10 +993,13 @@ fn feed_caps_of(
             ENVELOPE_SHARE * limits.acc_mm_s2,
             ENVELOPE_SHARE * limits.jerk_mm_s3,
         );
+        // A row at every cell where the cap is low (a crawl, where each µm costs ms), on the
+        // coarser CAP_STEP_MM elsewhere (the envelope is smooth there; ten times fewer rows).
+        let thin = ((caps::CAP_STEP_MM / GUIDE_STEP_MM).round() as usize).max(1);
         grid.into_iter()
             .enumerate()
+            .filter(|&(i, c)| c < tight_feed || (i % thin == 0 && c < limits.feed_mm_s))
             .map(|(i, c)| (at(i), c))
-            .filter(|&(_, c)| c < limits.feed_mm_s)
             .collect()
     } else {
         Vec::new()
