@@ -1100,8 +1100,15 @@ impl<'c, 'a> Window<'c, 'a> {
         // itself expects to gain less than that tolerance in mean progress: the iterates
         // would only cycle between vertices of the same linearized optimum.
         let gain: f64 = (0..n).map(|v| self.obj[v] * delta[v]).sum();
-        if rms / ctx.length_mm <= set.rms_tol
-            || (was_feasible && feasible && gain / ctx.length_mm <= set.rms_tol)
+        // Neither test holds while a step is held by a region shrunk under half its start
+        // (near a tight feature, after a rejection): the step is small because the region
+        // is, not because the iterates have settled. (Stopping there left the brakes before
+        // the gear's tooth roots soft and early: 0.3-1.2 % of its passes' cycle times.)
+        let held = (0..n)
+            .any(|v| self.trust[v] < 0.5 * ctx.trust0_mm && delta[v].abs() >= 0.99 * self.trust[v]);
+        if !held
+            && (rms / ctx.length_mm <= set.rms_tol
+                || (was_feasible && feasible && gain / ctx.length_mm <= set.rms_tol))
         {
             return Some(WindowStatus::Converged);
         }
