@@ -72,8 +72,13 @@ const MIN_CAP_SHARE: f64 = 0.02;
 /// 20 µm grid the gear's tooth roots took 70–160 ms longer each than the reference.
 const GUIDE_STEP_MM: f64 = 0.002;
 
-/// Share of the machine's acceleration and jerk limits the caps' braking envelope assumes.
-const ENVELOPE_SHARE: f64 = 0.8;
+/// Shares of the machine's acceleration and jerk limits the caps' braking envelope assumes.
+/// The acceleration keeps a margin for the normal acceleration in a curve and for the
+/// quartic spline's rounding of a brake's corners; the jerk needs none (the caps at
+/// curvature steps keep their own): at 0.8 the brakes before the gear's tooth roots started
+/// early, 0.2-0.5 % of its passes' cycle times at the real J.
+const ENVELOPE_ACC_SHARE: f64 = 0.8;
+const ENVELOPE_JERK_SHARE: f64 = 1.0;
 
 /// Optimizer settings; the defaults are the paper's (Sec. 4.2).
 #[derive(Debug, Clone, PartialEq)]
@@ -990,8 +995,8 @@ fn feed_caps_of(
             &mut grid,
             length / m as f64,
             limits.feed_mm_s,
-            ENVELOPE_SHARE * limits.acc_mm_s2,
-            ENVELOPE_SHARE * limits.jerk_mm_s3,
+            ENVELOPE_ACC_SHARE * limits.acc_mm_s2,
+            ENVELOPE_JERK_SHARE * limits.jerk_mm_s3,
         );
         // A row at every cell where the cap is low (a crawl, where each µm costs ms), on the
         // coarser CAP_STEP_MM elsewhere (the envelope is smooth there; ten times fewer rows).
