@@ -67,10 +67,15 @@ use std::time::Instant;
 /// where they are found by sampling.)
 const MIN_CAP_SHARE: f64 = 0.02;
 
-/// Grid of the SLP's geometric guide caps, mm: a low cap holds over a cell or two, so at a
-/// sharp corner (a crawl under 1 mm/s) each µm of cell costs ms. On the cap planner's
+/// Finest grid of the SLP's geometric guide caps, mm: a low cap holds over a cell or two, so
+/// at a sharp corner (a crawl under 1 mm/s) each µm of cell costs ms. On the cap planner's
 /// 20 µm grid the gear's tooth roots took 70–160 ms longer each than the reference.
 const GUIDE_STEP_MM: f64 = 0.002;
+
+/// The guide grid is coarser (up to `caps::CAP_STEP_MM`) where the braking distance from
+/// F_max spans more than this many of its cells: the braking envelope's work grows with the
+/// cells per braking distance (a slow machine brakes over metres, not the Nomad's 0.3 mm).
+const GUIDE_REACH_CELLS: f64 = 250.0;
 
 /// Shares of the machine's acceleration and jerk limits the caps' braking envelope assumes.
 /// The acceleration keeps a margin for the normal acceleration in a curve and for the
@@ -966,7 +971,13 @@ fn feed_caps_of(
     // the features past its end. The backup and the warm start target them too.
     let feed_caps: Vec<(f64, f64)> = if set.feed_caps {
         let floor = MIN_CAP_SHARE * limits.feed_mm_s;
-        let geometric = caps::geometric_caps(reference, length, limits, set.ts_s, GUIDE_STEP_MM);
+        let (acc, jerk) = (
+            ENVELOPE_ACC_SHARE * limits.acc_mm_s2,
+            ENVELOPE_JERK_SHARE * limits.jerk_mm_s3,
+        );
+        let reach = crate::motion::braking_distance_mm(limits.feed_mm_s, 0.0, acc, jerk);
+        let step_mm = (reach / GUIDE_REACH_CELLS).clamp(GUIDE_STEP_MM, caps::CAP_STEP_MM);
+        let geometric = caps::geometric_caps(reference, length, limits, set.ts_s, step_mm);
         let model_cap: Box<dyn Fn(f64) -> f64> = match model {
             Some((p, e_max, t_max)) => {
                 let conservative = limits.feed_mm_s * limits.conservative_fraction;
@@ -979,7 +990,7 @@ fn feed_caps_of(
             }
             None => Box::new(|_| f64::INFINITY),
         };
-        let m = (length / GUIDE_STEP_MM).ceil() as usize;
+        let m = (length / step_mm).ceil() as usize;
         let at = |i: usize| length * i as f64 / m as f64;
         let tight_feed = caps::SIM_SHARE * limits.feed_mm_s;
         let mut grid: Vec<f64> = (0..=m)
@@ -991,16 +1002,10 @@ fn feed_caps_of(
                 g.min(model_cap(at(i)))
             })
             .collect();
-        caps::braking_envelope(
-            &mut grid,
-            length / m as f64,
-            limits.feed_mm_s,
-            ENVELOPE_ACC_SHARE * limits.acc_mm_s2,
-            ENVELOPE_JERK_SHARE * limits.jerk_mm_s3,
-        );
+        caps::braking_envelope(&mut grid, length / m as f64, limits.feed_mm_s, acc, jerk);
         // A row at every cell where the cap is low (a crawl, where each µm costs ms), on the
         // coarser CAP_STEP_MM elsewhere (the envelope is smooth there; ten times fewer rows).
-        let thin = ((caps::CAP_STEP_MM / GUIDE_STEP_MM).round() as usize).max(1);
+        let thin = ((caps::CAP_STEP_MM / step_mm).round() as usize).max(1);
         grid.into_iter()
             .enumerate()
             .filter(|&(i, c)| c < tight_feed || (i % thin == 0 && c < limits.feed_mm_s))
