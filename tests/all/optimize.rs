@@ -425,6 +425,45 @@ fn the_jerk_limited_reference_holds_every_limit_and_is_the_fastest() {
     }
 }
 
+/// The SLP against the jerk-limited reference, without a model: within 2 % at the machine's
+/// jerk limit and 0.5 % with the jerk limit lifted, where it reaches that; the gear's
+/// pass 5 (2.4 %) and the gear at J = 10⁹ (0.9-1.0 %: the 10 ms knots round each brake's
+/// acceleration corners at the tooth roots) are held to the ratios measured, with a margin.
+/// Before the guide caps' 2 µm grid the gear took 1.045-1.065× and the tensile part up to
+/// 1.052× at the real J. Every exact ratio within the check's tolerance.
+#[test]
+fn the_slp_is_close_to_the_jerk_limited_reference() {
+    let real = Limits::default();
+    let lifted = Limits {
+        jerk_mm_s3: 1e9,
+        ..real
+    };
+    let settings = OptimSettings::default();
+    for (part, id, limits, bound) in [
+        ("airfoil", 5, real, 1.02),
+        ("tensile", 0, real, 1.02),
+        ("gear", 0, real, 1.02),
+        ("gear", 5, real, 1.03),
+        ("tensile", 0, lifted, 1.005),
+        ("gear", 0, lifted, 1.012),
+    ] {
+        let p = &sample_passes(part)[id];
+        let what = format!("{part} pass {id} at J = {} mm/s³", limits.jerk_mm_s3);
+        let reference =
+            optim::yardstick::time_optimal(&p.path, p.z_mm, &limits, &settings).unwrap();
+        let slp = optim::optimize_pass(&p.path, p.z_mm, p.class, &limits, None, &settings).unwrap();
+        let c = &slp.check;
+        assert!(
+            c.max_ratio.max() <= 1.0 + settings.accept_tol,
+            "{what}: {:?}",
+            c.max_ratio
+        );
+        assert!(c.monotone && c.end_error_mm == 0.0, "{what}");
+        let ratio = slp.cycle_time_s / reference.cycle_time_s;
+        assert!(ratio <= bound, "{what}: SLP/reference {ratio:.4} > {bound}");
+    }
+}
+
 /// The cap planner (the campaign's default optimizer) against the jerk-limited reference at
 /// the machine's real jerk limit, without a model: within every exact limit, and close to the
 /// reference's time where its profile used to hold each low cap over F_max·2A/J either side
