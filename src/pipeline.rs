@@ -34,6 +34,10 @@ pub enum Optimizer {
     /// The paper's windowed SLP (`optim::optimize_pass`), its LPs by the active-set solver.
     /// "Backups" count the windows that fell back to the backup profile.
     Slp,
+    /// Both, per pass: the cap planner's plan and the SLP's, and the better of the two
+    /// ([`better`]: within the kinematic limits, then within the model's bounds, then the
+    /// faster); costs the compute of both.
+    Best,
 }
 
 impl Optimizer {
@@ -42,6 +46,7 @@ impl Optimizer {
         match self {
             Optimizer::Caps => "caps",
             Optimizer::Slp => "slp",
+            Optimizer::Best => "best",
         }
     }
 }
@@ -53,6 +58,60 @@ pub struct Optimized {
     /// SLP: windows that used the backup profile; caps: points where the model allowed no
     /// feed above the conservative one.
     pub backups: usize,
+    /// The optimizer whose plan this is (`Caps` or `Slp`; with [`Optimizer::Best`], the
+    /// one chosen).
+    pub by: Optimizer,
+}
+
+/// Share above a kinematic limit, or above the model's bound, a plan may have and still count
+/// as within it (the campaign's 1 % for executing a trajectory).
+pub const WITHIN_TOL: f64 = 0.01;
+
+/// Whether `r` holds every kinematic limit (by its exact check, within [`WITHIN_TOL`]).
+pub fn within_kinematics(r: &PassResult) -> bool {
+    let m = &r.check.max_ratio;
+    [
+        m.feed,
+        m.acc_x,
+        m.acc_y,
+        m.acc_path,
+        m.jerk_x,
+        m.jerk_y,
+        m.jerk_path,
+    ]
+    .into_iter()
+    .all(|x| x <= 1.0 + WITHIN_TOL)
+}
+
+/// Whether `r` keeps the model's contour-error and torque bounds (its exact check, within
+/// [`WITHIN_TOL`]; always without a model).
+pub fn within_model(r: &PassResult) -> bool {
+    let m = &r.check.max_ratio;
+    m.contour_error <= 1.0 + WITHIN_TOL && m.torque <= 1.0 + WITHIN_TOL
+}
+
+/// The better of two plans of one pass: one within the kinematic limits over one that is not,
+/// then one within the model's bounds over one that is not, then the faster (on a tie, `a`).
+/// The result's compute time is both plans' together: it took both to choose.
+pub fn better(a: Optimized, b: Optimized) -> Optimized {
+    let key = |o: &Optimized| {
+        (
+            !within_kinematics(&o.result),
+            !within_model(&o.result),
+            o.result.cycle_time_s,
+        )
+    };
+    let (ka, kb) = (key(&a), key(&b));
+    let compute_s = a.result.compute_time_s + b.result.compute_time_s;
+    let lp_s = a.result.lp_time_s + b.result.lp_time_s;
+    let mut chosen = if kb.partial_cmp(&ka) == Some(std::cmp::Ordering::Less) {
+        b
+    } else {
+        a
+    };
+    chosen.result.compute_time_s = compute_s;
+    chosen.result.lp_time_s = lp_s;
+    chosen
 }
 
 /// Optimizes `pass` under `limits` (and, with a predictor, its learned contour-error and torque
@@ -66,6 +125,16 @@ pub fn optimize(
     settings: &OptimSettings,
 ) -> Result<Optimized, OptimError> {
     let (result, backups) = match optimizer {
+        Optimizer::Best => {
+            let caps = optimize(pass, limits, predictor, Optimizer::Caps, settings)?;
+            // An SLP that gives up (its iteration budget, say) leaves the cap planner's plan.
+            return Ok(
+                match optimize(pass, limits, predictor, Optimizer::Slp, settings) {
+                    Ok(slp) => better(caps, slp),
+                    Err(_) => caps,
+                },
+            );
+        }
         Optimizer::Caps => optim::caps::optimize_caps(
             &pass.path,
             pass.z_mm,
@@ -82,7 +151,11 @@ pub fn optimize(
             (r, b)
         }
     };
-    Ok(Optimized { result, backups })
+    Ok(Optimized {
+        result,
+        backups,
+        by: optimizer,
+    })
 }
 
 /// Why a program could not be optimized.
@@ -584,6 +657,50 @@ mod tests {
         assert!(f.reposted_total_s <= f.baseline_total_s * (1.0 + 1e-9));
         assert!(out.text().is_some_and(|t| !t.is_empty()));
         assert!(out.passes.iter().all(|p| !p.modelled));
+    }
+
+    #[test]
+    fn the_better_plan_holds_the_limits_first_and_then_is_the_faster() {
+        let part = Part::parse(&square(300.0), &Default::default()).unwrap();
+        let pass = &part.analysis.passes[0];
+        let (limits, set) = (Limits::default(), OptimSettings::default());
+        let plan = |o| optimize(pass, &limits, None, o, &set).unwrap();
+        let (caps, slp, best) = (
+            plan(Optimizer::Caps),
+            plan(Optimizer::Slp),
+            plan(Optimizer::Best),
+        );
+        assert_eq!((caps.by, slp.by), (Optimizer::Caps, Optimizer::Slp));
+        let (tc, ts) = (caps.result.cycle_time_s, slp.result.cycle_time_s);
+        assert_eq!(best.result.cycle_time_s, tc.min(ts));
+        assert_eq!(
+            best.by,
+            if ts < tc {
+                Optimizer::Slp
+            } else {
+                Optimizer::Caps
+            }
+        );
+        // Within the kinematic limits first, then within the model's bounds, then faster.
+        let (mut fast, mut slow) = (caps.clone(), slp.clone());
+        fast.result.cycle_time_s = 1.0;
+        slow.result.cycle_time_s = 100.0;
+        fast.result.check.max_ratio.jerk_x = 1.5;
+        assert_eq!(better(fast.clone(), slow.clone()).by, Optimizer::Slp);
+        fast.result.check.max_ratio.jerk_x = 1.0;
+        fast.result.check.max_ratio.torque = 1.2;
+        assert_eq!(better(fast.clone(), slow.clone()).by, Optimizer::Slp);
+        slow.result.check.max_ratio.contour_error = 1.3;
+        assert_eq!(better(fast.clone(), slow.clone()).by, Optimizer::Caps);
+        fast.result.check.max_ratio.torque = 1.0 + WITHIN_TOL / 2.0;
+        slow.result.check.max_ratio.contour_error = 0.5;
+        let b = better(fast.clone(), slow.clone());
+        assert_eq!(b.by, Optimizer::Caps);
+        // Choosing took both plans' compute.
+        assert_eq!(
+            b.result.compute_time_s,
+            fast.result.compute_time_s + slow.result.compute_time_s
+        );
     }
 
     #[test]

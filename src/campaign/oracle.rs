@@ -861,7 +861,9 @@ pub fn evaluate(
         super::protocol::FIRST_LEVEL_PERCENT,
     )?;
     let t_opt = Instant::now();
-    let crate::pipeline::Optimized { result, backups } = crate::pipeline::optimize(
+    let crate::pipeline::Optimized {
+        result, backups, ..
+    } = crate::pipeline::optimize(
         p,
         bench.limits,
         Some(oracle),
@@ -945,6 +947,33 @@ pub fn evaluate(
         compute_time_s: started.elapsed().as_secs_f64(),
         trajectory: traj,
     })
+}
+
+/// The passes of the last level a campaign of `max_levels` levels machines (all levels when
+/// None) that have a matching table, in machining order: the passes whose oracle the demo
+/// sets against the campaigns' last level (issue 15 item 8). The part is read as the
+/// campaign reads it.
+pub fn last_level_passes(
+    input: &PartInput,
+    machine: &Machine,
+    max_levels: Option<usize>,
+) -> Result<Vec<usize>, CampaignError> {
+    let part = run::load(input, 2.0 * machine.tool_radius_mm())?;
+    let geom = Geometry::new(&part.analysis, &Default::default(), part.tool_diameter_mm)
+        .map_err(|e| CampaignError::Program(format!("{}: {e}", input.name)))?;
+    let levels = &part.analysis.levels;
+    let last = max_levels.unwrap_or(levels.len()).min(levels.len());
+    Ok(last
+        .checked_sub(1)
+        .and_then(|l| levels.get(l))
+        .map(|l| {
+            l.passes
+                .iter()
+                .copied()
+                .filter(|&id| geom.table_of(id).is_some())
+                .collect()
+        })
+        .unwrap_or_default())
 }
 
 /// The yardsticks of the passes `passes` of a part (all passes with a matching table when

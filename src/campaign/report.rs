@@ -69,8 +69,18 @@ pub struct PassReport {
     pub compute_time_s: f64,
     #[serde(flatten)]
     pub prediction: Option<PredictionQuality>,
-    /// Why a pass the protocol meant to optimize ran on the conservative profile instead.
+    /// Why a pass the protocol meant to optimize ran on the conservative profile instead:
+    /// its optimized plan was slower than the conservative profile, broke a kinematic limit,
+    /// or the optimizer gave up. A pass is never run slower than its conservative profile.
     pub fallback: Option<String>,
+    /// The optimizer whose plan the pass was given (`caps` or `slp`; with `best`, the one it
+    /// chose), whether it ran or fell back; null on a pass the protocol runs conservatively.
+    pub planned_by: Option<String>,
+    /// The largest ratio, along that plan, of the model's 3σ bound (contour error or torque)
+    /// to its limit, by the optimizer's exact check: above 1 where the model allowed no feed
+    /// at or above the conservative one (the plan then holds the conservative feed there and
+    /// the model predicts a violation). Null where no plan was made.
+    pub predicted_bound_ratio: Option<f64>,
     /// Files written for this pass, relative to the campaign directory.
     pub files: Vec<String>,
     /// The oracle yardstick of the pass (`campaign --oracle` only).
@@ -199,11 +209,92 @@ pub struct SummaryRow {
     pub max_contour_error_ratio: f64,
     pub max_torque_ratio: f64,
     pub compute_time_s: f64,
+    /// Passes the protocol meant to optimize that ran on the conservative profile instead
+    /// (see [`PassReport::fallback`]).
+    pub fallbacks: usize,
+    /// The lowest and the mean over the passes cut with a model of
+    /// [`PredictionQuality::bound_coverage`] (share, 0..1); null when no pass had a model.
+    pub min_bound_coverage: Option<f64>,
+    pub mean_bound_coverage: Option<f64>,
+    /// The mean over the optimized finishing passes of
+    /// [`PredictionQuality::bound_half_width_contour_error_um`], µm; null without one.
+    pub finishing_bound_half_width_um: Option<f64>,
+    /// The cycle time of the campaign's last level, s.
+    pub last_level_time_s: f64,
+    /// The oracle's time of the same level (the sum over its passes of
+    /// `oracle::PassYardstick::oracle_cycle_time_s`), s; null when the oracle did not run.
+    pub oracle_last_level_time_s: Option<f64>,
+    /// (last_level_time_s − oracle_last_level_time_s) / oracle_last_level_time_s, in %.
+    pub last_level_vs_oracle: Option<f64>,
+    /// How many of the oracle's passes of that level the twin confirmed within the limits
+    /// (`within_limits`), of how many.
+    pub oracle_last_level_confirmed: Option<usize>,
+    pub oracle_last_level_passes: Option<usize>,
+}
+
+/// The oracle's side of the demo's last-level comparison: one part's last level, each pass
+/// optimized with the oracle (see [`super::oracle::yardstick`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LastLevelOracle {
+    /// The sum of the passes' oracle cycle times, s.
+    pub time_s: f64,
+    pub passes: usize,
+    /// Passes the twin confirmed within the limits.
+    pub confirmed: usize,
+}
+
+impl LastLevelOracle {
+    /// The sum over `yardsticks`, the passes of one level.
+    pub fn of(yardsticks: &[super::oracle::PassYardstick]) -> LastLevelOracle {
+        LastLevelOracle {
+            time_s: yardsticks.iter().map(|y| y.oracle_cycle_time_s).sum(),
+            passes: yardsticks.len(),
+            confirmed: yardsticks.iter().filter(|y| y.within_limits).count(),
+        }
+    }
+}
+
+/// The lowest and the mean of `values`, none when empty.
+fn min_mean(values: &[f64]) -> (Option<f64>, Option<f64>) {
+    if values.is_empty() {
+        return (None, None);
+    }
+    let min = values.iter().copied().fold(f64::INFINITY, f64::min);
+    (
+        Some(min),
+        Some(values.iter().sum::<f64>() / values.len() as f64),
+    )
 }
 
 impl SummaryRow {
+    /// The row of `report`, without the oracle (see [`SummaryRow::with_oracle`]).
     pub fn of(report: &CampaignReport) -> SummaryRow {
+        let coverage: Vec<f64> = report
+            .passes
+            .iter()
+            .filter_map(|p| p.prediction.map(|q| q.bound_coverage))
+            .collect();
+        let (min_bound_coverage, mean_bound_coverage) = min_mean(&coverage);
+        let widths: Vec<f64> = report
+            .passes
+            .iter()
+            .filter(|p| p.class == "finishing" && p.mode == Mode::Optimized)
+            .filter_map(|p| p.prediction.map(|q| q.bound_half_width_contour_error_um))
+            .collect();
         SummaryRow {
+            fallbacks: report
+                .passes
+                .iter()
+                .filter(|p| p.fallback.is_some())
+                .count(),
+            min_bound_coverage,
+            mean_bound_coverage,
+            finishing_bound_half_width_um: min_mean(&widths).1,
+            last_level_time_s: report.levels.last().map_or(0.0, |l| l.totals.cycle_time_s),
+            oracle_last_level_time_s: None,
+            last_level_vs_oracle: None,
+            oracle_last_level_confirmed: None,
+            oracle_last_level_passes: None,
             part: report.part.clone(),
             strategy: report.strategy,
             total_time_s: report.total.cycle_time_s,
@@ -216,6 +307,18 @@ impl SummaryRow {
             compute_time_s: report.total.compute_time_s,
         }
     }
+
+    /// The row with the oracle's time of the same last level beside the campaign's.
+    pub fn with_oracle(self, oracle: &LastLevelOracle) -> SummaryRow {
+        let gap = 100.0 * (self.last_level_time_s - oracle.time_s) / oracle.time_s.max(1e-12);
+        SummaryRow {
+            oracle_last_level_time_s: Some(oracle.time_s),
+            last_level_vs_oracle: Some(gap),
+            oracle_last_level_confirmed: Some(oracle.confirmed),
+            oracle_last_level_passes: Some(oracle.passes),
+            ..self
+        }
+    }
 }
 
 /// The demo's table: per part, both strategies, the reduction of pass-to-pass against
@@ -226,7 +329,7 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:<10} {:<15} {:>10} {:>10} {:>14} {:>10} {:>14} {:>10} {:>10} {:>8} {:>10} {:>10}",
+        "{:<10} {:<15} {:>10} {:>10} {:>14} {:>10} {:>14} {:>10} {:>10} {:>8} {:>10} {:>10} {:>11} {:>10} {:>10}",
         "part",
         "strategy",
         "time (s)",
@@ -238,7 +341,10 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
         "vs l2l",
         "viol.",
         "compute s",
-        "saved s"
+        "saved s",
+        "last lvl s",
+        "oracle s",
+        "vs oracle"
     );
     let pct = |t: f64, base: f64| 100.0 * (t - base) / base.max(1e-12);
     for row in rows {
@@ -254,7 +360,7 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
         };
         let _ = writeln!(
             out,
-            "{:<10} {:<15} {:>10.1} {:>10} {:>14.1} {:>8.1} % {:>14.1} {:>8.1} % {:>10} {:>8} {:>10.1} {:>10.1}",
+            "{:<10} {:<15} {:>10.1} {:>10} {:>14.1} {:>8.1} % {:>14.1} {:>8.1} % {:>10} {:>8} {:>10.1} {:>10.1} {:>11.1} {:>10} {:>10}",
             row.part,
             row.strategy.to_string(),
             row.total_time_s,
@@ -267,7 +373,12 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
             vs_l2l,
             row.violations,
             row.compute_time_s,
-            row.conservative_time_s - row.total_time_s
+            row.conservative_time_s - row.total_time_s,
+            row.last_level_time_s,
+            row.oracle_last_level_time_s
+                .map_or("-".to_string(), |t| format!("{t:.1}")),
+            row.last_level_vs_oracle
+                .map_or("-".to_string(), |g| format!("{g:+.1} %")),
         );
     }
     out
@@ -304,6 +415,8 @@ mod tests {
             compute_time_s: 0.01,
             prediction: None,
             fallback: None,
+            planned_by: None,
+            predicted_bound_ratio: None,
             files: vec![],
             oracle: None,
         }
@@ -367,5 +480,76 @@ mod tests {
         r.passes[1].oracle = Some(o);
         r.summarize(&[-1.5, -3.0]);
         assert_eq!(r.total.oracle_cycle_time_s, Some(8.0));
+    }
+
+    #[test]
+    fn the_summary_sets_the_last_level_against_the_oracle() {
+        let mut finishing = pass(1, 4.0, 10.0, 0);
+        finishing.class = "finishing".into();
+        finishing.prediction = Some(PredictionQuality {
+            bound_coverage: 0.98,
+            bound_half_width_contour_error_um: 6.0,
+            ..Default::default()
+        });
+        let mut rough = pass(1, 6.0, 20.0, 0);
+        rough.prediction = Some(PredictionQuality {
+            bound_coverage: 1.0,
+            bound_half_width_contour_error_um: 30.0,
+            ..Default::default()
+        });
+        rough.fallback = Some("slower".into());
+        let mut r = CampaignReport {
+            version: 1,
+            part: "tensile".into(),
+            program_fingerprint: "0".into(),
+            machine: "nomad3".into(),
+            strategy: Strategy::PassToPass,
+            optimizer: "caps".into(),
+            seed: 2,
+            passes: vec![pass(0, 10.0, 20.0, 0), finishing, rough],
+            levels: vec![],
+            total: Totals::default(),
+        };
+        r.summarize(&[-1.5, -3.0]);
+        let row = SummaryRow::of(&r);
+        assert_eq!(row.last_level_time_s, 10.0);
+        assert_eq!(row.fallbacks, 1);
+        assert_eq!(row.min_bound_coverage, Some(0.98));
+        assert!((row.mean_bound_coverage.unwrap() - 0.99).abs() < 1e-12);
+        // Only the optimized finishing pass counts for the finishing bound's width.
+        assert_eq!(row.finishing_bound_half_width_um, Some(6.0));
+        assert_eq!(row.last_level_vs_oracle, None);
+        assert!(summary_table(std::slice::from_ref(&row)).contains("vs oracle"));
+        let oracle = LastLevelOracle {
+            time_s: 8.0,
+            passes: 2,
+            confirmed: 1,
+        };
+        let row = row.with_oracle(&oracle);
+        assert_eq!(row.oracle_last_level_time_s, Some(8.0));
+        assert_eq!(row.last_level_vs_oracle, Some(25.0));
+        assert_eq!(
+            (
+                row.oracle_last_level_confirmed,
+                row.oracle_last_level_passes
+            ),
+            (Some(1), Some(2))
+        );
+        let table = summary_table(std::slice::from_ref(&row));
+        assert!(
+            table.contains("+25.0 %") && table.contains("8.0"),
+            "{table}"
+        );
+        let json = serde_json::to_value(&row).unwrap();
+        assert_eq!(json["last_level_vs_oracle"], 25.0);
+        assert_eq!(json["oracle_last_level_time_s"], 8.0);
+        // Without a model on any pass the coverage is unknown, not 0.
+        let mut plain = r.clone();
+        plain.passes.iter_mut().for_each(|p| p.prediction = None);
+        let row = SummaryRow::of(&plain);
+        assert_eq!(
+            (row.min_bound_coverage, row.finishing_bound_half_width_um),
+            (None, None)
+        );
     }
 }

@@ -464,6 +464,10 @@ struct Motion {
     backups: usize,
     /// Why an optimized pass runs the conservative profile instead.
     fallback: Option<String>,
+    /// The optimizer whose plan was run or rejected, and the largest ratio of the model's
+    /// bound to its limit along that plan (see [`PassReport::predicted_bound_ratio`]).
+    by: Option<Optimizer>,
+    predicted_bound_ratio: Option<f64>,
 }
 
 impl Motion {
@@ -475,6 +479,8 @@ impl Motion {
             slp_iterations: 0,
             backups: 0,
             fallback: None,
+            by: None,
+            predicted_bound_ratio: None,
         }
     }
 
@@ -622,6 +628,8 @@ impl<'a> Campaign<'a> {
             compute_time_s,
             prediction: measured.prediction,
             fallback: motion.fallback,
+            planned_by: motion.by.map(|o| o.name().to_string()),
+            predicted_bound_ratio: motion.predicted_bound_ratio,
             files,
         })
     }
@@ -725,6 +733,13 @@ impl<'a> Campaign<'a> {
         motion.windows = r.windows.len();
         motion.slp_iterations = r.slp_iterations();
         motion.backups = o.backups;
+        motion.by = Some(o.by);
+        motion.predicted_bound_ratio = Some(
+            r.check
+                .max_ratio
+                .contour_error
+                .max(r.check.max_ratio.torque),
+        );
         motion
     }
 

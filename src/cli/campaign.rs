@@ -4,7 +4,7 @@ use super::io;
 use super::progress::Progress;
 use anyhow::{Context, Result, bail};
 use feedopt::campaign::oracle::OracleSettings;
-use feedopt::campaign::report::{CampaignReport, SummaryRow, summary_table};
+use feedopt::campaign::report::{CampaignReport, LastLevelOracle, SummaryRow, summary_table};
 use feedopt::campaign::run::{self, CampaignSettings, PartInput, PassDone};
 use feedopt::campaign::{Strategy, plots};
 use feedopt::post::planner::{ControllerKind, PlannerSettings};
@@ -293,6 +293,30 @@ pub struct DemoArgs {
     /// Optimizer of the optimized passes (see `campaign --help`).
     #[arg(long, value_enum, default_value = "caps")]
     pub optimizer: feedopt::pipeline::Optimizer,
+    /// Seed of the twin (each pass adds its id; the oracle derives its runs' seeds from it).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Do not compute the oracle of each part's last level (for evaluation only; the
+    /// demo's most expensive step).
+    #[arg(long)]
+    pub no_oracle: bool,
+    /// Twin runs per feed level of the last level's oracle (see `oracle --repeats`): 1, the
+    /// σ = 0 oracle, ten twin runs per pass; 3, the oracle issue 15 measures against, at
+    /// three times the cost.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub oracle_repeats: usize,
+}
+
+/// One piece of the demo's work: a campaign, or the oracle of one pass of a part's last level.
+enum Job {
+    Campaign { part: Part, strategy: Strategy },
+    Oracle { part: Part, pass: usize },
+}
+
+/// What a job gave.
+enum Done {
+    Campaign(Box<CampaignReport>),
+    Oracle(Part, Box<feedopt::campaign::oracle::PassYardstick>),
 }
 
 /// The controller of the demo's machine file (the built-in Nomad 3's without one), on whose
@@ -322,19 +346,39 @@ pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
     if args.jobs == Some(0) {
         bail!("--jobs must be at least 1");
     }
-    let started = Instant::now();
-    let mut work: Vec<(Part, Strategy, String)> = Vec::new();
-    for part in Part::ALL {
-        for strategy in [Strategy::PassToPass, Strategy::LevelToLevel] {
-            work.push((part, strategy, feedopt::samples::generate(part)));
-        }
+    if args.oracle_repeats == 0 {
+        bail!("--oracle-repeats must be at least 1");
     }
-    let reports = run_campaigns(args, &work, &machine, controller, jobs)?;
-    let rows: Vec<SummaryRow> = reports.iter().map(SummaryRow::of).collect();
+    let started = Instant::now();
+    let sources: Vec<(Part, String)> = Part::ALL
+        .iter()
+        .map(|&p| (p, feedopt::samples::generate(p)))
+        .collect();
+    let work = demo_jobs(args, &sources, &machine)?;
+    let done = run_jobs(args, &work, &sources, &machine, controller, jobs)?;
+    let (reports, oracles) = split_done(done);
+    let rows: Vec<SummaryRow> = reports
+        .iter()
+        .map(|r| {
+            let row = SummaryRow::of(r);
+            match oracles.iter().find(|(p, _)| p.name() == r.part) {
+                Some((_, ys)) if !args.no_oracle => row.with_oracle(&LastLevelOracle::of(ys)),
+                _ => row,
+            }
+        })
+        .collect();
     let wall_s = started.elapsed().as_secs_f64();
     print_demo(&rows, wall_s, jobs, &args.out);
     write_demo_charts(&args.out, &rows, &reports)?;
-    let summary = serde_json::json!({ "version": 1, "wall_time_s": wall_s, "parts": rows });
+    let summary = serde_json::json!({
+        "version": 1,
+        "machine": machine.name,
+        "seed": args.seed,
+        "optimizer": args.optimizer.name(),
+        "oracle_repeats": (!args.no_oracle).then_some(args.oracle_repeats),
+        "wall_time_s": wall_s,
+        "parts": rows,
+    });
     io::write_atomically(
         &args.out.join("summary.json"),
         serde_json::to_string_pretty(&summary)?.as_bytes(),
@@ -342,52 +386,200 @@ pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The six campaigns, `jobs` at a time, each with its progress bar.
-fn run_campaigns(
-    args: &DemoArgs,
-    work: &[(Part, Strategy, String)],
-    machine: &feedopt::twin::Machine,
-    controller: feedopt::post::planner::PlannerSettings,
-    jobs: usize,
-) -> Result<Vec<feedopt::campaign::report::CampaignReport>> {
-    let multi = MultiProgress::new();
-    let bars: Vec<Progress> = work
-        .iter()
-        .map(|(p, s, _)| Progress::new(Some(&multi), format!("{} {s}", p.name()), "passes"))
-        .collect();
-    let results = io::parallel_map(work, jobs, |i, (part, strategy, source)| {
-        let dir: PathBuf = args.out.join(format!("{}_{strategy}", part.name()));
-        let settings = CampaignSettings {
-            strategy: *strategy,
-            write_csv: args.keep_csv,
-            max_levels: args.levels,
-            optimizer: args.optimizer,
-            report_controller: Some(controller),
-            ..Default::default()
+/// The demo's work, the longest first so that the last job to start is a short one: per part
+/// (the gear first) its two campaigns, then the oracle of each pass of its last level.
+fn demo_jobs(args: &DemoArgs, sources: &[(Part, String)], machine: &Machine) -> Result<Vec<Job>> {
+    let mut work = Vec::new();
+    for (part, source) in sources.iter().rev() {
+        for strategy in [Strategy::PassToPass, Strategy::LevelToLevel] {
+            work.push(Job::Campaign {
+                part: *part,
+                strategy,
+            });
+        }
+        if args.no_oracle {
+            continue;
+        }
+        let input = PartInput {
+            name: part.name(),
+            source: source.as_bytes(),
         };
-        let r = run::run(
-            &PartInput {
-                name: part.name(),
-                source: source.as_bytes(),
-            },
-            machine,
-            &settings,
-            Some(&dir),
-            &mut on_pass(&bars[i]),
-        )
-        .with_context(|| format!("campaign on {} ({strategy})", part.name()));
-        bars[i].finish();
-        r
-    });
+        let ids = feedopt::campaign::oracle::last_level_passes(&input, machine, args.levels)
+            .with_context(|| format!("oracle of {}", part.name()))?;
+        work.extend(
+            ids.into_iter()
+                .map(|pass| Job::Oracle { part: *part, pass }),
+        );
+    }
+    Ok(work)
+}
+
+/// The campaigns' reports in the table's order (airfoil, tensile, gear; pass-to-pass first)
+/// and each part's oracle yardsticks in pass order.
+#[allow(clippy::type_complexity)]
+fn split_done(
+    done: Vec<Done>,
+) -> (
+    Vec<CampaignReport>,
+    Vec<(Part, Vec<feedopt::campaign::oracle::PassYardstick>)>,
+) {
     let mut reports = Vec::new();
-    for r in results {
-        match r {
-            Some(Ok(rep)) => reports.push(rep),
-            Some(Err(e)) => return Err(e),
-            None => bail!("a campaign did not finish"),
+    let mut oracles: Vec<(Part, Vec<_>)> = Part::ALL.iter().map(|&p| (p, Vec::new())).collect();
+    for d in done {
+        match d {
+            Done::Campaign(r) => reports.push(*r),
+            Done::Oracle(part, y) => {
+                if let Some((_, ys)) = oracles.iter_mut().find(|(p, _)| *p == part) {
+                    ys.push(*y);
+                }
+            }
         }
     }
-    Ok(reports)
+    let order = |r: &CampaignReport| {
+        let part = Part::ALL.iter().position(|p| p.name() == r.part);
+        (part, r.strategy != Strategy::PassToPass)
+    };
+    reports.sort_by_key(order);
+    for (_, ys) in &mut oracles {
+        ys.sort_by_key(|y| y.id);
+    }
+    (reports, oracles)
+}
+
+/// The demo's jobs, `jobs` at a time, each campaign with its progress bar and the oracle's
+/// passes on one bar.
+fn run_jobs(
+    args: &DemoArgs,
+    work: &[Job],
+    sources: &[(Part, String)],
+    machine: &Machine,
+    controller: PlannerSettings,
+    jobs: usize,
+) -> Result<Vec<Done>> {
+    let multi = MultiProgress::new();
+    let bars: Vec<Option<Progress>> = work
+        .iter()
+        .map(|j| match j {
+            Job::Campaign { part, strategy } => Some(Progress::new(
+                Some(&multi),
+                format!("{} {strategy}", part.name()),
+                "passes",
+            )),
+            Job::Oracle { .. } => None,
+        })
+        .collect();
+    let oracle_total = work
+        .iter()
+        .filter(|j| matches!(j, Job::Oracle { .. }))
+        .count();
+    let oracle_bar = (oracle_total > 0).then(|| Progress::new(Some(&multi), "oracle", "passes"));
+    let oracle_done = std::sync::atomic::AtomicUsize::new(0);
+    let source_of = |part: Part| {
+        sources
+            .iter()
+            .find(|(p, _)| *p == part)
+            .map_or("", |(_, s)| s.as_str())
+    };
+    let results = io::parallel_map(work, jobs, |i, job| match job {
+        Job::Campaign { part, strategy } => {
+            let input = PartInput {
+                name: part.name(),
+                source: source_of(*part).as_bytes(),
+            };
+            let r = campaign_job(
+                args,
+                &input,
+                *strategy,
+                machine,
+                controller,
+                bars[i].as_ref(),
+            );
+            r.map(|r| Done::Campaign(Box::new(r)))
+        }
+        Job::Oracle { part, pass } => {
+            let input = PartInput {
+                name: part.name(),
+                source: source_of(*part).as_bytes(),
+            };
+            let y = oracle_job(args, &input, *pass, machine)?;
+            let n = oracle_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            if let Some(b) = &oracle_bar {
+                b.set(n, oracle_total, format!("({} pass {pass})", part.name()));
+            }
+            Ok(Done::Oracle(*part, Box::new(y)))
+        }
+    });
+    if let Some(b) = &oracle_bar {
+        b.finish();
+    }
+    let mut done = Vec::new();
+    for r in results {
+        match r {
+            Some(Ok(d)) => done.push(d),
+            Some(Err(e)) => return Err(e),
+            None => bail!("a job of the demo did not finish"),
+        }
+    }
+    Ok(done)
+}
+
+/// One of the demo's campaigns, into `DIR/<part>_<strategy>/`.
+fn campaign_job(
+    args: &DemoArgs,
+    input: &PartInput,
+    strategy: Strategy,
+    machine: &Machine,
+    controller: PlannerSettings,
+    bar: Option<&Progress>,
+) -> Result<CampaignReport> {
+    let dir: PathBuf = args.out.join(format!("{}_{strategy}", input.name));
+    let settings = CampaignSettings {
+        strategy,
+        seed: args.seed,
+        write_csv: args.keep_csv,
+        max_levels: args.levels,
+        optimizer: args.optimizer,
+        report_controller: Some(controller),
+        ..Default::default()
+    };
+    let mut noop = |_: &PassDone| {};
+    let r = match bar {
+        Some(b) => run::run(input, machine, &settings, Some(&dir), &mut on_pass(b)),
+        None => run::run(input, machine, &settings, Some(&dir), &mut noop),
+    }
+    .with_context(|| format!("campaign on {} ({strategy})", input.name));
+    if let Some(b) = bar {
+        b.finish();
+    }
+    r
+}
+
+/// The oracle yardstick of one pass of the demo (its seed, optimizer and repeats).
+fn oracle_job(
+    args: &DemoArgs,
+    input: &PartInput,
+    pass: usize,
+    machine: &Machine,
+) -> Result<feedopt::campaign::oracle::PassYardstick> {
+    let settings = OracleSettings {
+        seed: args.seed,
+        optimizer: args.optimizer,
+        repeats: args.oracle_repeats,
+        ..Default::default()
+    };
+    let what = || format!("oracle of {} pass {pass}", input.name);
+    let ys = feedopt::campaign::oracle::yardsticks(
+        input,
+        machine,
+        &machine.limits,
+        Some(&[pass]),
+        &settings,
+        &mut |_| {},
+    )
+    .with_context(what)?;
+    ys.into_iter()
+        .next()
+        .ok_or_else(|| anyhow::anyhow!("{}: no yardstick", what()))
 }
 
 /// The summary table and, per part, pass-to-pass against level-to-level.
@@ -411,6 +603,20 @@ fn print_demo(rows: &[SummaryRow], wall_s: f64, jobs: usize, out: &std::path::Pa
                 p.compute_time_s,
                 p.conservative_time_s - p.total_time_s
             );
+            if let (Some(o), Some(gp), Some(gl)) = (
+                p.oracle_last_level_time_s,
+                p.last_level_vs_oracle,
+                l.last_level_vs_oracle,
+            ) {
+                println!(
+                    "{:<8} last level: pass-to-pass {:.1} s, level-to-level {:.1} s, oracle {o:.1} s ({gp:+.1} %, {gl:+.1} %; {} of {} oracle passes confirmed by the twin)",
+                    part.name(),
+                    p.last_level_time_s,
+                    l.last_level_time_s,
+                    p.oracle_last_level_confirmed.unwrap_or(0),
+                    p.oracle_last_level_passes.unwrap_or(0),
+                );
+            }
         }
     }
     println!(
@@ -503,6 +709,21 @@ mod tests {
             Ok(Command::Campaign(a)) => a,
             other => panic!("not a campaign command: {other:?}"),
         }
+    }
+
+    #[test]
+    fn the_demo_takes_a_seed_and_can_leave_the_oracle_out() {
+        let demo = |argv: &[&str]| match parse(argv) {
+            Ok(Command::Demo(a)) => a,
+            other => panic!("not a demo command: {other:?}"),
+        };
+        let d = demo(&["demo"]);
+        assert_eq!((d.seed, d.no_oracle, d.oracle_repeats), (1, false, 1));
+        assert_eq!(demo(&["demo", "--oracle-repeats", "3"]).oracle_repeats, 3);
+        let d = demo(&["demo", "--seed", "4", "--no-oracle", "--optimizer", "best"]);
+        assert_eq!((d.seed, d.no_oracle), (4, true));
+        assert_eq!(d.optimizer, feedopt::pipeline::Optimizer::Best);
+        assert!(parse(&["demo", "--seed", "-1"]).is_err());
     }
 
     #[test]

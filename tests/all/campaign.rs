@@ -283,3 +283,92 @@ fn a_report_controller_adds_the_planned_times_and_changes_nothing_else() {
         last.cycle_time_s
     );
 }
+
+#[test]
+fn no_pass_runs_slower_than_its_conservative_profile() {
+    // Issue 15 item 7 on a real sample part: the airfoil's first two levels, pass-to-pass,
+    // with the default optimizer. Every pass the protocol optimizes either runs its optimized
+    // plan, no slower than the same pass at the conservative feed, or runs that conservative
+    // profile and says why.
+    let source = feedopt::samples::generate(feedopt::samples::Part::Airfoil);
+    let settings = CampaignSettings {
+        max_levels: Some(2),
+        write_csv: false,
+        write_plots: false,
+        ..Default::default()
+    };
+    let input = PartInput {
+        name: "airfoil",
+        source: source.as_bytes(),
+    };
+    let report = run(&input, &machine(), &settings, None, &mut |_| {}).unwrap();
+    let planned: Vec<_> = report
+        .passes
+        .iter()
+        .filter(|p| p.planned_by.is_some())
+        .collect();
+    assert_eq!(
+        planned.len(),
+        5,
+        "level 2 after its first pass is optimized"
+    );
+    for p in &report.passes {
+        assert!(
+            p.cycle_time_s <= p.conservative_time_s + 1e-9,
+            "pass {} ran {} s, slower than its conservative profile's {} s",
+            p.id,
+            p.cycle_time_s,
+            p.conservative_time_s
+        );
+        match (&p.fallback, p.mode) {
+            (Some(why), Mode::Conservative { percent }) => {
+                assert_eq!(percent, 40.0, "pass {}", p.id);
+                assert_eq!(p.cycle_time_s, p.conservative_time_s, "pass {}", p.id);
+                assert!(
+                    why.contains("conservative profile") || why.contains("limit"),
+                    "{why}"
+                );
+            }
+            (Some(why), Mode::Optimized) => panic!("pass {}: optimized yet fell back: {why}", p.id),
+            (None, _) => {}
+        }
+        if p.planned_by.is_some() {
+            assert_eq!(p.planned_by.as_deref(), Some("caps"), "pass {}", p.id);
+            assert!(
+                p.predicted_bound_ratio.is_some_and(f64::is_finite),
+                "pass {}",
+                p.id
+            );
+        } else {
+            assert!(p.predicted_bound_ratio.is_none(), "pass {}", p.id);
+        }
+    }
+    assert!(
+        planned.iter().any(|p| p.mode == Mode::Optimized),
+        "every optimized pass fell back"
+    );
+}
+
+#[test]
+fn the_last_level_the_oracle_is_asked_about_is_the_campaigns_last() {
+    use feedopt::campaign::oracle::last_level_passes;
+    let source = feedopt::samples::generate(feedopt::samples::Part::Tensile);
+    let input = PartInput {
+        name: "tensile",
+        source: source.as_bytes(),
+    };
+    let m = machine();
+    assert_eq!(
+        last_level_passes(&input, &m, None).unwrap(),
+        (12..18).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        last_level_passes(&input, &m, Some(2)).unwrap(),
+        (6..12).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        last_level_passes(&input, &m, Some(99)).unwrap(),
+        (12..18).collect::<Vec<_>>()
+    );
+    assert!(last_level_passes(&input, &m, Some(0)).unwrap().is_empty());
+}

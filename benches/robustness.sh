@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# The robustness matrix of issue 15 item 8: `feedopt demo` for every seed and machine file,
+# and one table of the results.
+#
+#   benches/robustness.sh [OUT_DIR] [-- DEMO_ARGS...]
+#
+# SEEDS (default "1 2 3 4 5") and MACHINES (default "samples/nomad3.json
+# samples/stiff_fast.json") choose the runs; FEEDOPT (default target/release/feedopt, built
+# with `cargo build --release` when missing) is the binary; TABLE_ONLY=1 runs nothing and
+# tabulates the runs already in OUT_DIR (e.g. after runs made in parallel, each with its own
+# SEEDS and MACHINES and the same OUT_DIR). Each run's demo goes to
+# OUT_DIR/<machine>_seed<N>/ (default OUT_DIR: robustness/); DEMO_ARGS are passed on (e.g.
+# `-- --no-oracle`, `-- --oracle-repeats 3`, `-- --optimizer best`). It then writes
+# OUT_DIR/robustness.json (one object per run, part and strategy: the summary.json row with
+# seed and machine) and OUT_DIR/robustness.md (per run and part: pass-to-pass against
+# level-to-level, the paper's margin, violations, the last level against the oracle, the 3σ
+# coverage and the finishing bound's half-width). Needs jq.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+out=robustness
+if [ $# -gt 0 ] && [ "$1" != "--" ]; then
+  out=$1
+  shift
+fi
+[ "${1:-}" = "--" ] && shift
+seeds=${SEEDS:-1 2 3 4 5}
+machines=${MACHINES:-samples/nomad3.json samples/stiff_fast.json}
+feedopt=${FEEDOPT:-target/release/feedopt}
+command -v jq >/dev/null || { echo "robustness.sh: needs jq" >&2; exit 2; }
+[ -x "$feedopt" ] || cargo build --release
+mkdir -p "$out"
+
+if [ -z "${TABLE_ONLY:-}" ]; then
+  for machine in $machines; do
+    name=$(basename "$machine" .json)
+    for seed in $seeds; do
+      dir="$out/${name}_seed$seed"
+      echo "robustness: $name seed $seed -> $dir" >&2
+      "$feedopt" demo --machine "$machine" --seed "$seed" --out "$dir" "$@" > "$dir.txt"
+    done
+  done
+fi
+
+# One object per run, part and strategy, over every run in OUT_DIR.
+for summary in "$out"/*_seed*/summary.json; do
+  name=$(basename "$(dirname "$summary")")
+  jq --arg m "${name%_seed*}" '.seed as $s | .wall_time_s as $w | .oracle_repeats as $r
+    | .parts[] | {machine: $m, seed: $s, demo_wall_time_s: $w, oracle_repeats: $r} + .' "$summary"
+done | jq -s 'sort_by(.machine, .seed)' > "$out/robustness.json"
+
+# The table: per run and part, pass-to-pass (p2p) against level-to-level (l2l).
+jq -r '
+  def f1: if . == null then "-" else (. * 10 | round / 10 | tostring) end;
+  def f3: if . == null then "-" else (. * 1000 | round / 1000 | tostring) end;
+  def paper: {"airfoil": "16.4", "tensile": "13.1", "gear": "12.6"}[.];
+  "| machine | seed | part | p2p s | l2l s | p2p vs l2l % (paper) | violations p2p / l2l | last level p2p vs oracle % (confirmed) | min coverage p2p | finishing half-width µm p2p | fallbacks p2p |",
+  "|---|---|---|---|---|---|---|---|---|---|---|",
+  (group_by([.machine, .seed, .part])[]
+   | (map(select(.strategy == "pass-to-pass"))[0]) as $p
+   | (map(select(.strategy == "level-to-level"))[0]) as $l
+   | "| \($p.machine) | \($p.seed) | \($p.part) | \($p.total_time_s | f1) | \($l.total_time_s | f1) | \(100 * ($l.total_time_s - $p.total_time_s) / $l.total_time_s | f1) (\($p.part | paper)) | \($p.violations) / \($l.violations) | \($p.last_level_vs_oracle | f1) (\($p.oracle_last_level_confirmed // "-")/\($p.oracle_last_level_passes // "-")) | \($p.min_bound_coverage | f3) | \($p.finishing_bound_half_width_um | f1) | \($p.fallbacks) |")
+' "$out/robustness.json" > "$out/robustness.md"
+cat "$out/robustness.md"
