@@ -74,7 +74,8 @@ pub struct PassReport {
     /// or the optimizer gave up. A pass is never run slower than its conservative profile.
     pub fallback: Option<String>,
     /// The optimizer whose plan the pass was given (`caps` or `slp`; with `best`, the one it
-    /// chose), whether it ran or fell back; null on a pass the protocol runs conservatively.
+    /// chose), whether it ran or fell back; null where no plan was made (a pass the protocol
+    /// runs conservatively, an optimizer that gave up, controller execution).
     pub planned_by: Option<String>,
     /// The largest ratio, along that plan, of the model's 3σ bound (contour error or torque)
     /// to its limit, by the optimizer's exact check: above 1 where the model allowed no feed
