@@ -10,7 +10,7 @@
 # tabulates the runs already in OUT_DIR (e.g. after runs made in parallel, each with its own
 # SEEDS and MACHINES and the same OUT_DIR). Each run's demo goes to
 # OUT_DIR/<machine>_seed<N>/ (default OUT_DIR: robustness/); DEMO_ARGS are passed on (e.g.
-# `-- --no-oracle`, `-- --oracle-repeats 3`, `-- --optimizer best`). It then writes
+# `-- --oracle-repeats 3`, `-- --optimizer best`); every demo gets `--oracle` unless ORACLE=0. It then writes
 # OUT_DIR/robustness.json (one object per run, part and strategy: the summary.json row with
 # seed and machine) and OUT_DIR/robustness.md (per run and part: pass-to-pass against
 # level-to-level, the paper's margin, violations, the last level against the oracle, the 3σ
@@ -27,6 +27,8 @@ fi
 seeds=${SEEDS:-1 2 3 4 5}
 machines=${MACHINES:-samples/nomad3.json samples/stiff_fast.json}
 feedopt=${FEEDOPT:-target/release/feedopt}
+oracle=--oracle
+[ "${ORACLE:-1}" = 0 ] && oracle=
 command -v jq >/dev/null || { echo "robustness.sh: needs jq" >&2; exit 2; }
 [ -x "$feedopt" ] || cargo build --release
 mkdir -p "$out"
@@ -37,7 +39,7 @@ if [ -z "${TABLE_ONLY:-}" ]; then
     for seed in $seeds; do
       dir="$out/${name}_seed$seed"
       echo "robustness: $name seed $seed -> $dir" >&2
-      "$feedopt" demo --machine "$machine" --seed "$seed" --out "$dir" "$@" > "$dir.txt"
+      "$feedopt" demo --machine "$machine" --seed "$seed" --out "$dir" $oracle "$@" > "$dir.txt"
     done
   done
 fi

@@ -296,10 +296,10 @@ pub struct DemoArgs {
     /// Seed of the twin (each pass adds its id; the oracle derives its runs' seeds from it).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Do not compute the oracle of each part's last level (for evaluation only; the
-    /// demo's most expensive step).
+    /// Also compute the oracle of each part's last level and the gap to it (for evaluation
+    /// only; it triples the demo's compute).
     #[arg(long)]
-    pub no_oracle: bool,
+    pub oracle: bool,
     /// Twin runs per feed level of the last level's oracle (see `oracle --repeats`): 1, the
     /// σ = 0 oracle, ten twin runs per pass; 3, the oracle issue 15 measures against, at
     /// three times the cost.
@@ -362,7 +362,7 @@ pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
         .map(|r| {
             let row = SummaryRow::of(r);
             match oracles.iter().find(|(p, _)| p.name() == r.part) {
-                Some((_, ys)) if !args.no_oracle => row.with_oracle(&LastLevelOracle::of(ys)),
+                Some((_, ys)) if args.oracle => row.with_oracle(&LastLevelOracle::of(ys)),
                 _ => row,
             }
         })
@@ -375,7 +375,7 @@ pub fn demo(args: &DemoArgs) -> Result<ExitCode> {
         "machine": machine.name,
         "seed": args.seed,
         "optimizer": args.optimizer.name(),
-        "oracle_repeats": (!args.no_oracle).then_some(args.oracle_repeats),
+        "oracle_repeats": args.oracle.then_some(args.oracle_repeats),
         "wall_time_s": wall_s,
         "parts": rows,
     });
@@ -397,7 +397,7 @@ fn demo_jobs(args: &DemoArgs, sources: &[(Part, String)], machine: &Machine) -> 
                 strategy,
             });
         }
-        if args.no_oracle {
+        if !args.oracle {
             continue;
         }
         let input = PartInput {
@@ -712,16 +712,16 @@ mod tests {
     }
 
     #[test]
-    fn the_demo_takes_a_seed_and_can_leave_the_oracle_out() {
+    fn the_demo_takes_a_seed_and_the_oracle_on_request() {
         let demo = |argv: &[&str]| match parse(argv) {
             Ok(Command::Demo(a)) => a,
             other => panic!("not a demo command: {other:?}"),
         };
         let d = demo(&["demo"]);
-        assert_eq!((d.seed, d.no_oracle, d.oracle_repeats), (1, false, 1));
+        assert_eq!((d.seed, d.oracle, d.oracle_repeats), (1, false, 1));
         assert_eq!(demo(&["demo", "--oracle-repeats", "3"]).oracle_repeats, 3);
-        let d = demo(&["demo", "--seed", "4", "--no-oracle", "--optimizer", "best"]);
-        assert_eq!((d.seed, d.no_oracle), (4, true));
+        let d = demo(&["demo", "--seed", "4", "--oracle", "--optimizer", "best"]);
+        assert_eq!((d.seed, d.oracle), (4, true));
         assert_eq!(d.optimizer, feedopt::pipeline::Optimizer::Best);
         assert!(parse(&["demo", "--seed", "-1"]).is_err());
     }
