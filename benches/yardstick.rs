@@ -4,7 +4,8 @@
 //! and with the jerk limit lifted to 10⁹ mm/s³, and each one's real-time factor (machining s
 //! per compute s). One run per case prints the table; criterion then times the reference on
 //! the airfoil's pass 0 (one element is one millisecond of machining, so `Kelem/s` is the
-//! real-time factor).
+//! real-time factor). With `YARDSTICK_EXPORT=dir` it also writes each pass's reference path,
+//! limits and cycle times for the TOPP-RA comparison (`benches/toppra/compare.py`).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use feedopt::geom::passes::{self, Pass};
@@ -88,8 +89,18 @@ fn where_lost(r: &PassResult, reference: &PassResult) -> String {
     )
 }
 
-fn table(limits: &Limits, label: &str) {
+/// One pass's cycle times (s): the reference's, the SLP's and the cap planner's.
+struct Times {
+    part: &'static str,
+    pass: usize,
+    yardstick_s: f64,
+    slp_s: f64,
+    caps_s: f64,
+}
+
+fn table(limits: &Limits, label: &str) -> Vec<Times> {
     let settings = OptimSettings::default();
+    let mut times = Vec::new();
     eprintln!(
         "{label}: part/pass  reference s (x real time) | SLP/ref (x real time, max ratio) | caps/ref (x real time, max ratio)"
     );
@@ -124,18 +135,66 @@ fn table(limits: &Limits, label: &str) {
                 slp.check.max_ratio.max(),
                 caps.check.max_ratio.max(),
             );
+            times.push(Times {
+                part: name,
+                pass: id,
+                yardstick_s: reference.cycle_time_s,
+                slp_s: slp.cycle_time_s,
+                caps_s: caps.cycle_time_s,
+            });
         }
+    }
+    times
+}
+
+/// Arc-length step of the exported reference, mm, and the largest turn between two of its
+/// points, rad (finer where it turns more: blended kinks are a few µm long).
+const EXPORT_STEP_MM: f64 = 0.005;
+const EXPORT_TURN_RAD: f64 = 0.002;
+
+/// With `YARDSTICK_EXPORT=dir`, one JSON per pass for `benches/toppra/compare.py`: the
+/// reference both optimizers follow (s, x, y, dx/ds, dy/ds), the limits exactly as the check
+/// applies them, and the three cycle times at the real J and at J = 10⁹.
+fn export(dir: &str, limits: &Limits, real: &[Times], no_jerk: &[Times]) {
+    let dir = std::path::Path::new(dir);
+    std::fs::create_dir_all(dir).unwrap();
+    let times = |t: &Times| serde_json::json!({"yardstick_s": t.yardstick_s, "slp_s": t.slp_s, "caps_s": t.caps_s});
+    for (r, n) in real.iter().zip(no_jerk) {
+        let p = &passes_of(r.part)[r.pass];
+        let points: Vec<[f64; 5]> =
+            optim::caps::reference_points(&p.path, EXPORT_STEP_MM, EXPORT_TURN_RAD)
+                .iter()
+                .map(|q| [q.s_mm, q.x_mm, q.y_mm, q.dx_ds, q.dy_ds])
+                .collect();
+        let json = serde_json::json!({
+            "part": r.part,
+            "pass": r.pass,
+            "ts_s": OptimSettings::default().ts_s,
+            "limits": {
+                "feed_mm_s": limits.feed_mm_s,
+                "acc_mm_s2": limits.acc_mm_s2,
+                "jerk_mm_s3": limits.jerk_mm_s3,
+            },
+            "points": points,
+            "real_jerk": times(r),
+            "jerk_1e9": times(n),
+        });
+        let file = dir.join(format!("{}_{}.json", r.part, r.pass));
+        feedopt::fsio::write_atomically(&file, json.to_string().as_bytes()).unwrap();
     }
 }
 
 fn bench(c: &mut Criterion) {
     let limits = machine_limits();
-    table(&limits, "J = 25 m/s³");
+    let real = table(&limits, "J = 25 m/s³");
     let no_jerk = Limits {
         jerk_mm_s3: 1e9,
         ..limits
     };
-    table(&no_jerk, "J = 1e9");
+    let lifted = table(&no_jerk, "J = 1e9");
+    if let Ok(dir) = std::env::var("YARDSTICK_EXPORT") {
+        export(&dir, &limits, &real, &lifted);
+    }
     let settings = OptimSettings::default();
     let p = passes_of("airfoil").swap_remove(0);
     let once = optim::yardstick::time_optimal(&p.path, p.z_mm, &limits, &settings).unwrap();

@@ -60,6 +60,52 @@ pub(crate) fn geometric_caps<'a>(
     ts_s: f64,
     step_mm: f64,
 ) -> impl Fn(f64) -> f64 + 'a {
+    caps_by_rule(reference, length_mm, limits, ts_s, step_mm, &SLP_RULE)
+}
+
+/// How [`caps_by_rule`] reads a curvature step and how much of the jerk limit it spends.
+struct StepRule {
+    /// Share of the jerk limit the step, kink and sampled caps use.
+    jerk_share: f64,
+    /// The largest sampled jerk a curvature step Δκ makes at a constant feed v, over
+    /// v²·Δκ/T_s (the worst sampling phase of the check's third difference gives 3/4; the
+    /// SLP's caps keep 1, with their margin).
+    phase_factor: f64,
+    /// Whether a step is also read over two cells, so that one falling inside a cell (half
+    /// its Δκ on each side of it) counts whole.
+    two_cells: bool,
+    /// Whether the curvature and step caps hold the normal acceleration and jerk on each axis
+    /// (as the check does: their share on the axis nearest the normal, max(|n_x|, |n_y|) ≥
+    /// 1/√2) rather than along the normal.
+    per_axis: bool,
+}
+
+/// The SLP's caps: its guidance rows were tuned on these.
+const SLP_RULE: StepRule = StepRule {
+    jerk_share: JERK_MARGIN,
+    phase_factor: 1.0,
+    two_cells: false,
+    per_axis: false,
+};
+
+/// The cap planner's: the exact worst case of a step, read whole, at the share of J that the
+/// re-planning leaves for the path's own tangential jerk.
+const PLANNER_RULE: StepRule = StepRule {
+    jerk_share: 0.95,
+    phase_factor: 0.75,
+    two_cells: true,
+    per_axis: true,
+};
+
+/// [`geometric_caps`] under a [`StepRule`].
+fn caps_by_rule<'a>(
+    reference: &'a Reference,
+    length_mm: f64,
+    limits: &Limits,
+    ts_s: f64,
+    step_mm: f64,
+    rule: &StepRule,
+) -> impl Fn(f64) -> f64 + 'a {
     let to_ref = reference.length_mm() / length_mm;
     let m = ((length_mm / step_mm).ceil() as usize).max(1);
     let ds = length_mm / m as f64;
@@ -75,16 +121,24 @@ pub(crate) fn geometric_caps<'a>(
         .collect();
     let c: Vec<f64> = turn.iter().map(|t| t / ds).collect();
     // The grid sees a curvature step up to one step late or early: keep a margin.
-    let (a_max, j_max) = (limits.acc_mm_s2, JERK_MARGIN * limits.jerk_mm_s3);
+    let (a_max, j_max) = (limits.acc_mm_s2, rule.jerk_share * limits.jerk_mm_s3);
     let step_cap = |k: usize| -> f64 {
         let mut v = f64::INFINITY;
+        // The normal's share on the axis nearest it.
+        let axis = if rule.per_axis {
+            let mid = 0.5 * (angles[k] + angles[k + 1]);
+            mid.sin().abs().max(mid.cos().abs())
+        } else {
+            1.0
+        };
         if c[k].abs() > 1e-12 {
-            v = v.min((a_max / c[k].abs()).sqrt());
+            v = v.min((a_max / (c[k].abs() * axis)).sqrt());
         }
         let before = if k > 0 { c[k - 1] } else { 0.0 };
         let after = if k + 1 < c.len() { c[k + 1] } else { 0.0 };
-        for other in [before, after] {
-            let dk = (c[k] - other).abs();
+        let across = if rule.two_cells { after - before } else { 0.0 };
+        for dk in [c[k] - before, after - c[k], across] {
+            let dk = dk.abs() * rule.phase_factor * axis;
             if dk > 1e-9 {
                 v = v.min((j_max * ts_s / dk).sqrt());
             }
@@ -122,6 +176,65 @@ pub(crate) fn geometric_caps<'a>(
             .min(caps[i.saturating_sub(1)])
             .min(caps[(i + 1).min(m - 1)])
     }
+}
+
+/// One point of the optimizers' reference x_d(s), y_d(s), for tools outside the crate (the
+/// TOPP-RA comparison of `benches/toppra`): arc length s (mm), position (mm) and tangent
+/// dx_d/ds, dy_d/ds.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ReferencePoint {
+    pub s_mm: f64,
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub dx_ds: f64,
+    pub dy_ds: f64,
+}
+
+/// Smallest step of [`reference_points`], mm.
+const EXPORT_MIN_STEP_MM: f64 = 1e-5;
+
+/// The reference the SLP and the yardstick follow (the settings' default corner angle and
+/// fine-chord length, s in the reference's own arc length, 0..L) sampled every `step_mm` and,
+/// where the tangent turns by more than `max_turn_rad` between two samples (a blended kink, a
+/// tight curve), more finely, down to 10 nm: enough for an interpolating spline to carry its
+/// curvature.
+pub fn reference_points(path: &Path, step_mm: f64, max_turn_rad: f64) -> Vec<ReferencePoint> {
+    let reference = Reference::new(path, CORNER_DEG, FINE_CHORD_MM);
+    let length = reference.length_mm();
+    let point = |s: f64| {
+        let (p, t) = reference.at(s);
+        ReferencePoint {
+            s_mm: s,
+            x_mm: p[0],
+            y_mm: p[1],
+            dx_ds: t[0],
+            dy_ds: t[1],
+        }
+    };
+    if !(length.is_finite() && length > 0.0 && step_mm.is_finite() && step_mm > 0.0) {
+        return vec![point(0.0)];
+    }
+    let turn = |a: &ReferencePoint, b: &ReferencePoint| {
+        crate::geom::path::turn(a.dy_ds.atan2(a.dx_ds), b.dy_ds.atan2(b.dx_ds)).abs()
+    };
+    let m = (length / step_mm).ceil().clamp(1.0, 1e8) as usize;
+    let mut out = vec![point(0.0)];
+    for k in 1..=m {
+        let end = point((k as f64 * length / m as f64).min(length));
+        // Subdivide this step until every piece turns by at most `max_turn_rad` (a stack of
+        // the pieces still to emit, the nearest on top).
+        let mut todo = vec![end];
+        while let Some(b) = todo.last().copied() {
+            let a = *out.last().unwrap_or(&b);
+            if b.s_mm - a.s_mm > EXPORT_MIN_STEP_MM && turn(&a, &b) > max_turn_rad {
+                todo.push(point(0.5 * (a.s_mm + b.s_mm)));
+            } else {
+                out.push(b);
+                todo.pop();
+            }
+        }
+    }
+    out
 }
 
 // The braking distances and envelope live in the motion-profile module; `optim` calls them
@@ -261,6 +374,9 @@ pub fn point_caps(
 
 /// Re-planning rounds for samples the geometric caps left over a kinematic limit.
 const MAX_ROUNDS: usize = 8;
+/// Excesses up to this ratio lower the acceleration or jerk the profile plans to, larger ones
+/// the feed cap around them.
+const SLIGHT: f64 = 1.05;
 /// Grid cells on each side of such a sample whose cap is lowered.
 const OVER_REACH: isize = 5;
 
@@ -365,21 +481,36 @@ pub fn optimize_caps(
     let cap_at = stretch_caps(&points, caps);
     let reference = Reference::new(path, CORNER_DEG, FINE_CHORD_MM);
     let to_ref = reference.length_mm() / length;
-    let geometric = geometric_caps(&reference, length, limits, ts_s, PLANNER_STEP_MM);
+    let geometric = caps_by_rule(
+        &reference,
+        length,
+        limits,
+        ts_s,
+        PLANNER_STEP_MM,
+        &PLANNER_RULE,
+    );
     // Plan, check exactly, and where a sample still breaks a kinematic limit (a corner or
     // curvature step the grid did not resolve), lower the cap around it and plan again.
     let over_step = PLANNER_STEP_MM;
     let n_over = (length / over_step).ceil() as usize + 1;
     let mut over = vec![f64::INFINITY; n_over];
     let mut round = 0;
+    // The shares of A and J the profile plans to (see `SLIGHT`).
+    let mut shares = [1.0f64; 2];
+    let mut softened = [false; 2];
     let (samples, check) = loop {
         round += 1;
         let cap = |s: f64| {
             let k = ((s / over_step).floor().max(0.0) as usize).min(n_over - 1);
             cap_at(s).min(geometric(s)).min(over[k])
         };
+        let planning = Limits {
+            acc_mm_s2: shares[0] * limits.acc_mm_s2,
+            jerk_mm_s3: shares[1] * limits.jerk_mm_s3,
+            ..*limits
+        };
         let (samples, s_mm, x, y) = plan_once(
-            path, z_mm, limits, ts_s, &cap, &reference, to_ref, predictor, &points,
+            path, z_mm, &planning, ts_s, &cap, &reference, to_ref, predictor, &points,
         )?;
         let model = predictor.map(|p| (p, e_max, limits.torque_nm));
         let check = check::check(&CheckInput {
@@ -404,12 +535,25 @@ pub fn optimize_caps(
         if kinematic.is_empty() || round >= MAX_ROUNDS {
             break (samples, check);
         }
-        for v in kinematic {
+        // A slight excess is the path's tangential acceleration or jerk adding to its normal
+        // ones in a curve, anywhere the profile is at its limits: plan every change a little
+        // softer. A larger one is a feature the caps missed: slow there.
+        // Once: an excess the softer profile still has is the feature's.
+        let kind = |v: &check::Violation| usize::from(v.constraint.starts_with("jerk"));
+        let (slight, large): (Vec<_>, Vec<_>) = kinematic
+            .into_iter()
+            .partition(|v| v.max_ratio <= SLIGHT && !softened[kind(v)]);
+        for v in slight {
+            let i = kind(v);
+            shares[i] = shares[i].min(1.0 / (v.max_ratio * (1.0 + 1e-3)));
+            softened[i] = true;
+        }
+        for v in large {
             let k0 = samples
                 .partition_point(|p| p.t_s < v.t_start_s)
                 .min(samples.len() - 1);
             let feed = samples[k0].feed_mm_s.max(1e-3);
-            let target = 0.9 * feed / v.max_ratio.max(1.0);
+            let target = 0.97 * feed / v.max_ratio.max(1.0).sqrt();
             let centre = (v.s_mm / over_step).round() as isize;
             for d in -OVER_REACH..=OVER_REACH {
                 if let Some(o) = usize::try_from(centre + d)
@@ -681,7 +825,14 @@ mod sample_tests {
                     r.check.max_ratio,
                     &r.check.violations[..r.check.violations.len().min(4)]
                 );
-                assert!(r.check.monotone && r.check.end_error_mm < 1e-6);
+                assert!(
+                    r.check.monotone && r.check.end_error_mm < 1e-6,
+                    "{part:?} pass {}: monotone {}, end error {} mm, {:?}",
+                    p.id,
+                    r.check.monotone,
+                    r.check.end_error_mm,
+                    r.slowdown
+                );
             }
         }
     }

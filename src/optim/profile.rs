@@ -1,22 +1,34 @@
 //! The cap planner's progress profile: the fastest rest-to-rest progress along a path under a
-//! feed cap (mm/s as a function of arc length), the acceleration limit A and the jerk limit J,
-//! sampled every T_s.
+//! feed cap (mm/s as a function of arc length), the feed limit F, the acceleration limit A and
+//! the jerk limit J, sampled every T_s.
 //!
 //! # Method
 //!
-//! The cap is taken on a grid of [`GRID_MM`]; a forward and a backward pass hold the change of
-//! v² per cell to 2·A·ds (an acceleration-limited profile, "raw"); the raw progress is sampled
-//! every T_s and a moving average of W = 2A/J (w samples) over it gives the output, whose
-//! acceleration stays within A and whose jerk stays within 2A/W = J: every speed change becomes
-//! a jerk-limited S-curve.
+//! The cap is taken per cell of a grid of [`GRID_MM`]. The profile is the sequence of
+//! progress samples s_k (mm) whose finite differences the exact check takes,
 //!
-//! The average's feed at a time is the raw feed averaged over the w samples before it, and
-//! over those samples the raw progress passes the output's position. So the output keeps a cap
-//! c at s when the raw feed is at most c on [s − c·W, s + c·W]: at a feed of at most c, w
-//! samples cover at most c·W. Each cap is therefore widened by c·W (plus a cell), the distance
-//! the profile covers *at that cap* while averaging. (`traj::along_path` widens every cap by
-//! F_max·W, which at a 0.5 mm/s corner with F_max 15 mm/s holds the crawl over 1.2 mm instead
-//! of 40 µm: that was most of the cap planner's lost time.)
+//! ```text
+//! v_k = (s_k − s_{k−1}) / T_s,  a_k = (v_k − v_{k−1}) / T_s,  j_k = (a_k − a_{k−1}) / T_s,
+//! ```
+//!
+//! built sample by sample as the jerk-limited reference builds its own
+//! ([`super::yardstick`]), in one dimension: each step takes the largest s_{k+1} such that
+//! |a| ≤ A, |j| ≤ J, the feed over [s_k, s_{k+1}] is within the cap of every cell it touches,
+//! and the state is *viable*: the discrete brake from it (jerk −J down to −A, then the jerk
+//! that lands the acceleration at 0 as the feed reaches 0) keeps every one of its feeds within
+//! the caps and stops by L. A brake need not be followed to rest: once it decelerates and its
+//! feed is under every cap within the distance it can still cover, the rest of it only slows.
+//! The brake's jerk is a function of the state alone, so the brake from a brake's next state
+//! is the rest of the same brake: one brake step from a viable state is a viable fallback,
+//! each state has a viable successor, and the profile never breaks a cap or a limit.
+//!
+//! Each cap is held over the samples whose stencils reach its cell ([`HELD_SAMPLES`]),
+//! since the caps are feeds that pass their feature at a constant feed.
+//!
+//! So a low cap is passed at the cap only where it holds: the feed touches it and leaves at
+//! the jerk limit (bang-bang jerk), where a moving average of W = 2A/J over an
+//! acceleration-limited profile (the planner's first profile, and `traj::along_path`'s) holds
+//! the cap c over c·W either side, and every speed change takes W, twice the optimum's A/J.
 //!
 //! # Units
 //!
@@ -24,7 +36,7 @@
 
 use super::OptimError;
 
-/// Grid of the cap and the raw profile, mm.
+/// Grid of the cap, mm.
 pub(crate) const GRID_MM: f64 = super::caps::PLANNER_STEP_MM;
 
 /// Most samples a profile makes (28 hours at 1 kHz), as `traj::MAX_SAMPLES`.
@@ -32,6 +44,25 @@ const MAX_SAMPLES: f64 = 1e8;
 
 /// The least cap, as a share of F_max: a cap of 0 would never arrive.
 const LEAST_CAP_SHARE: f64 = 0.01;
+
+/// The share of each limit the steps and brakes are planned to, a margin for the rounding of
+/// the finite differences (as the yardstick's).
+const PLAN_SHARE: f64 = 1.0 - 1e-6;
+
+/// Bisection steps of the search for the largest viable step: the step's acceleration to
+/// 2⁻¹⁴ of the span 2A (or its jerk to 2⁻¹⁴ of 2J), 0.06 mm/s² (3 mm/s³) on the Nomad 3.
+const STEP_BISECTIONS: usize = 14;
+
+/// Samples either side of a cell over which its cap holds. A geometric cap is the feed at
+/// which the reference passes the cell *at a constant feed* within the limits; the check's
+/// jerk stencil spans three samples, and a profile arriving at a cap settles on it within a
+/// sample or two, so the cap is held over five samples at its feed (5·c·T_s, 5 µm at
+/// 1 mm/s) and a cell either side. Three left the gear's tooth roots over the jerk limit
+/// (re-planned slower); five pass them, for about 1 ms a root.
+const HELD_SAMPLES: f64 = 5.0;
+
+/// Cells per block of [`CellCaps`]'s block minima.
+const BLOCK: usize = 32;
 
 /// Progress (mm, from 0 to `length_mm`) every `ts_s` from rest to rest under `cap_mm_s(s)`,
 /// `f_mm_s`, `a_mm_s2` and `j_mm_s3`.
@@ -57,103 +88,222 @@ pub(crate) fn capped_progress_mm(
     if !(length_mm.is_finite() && length_mm > 0.0) {
         return Ok(vec![0.0]);
     }
-    let m = (length_mm / GRID_MM).ceil().clamp(1.0, 1e7) as usize;
-    let ds = length_mm / m as f64;
-    let w = ((2.0 * a_mm_s2 / j_mm_s3) / ts_s).round().max(1.0) as usize;
-    let v = raw_feeds(m, ds, f_mm_s, a_mm_s2, w as f64 * ts_s, cap_mm_s);
-    let raw = sample_raw(&v, ds, length_mm, ts_s)?;
-    Ok(moving_average(&raw, w, length_mm))
-}
-
-/// The raw (acceleration-limited) feed at each of the m + 1 grid nodes: the caps widened by
-/// the distance each covers over the average's span `span_s`, at rest at both ends, and
-/// v² changing by at most 2·A·ds per cell.
-fn raw_feeds(
-    m: usize,
-    ds: f64,
-    f: f64,
-    a: f64,
-    span_s: f64,
-    cap_mm_s: &dyn Fn(f64) -> f64,
-) -> Vec<f64> {
-    let cap: Vec<f64> = (0..=m)
-        .map(|i| cap_mm_s(i as f64 * ds).max(LEAST_CAP_SHARE * f).min(f))
-        .collect();
-    let mut v = cap.clone();
-    for (i, &c) in cap.iter().enumerate().filter(|p| *p.1 < f) {
-        let reach = ((c * span_s) / ds).ceil() as usize + 1;
-        let (lo, hi) = (i.saturating_sub(reach), (i + reach).min(m));
-        for x in &mut v[lo..=hi] {
-            *x = x.min(c);
-        }
-    }
-    v[0] = 0.0;
-    v[m] = 0.0;
-    for i in 1..=m {
-        v[i] = v[i].min((v[i - 1] * v[i - 1] + 2.0 * a * ds).sqrt());
-    }
-    for i in (0..m).rev() {
-        v[i] = v[i].min((v[i + 1] * v[i + 1] + 2.0 * a * ds).sqrt());
-    }
-    v
-}
-
-/// The raw progress every `ts_s` through grid feeds `v` (constant acceleration within a cell).
-fn sample_raw(v: &[f64], ds: f64, length_mm: f64, ts_s: f64) -> Result<Vec<f64>, OptimError> {
-    let m = v.len() - 1;
-    let mut t = vec![0.0; m + 1];
-    for i in 1..=m {
-        // Positive: the least cap keeps every inner node above 0 and a cell's mean above 0.
-        t[i] = t[i - 1] + 2.0 * ds / (v[i] + v[i - 1]);
-    }
-    let total = t[m];
-    if total.is_nan() || total / ts_s > MAX_SAMPLES {
+    let caps = CellCaps::new(length_mm, f_mm_s, ts_s, cap_mm_s);
+    // The longest the profile may take: every cell at its cap, plus the ramps.
+    let slowest: f64 = caps.cap.iter().map(|&c| caps.ds / c).sum::<f64>() + 10.0;
+    if slowest.is_nan() || slowest / ts_s > MAX_SAMPLES {
         return Err(OptimError::Settings(format!(
-            "the profile would take {total:.0} s, more than {MAX_SAMPLES:.0} samples"
+            "the profile would take {slowest:.0} s, more than {MAX_SAMPLES:.0} samples"
         )));
     }
-    let n = (total / ts_s).ceil() as usize + 1;
-    let mut raw = Vec::with_capacity(n);
-    let mut cell = 0;
-    for k in 0..n {
-        let tk = (k as f64 * ts_s).min(total);
-        while cell + 1 < m && t[cell + 1] < tk {
-            cell += 1;
+    let mut planner = Planner {
+        caps: &caps,
+        length_mm,
+        feed: PLAN_SHARE * f_mm_s,
+        acc: PLAN_SHARE * a_mm_s2,
+        jerk: PLAN_SHARE * j_mm_s3,
+        ts: ts_s,
+        s: vec![0.0; 3],
+    };
+    // A step too small to matter even to the jerk limit is snapped to L at rest.
+    let snap = (1e-9 * length_mm).min(0.01 * j_mm_s3 * ts_s.powi(3));
+    let max_samples = (2.0 * slowest / ts_s) as usize + 16;
+    loop {
+        let n = planner.s.len();
+        let last = planner.s[n - 1];
+        let at_rest = last == planner.s[n - 2] && last == planner.s[n - 3];
+        if at_rest && length_mm - last <= snap {
+            break;
         }
-        let (t0, t1) = (t[cell], t[cell + 1]);
-        let tau = (tk - t0).clamp(0.0, t1 - t0);
-        let (v0, v1) = (v[cell], v[cell + 1]);
-        let acc = if t1 > t0 { (v1 - v0) / (t1 - t0) } else { 0.0 };
-        let s = (cell as f64 * ds + v0 * tau + 0.5 * acc * tau * tau).min((cell + 1) as f64 * ds);
-        raw.push(s.clamp(0.0, length_mm));
+        if planner.s.len() > max_samples {
+            return Err(OptimError::Settings(format!(
+                "the profile makes no progress at {last:.6} mm of {length_mm:.6} mm"
+            )));
+        }
+        planner.step();
     }
-    Ok(raw)
+    let mut out = planner.s.split_off(2);
+    if let Some(l) = out.last_mut() {
+        *l = length_mm;
+    }
+    Ok(out)
 }
 
-/// The moving average of `w` samples over `raw`, held at 0 before and at its end after; the
-/// last sample is snapped to `length_mm`.
-fn moving_average(raw: &[f64], w: usize, length_mm: f64) -> Vec<f64> {
-    let n = raw.len();
-    let at = |k: isize| -> f64 {
-        if k < 0 {
-            0.0
+/// The cap of each grid cell (mm/s, within [1 % of F, F]) and their minima per block of
+/// [`BLOCK`] cells, for the least cap over a stretch.
+struct CellCaps {
+    ds: f64,
+    cap: Vec<f64>,
+    block_min: Vec<f64>,
+}
+
+impl CellCaps {
+    fn new(length_mm: f64, f: f64, ts: f64, cap_mm_s: &dyn Fn(f64) -> f64) -> CellCaps {
+        let m = (length_mm / GRID_MM).ceil().clamp(1.0, 1e7) as usize;
+        let ds = length_mm / m as f64;
+        // A cell's cap: the least at its start and its middle (a piecewise-constant cap that
+        // changes within the cell counts on both sides).
+        let cap: Vec<f64> = (0..m)
+            .map(|i| {
+                let c = cap_mm_s(i as f64 * ds).min(cap_mm_s((i as f64 + 0.5) * ds));
+                // Written so that NaN takes the least cap.
+                if c >= LEAST_CAP_SHARE * f {
+                    c.min(f)
+                } else {
+                    LEAST_CAP_SHARE * f
+                }
+            })
+            .collect();
+        // Each cap holds over the samples at it whose stencils reach the cell (see
+        // `HELD_SAMPLES`).
+        let mut cap = cap;
+        let raw = cap.clone();
+        for (i, &c) in raw.iter().enumerate().filter(|p| *p.1 < f) {
+            let reach = ((HELD_SAMPLES * c * ts) / ds).ceil() as usize + 1;
+            let (lo, hi) = (i.saturating_sub(reach), (i + reach).min(m - 1));
+            for x in &mut cap[lo..=hi] {
+                *x = x.min(c);
+            }
+        }
+        let block_min = cap
+            .chunks(BLOCK)
+            .map(|b| b.iter().copied().fold(f64::INFINITY, f64::min))
+            .collect();
+        CellCaps { ds, cap, block_min }
+    }
+
+    fn cell(&self, s: f64) -> usize {
+        ((s / self.ds).floor().max(0.0) as usize).min(self.cap.len() - 1)
+    }
+
+    /// The least cap of the cells that [s0, s1] (mm, s0 ≤ s1) touches.
+    fn least(&self, s0: f64, s1: f64) -> f64 {
+        let (i, k) = (self.cell(s0), self.cell(s1));
+        let mut m = f64::INFINITY;
+        let mut c = i;
+        while c <= k {
+            if c % BLOCK == 0 && c + BLOCK - 1 <= k {
+                m = m.min(self.block_min[c / BLOCK]);
+                c += BLOCK;
+            } else {
+                m = m.min(self.cap[c]);
+                c += 1;
+            }
+        }
+        m
+    }
+}
+
+/// The planner's state: the progress samples so far (three at rest before the first).
+struct Planner<'a> {
+    caps: &'a CellCaps,
+    length_mm: f64,
+    /// Feed, acceleration and jerk planned to (the limits' [`PLAN_SHARE`]).
+    feed: f64,
+    acc: f64,
+    jerk: f64,
+    ts: f64,
+    s: Vec<f64>,
+}
+
+impl Planner<'_> {
+    /// Feed and acceleration at the last of `s2`, `s1`, `s0` (in order of time).
+    fn state(&self, s2: f64, s1: f64, s0: f64) -> (f64, f64) {
+        let v = (s0 - s1) / self.ts;
+        (v, (v - (s1 - s2) / self.ts) / self.ts)
+    }
+
+    /// Whether candidate `c`'s feed is within the caps and the brake from it keeps every
+    /// feed within them and stops by L.
+    fn viable(&self, c: f64) -> bool {
+        let n = self.s.len();
+        let (b, d) = (self.s[n - 2], self.s[n - 1]);
+        if c.is_nan() || c > self.length_mm || (c - d) / self.ts > self.caps.least(d, c) {
+            return false;
+        }
+        let (mut v, mut a) = self.state(b, d, c);
+        let mut s = c;
+        let mut steps = 0;
+        let max_steps = (4.0 * (self.feed / self.acc + self.acc / self.jerk) / self.ts) as usize;
+        while !(a == 0.0 && v == 0.0) {
+            // A brake that lands from here lands from each of its states.
+            let Some((next_v, next_a)) = self.brake_step(v, a) else {
+                return false;
+            };
+            // Decelerating and under every cap it can still reach: the rest of the brake
+            // only slows, within the distance a brake from v covers (the continuous brake's
+            // from v at rest acceleration, which overstates it, and four samples at v for the
+            // sampling).
+            if a <= 0.0 {
+                let reach =
+                    crate::motion::braking_distance_from_mm(v, 0.0, 0.0, self.acc, self.jerk)
+                        + 4.0 * self.ts * v;
+                if s + reach <= self.length_mm && v <= self.caps.least(s, s + reach) {
+                    return true;
+                }
+            }
+            steps += 1;
+            (v, a) = (next_v, next_a);
+            let next = s + self.ts * v;
+            if steps > max_steps || next > self.length_mm || v > self.caps.least(s, next) {
+                return false;
+            }
+            s = next;
+        }
+        true
+    }
+
+    /// Feed and acceleration one brake step after feed `v` and acceleration `a`; `None` when
+    /// no jerk within the limit lands the brake.
+    fn brake_step(&self, v: f64, a: f64) -> Option<(f64, f64)> {
+        let j = super::yardstick::brake_jerk(v, a, self.acc, self.jerk, self.ts)?;
+        let a = a + self.ts * j;
+        let v = (v + self.ts * a).max(0.0);
+        let rest = a == 0.0 && v <= 1e-12 * self.feed;
+        Some((if rest { 0.0 } else { v }, a))
+    }
+
+    /// One step: the largest viable next sample, or the brake's.
+    fn step(&mut self) {
+        let n = self.s.len();
+        let (a0, b0, c0) = (self.s[n - 3], self.s[n - 2], self.s[n - 1]);
+        let (v, a) = self.state(a0, b0, c0);
+        let acc = (a + self.ts * self.jerk).min(self.acc);
+        let feed = (v + self.ts * acc).min(self.feed);
+        let hi = (c0 + self.ts * feed).min(self.length_mm);
+        // The fallback: the brake's next sample (at rest: stay). The last state is viable, so
+        // its brake lands; where the state read back from the samples misses the landing by
+        // their rounding, the jerk that ends the deceleration soonest stands in.
+        let mut lo = if v == 0.0 && a == 0.0 {
+            c0
         } else {
-            raw[(k as usize).min(n - 1)]
+            let (v1, _) = self.brake_step(v, a).unwrap_or_else(|| {
+                let a1 = a + self.ts * (-a / self.ts).clamp(-self.jerk, self.jerk);
+                ((v + self.ts * a1).max(0.0), a1)
+            });
+            // Rounding may carry the brake's last sample past L by an ulp.
+            (c0 + self.ts * v1).min(self.length_mm)
+        };
+        if hi > lo {
+            if self.viable(hi) {
+                lo = hi;
+            } else {
+                let mut top = hi;
+                for _ in 0..STEP_BISECTIONS {
+                    let mid = 0.5 * (lo + top);
+                    if mid <= lo || mid >= top {
+                        break;
+                    }
+                    if self.viable(mid) {
+                        lo = mid;
+                    } else {
+                        top = mid;
+                    }
+                }
+            }
         }
-    };
-    let wi = w as isize;
-    let mut sum: f64 = (0..wi).map(|k| at(k - wi + 1)).sum();
-    let mut out = Vec::with_capacity(n + w);
-    for k in 0..(n + w - 1) as isize {
-        if k > 0 {
-            sum += at(k) - at(k - wi);
-        }
-        out.push((sum / w as f64).clamp(0.0, length_mm));
+        self.s.push(lo);
     }
-    if let Some(last) = out.last_mut() {
-        *last = length_mm;
-    }
-    out
 }
 
 #[cfg(test)]
@@ -174,9 +324,17 @@ mod tests {
         (v, a, j)
     }
 
+    /// The profile padded with rest as the check pads it (three samples before, two after).
+    fn padded(s: &[f64]) -> Vec<f64> {
+        let mut p = vec![0.0; 3];
+        p.extend_from_slice(s);
+        p.extend([s[s.len() - 1]; 2]);
+        p
+    }
+
     #[test]
-    fn a_low_cap_is_held_only_near_itself() {
-        // 10 mm, a 0.5 mm/s cap over 5.00–5.02 mm; F 15 mm/s, A 500, J 25 000 (W = 40 ms).
+    fn a_low_cap_is_held_only_where_it_is() {
+        // 10 mm, a 0.5 mm/s cap over 5.00–5.02 mm; F 15 mm/s, A 500, J 25 000.
         let (f, a, j, ts) = (15.0, 500.0, 25_000.0, 1e-3);
         let cap = |s: f64| {
             if (5.0..=5.02).contains(&s) {
@@ -186,31 +344,46 @@ mod tests {
             }
         };
         let s = capped_progress_mm(10.0, f, a, j, ts, &cap).unwrap();
-        let (v, acc, jerk) = derivatives(&s, ts);
+        let (v, acc, jerk) = derivatives(&padded(&s), ts);
         assert!(
-            v <= f + 1e-9 && acc <= a * 1.001 && jerk <= j * 1.001,
+            v <= f + 1e-9 && acc <= a * (1.0 + 1e-9) && jerk <= j * (1.0 + 1e-9),
             "{v} {acc} {jerk}"
         );
         assert_eq!(s[0], 0.0);
         assert_eq!(*s.last().unwrap(), 10.0);
-        // The cap holds at the feature, at the feed of the samples that pass it.
+        // The cap holds for every sample whose step touches the capped cells.
         for k in 1..s.len() {
-            if (4.99..=5.03).contains(&s[k]) {
+            if s[k] >= 5.0 && s[k - 1] <= 5.02 {
                 let feed = (s[k] - s[k - 1]) / ts;
-                assert!(feed <= 0.5 + 1e-6, "{feed} at {}", s[k]);
+                assert!(feed <= 0.5 + 1e-9, "{feed} at {}", s[k]);
             }
         }
-        // Only ~2·0.5·W of crawl: far less than the 1.2 mm at F·W a widening by F_max holds.
+        // The crawl is the capped 20 µm, held over 5 samples and a cell more either side
+        // (4.5 µm), and the few µm a jerk-limited arrival and departure need: far from the
+        // 2·c·W = 40 µm either side a moving average holds it over.
         let slow = s
             .windows(2)
             .filter(|p| (p[1] - p[0]) / ts <= 0.55)
             .map(|p| p[1] - p[0])
             .sum::<f64>();
-        assert!(slow < 0.15, "{slow} mm at a crawl");
-        // And the time is that of two 5 mm S-curve moves and ~0.1 mm at the crawl (0.2 s),
-        // where a widening by F_max·W would add 2.4 s.
+        assert!(slow < 0.04, "{slow} mm at a crawl");
+        // Two jerk-limited 5 mm moves (rest to rest: 2·(5/F + F/A + A/J) = 0.767 s), the
+        // cap's 40 ms and the 9 ms it is held either side, with a few ms for the ramps.
         let t = (s.len() - 1) as f64 * ts;
-        assert!(t < 2.0 * (5.0 / f + f / a + a / j) + 0.2, "{t}");
+        let moves = 2.0 * (5.0 / f + f / a + a / j);
+        assert!(t > moves + 0.058 && t < moves + 0.07, "{t} against {moves}");
+    }
+
+    #[test]
+    fn a_line_is_the_bang_bang_jerk_profile() {
+        let (f, a, j, ts) = (15.0, 500.0, 25_000.0, 1e-3);
+        let s = capped_progress_mm(30.0, f, a, j, ts, &|_| f64::INFINITY).unwrap();
+        let ideal = 2.0 * (f / a + a / j) + (30.0 - f * (f / a + a / j)) / f;
+        let t = (s.len() - 1) as f64 * ts;
+        assert!((t - ideal).abs() < 0.004, "{t} against {ideal}");
+        let (v, acc, jerk) = derivatives(&padded(&s), ts);
+        assert!(v <= f && acc <= a * (1.0 + 1e-9) && jerk <= j * (1.0 + 1e-9));
+        assert!(v > 0.999 * f, "{v}");
     }
 
     #[test]
@@ -222,5 +395,8 @@ mod tests {
             capped_progress_mm(0.0, 15.0, 500.0, 25_000.0, 1e-3, &cap).unwrap(),
             vec![0.0]
         );
+        // A NaN cap is the least cap, not a hang.
+        let s = capped_progress_mm(0.1, 15.0, 500.0, 25_000.0, 1e-3, &|_| f64::NAN).unwrap();
+        assert_eq!(*s.last().unwrap(), 0.1);
     }
 }
