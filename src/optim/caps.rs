@@ -6,10 +6,12 @@
 //! top, v_j (found here by a scan and bisection), is the highest feed the model allows at
 //! point j; where no feed at or above the conservative one is feasible, v_j is the
 //! conservative feed (the paper's backup). The
-//! fastest progress under these caps and the kinematic limits is then the velocity-limit
-//! curve problem that [`crate::traj::along_path_capped`] solves: curvature, corner and model
-//! caps, a forward and backward pass for acceleration and a moving average for jerk. Between
-//! two points the cap is the smaller of theirs.
+//! fastest progress under these caps, the reference's geometric caps (curvature, curvature
+//! steps, kinks, sampled blends) and the kinematic limits is then a one-dimensional
+//! jerk-limited profile ([`super::profile`], built sample by sample as the yardstick builds
+//! its own), with the path's tangential acceleration and jerk held to the share each cell's
+//! curvature leaves on the axes ([`tangential_shares`]). Between two points the cap is the
+//! smaller of theirs.
 //!
 //! It trades the SLP's per-window optimality for speed (no LP; one pass over the path) and
 //! is checked by the same exact check. The campaign uses it by default; `--optimizer slp`
@@ -237,6 +239,67 @@ pub fn reference_points(path: &Path, step_mm: f64, max_turn_rad: f64) -> Vec<Ref
     out
 }
 
+/// The shares of A and J the path's own (tangential) acceleration and jerk may take in each
+/// cell of `step_mm` so that, with the normal terms of a curve at the cell's geometric cap
+/// `cap(s)` (at most F), each axis stays within A and J: with t and n the tangent and normal,
+/// κ the curvature and v the cap, the axis acceleration and jerk are
+///
+/// ```text
+/// a = t·s̈ + n·κv²,   j = t·(s⃛ − κ²v³) + n·(3κv·s̈ + κ′v³)
+/// ```
+///
+/// so on an axis with |t_c|, |n_c|: s̈ ≤ (A − |n_c|κv²)/|t_c| and s⃛ ≤ (J − |t_c|κ²v³ −
+/// 3|n_c|κv·s̈_max)/|t_c| (the κ′ term is the curvature step's, which its cap holds at a
+/// constant feed). Cells whose cap is a sampled one (a blend of a few µm, where these
+/// continuous terms do not describe the samples) keep the whole of A and J: their constant-
+/// feed caps hold them.
+fn tangential_shares(
+    reference: &Reference,
+    length_mm: f64,
+    limits: &Limits,
+    step_mm: f64,
+    cap: &dyn Fn(f64) -> f64,
+) -> impl Fn(f64) -> [f64; 2] + use<> {
+    let to_ref = reference.length_mm() / length_mm;
+    let m = ((length_mm / step_mm).ceil() as usize).max(1);
+    let ds = length_mm / m as f64;
+    let angle = |i: usize| {
+        let (_, t) = reference.at((i as f64 * ds).min(length_mm) * to_ref);
+        t[1].atan2(t[0])
+    };
+    let (a_max, j_max, f) = (limits.acc_mm_s2, limits.jerk_mm_s3, limits.feed_mm_s);
+    let mut last = angle(0);
+    let shares: Vec<[f64; 2]> = (0..m)
+        .map(|i| {
+            let next = angle(i + 1);
+            let k = (crate::geom::path::turn(last, next) / ds).abs();
+            let mid = 0.5 * (last + next);
+            last = next;
+            let v = cap((i as f64 + 0.5) * ds).min(f);
+            if k < 1e-9 || v < SIM_SHARE * f {
+                return [1.0, 1.0];
+            }
+            let (c, sn) = (mid.cos().abs(), mid.sin().abs());
+            let an = k * v * v;
+            let mut acc = a_max;
+            for (t, n) in [(c, sn), (sn, c)] {
+                if t > 1e-9 {
+                    acc = acc.min((a_max - n * an) / t);
+                }
+            }
+            let acc = acc.max(0.0);
+            let mut jerk = j_max;
+            for (t, n) in [(c, sn), (sn, c)] {
+                if t > 1e-9 {
+                    jerk = jerk.min((j_max - t * k * k * v * v * v - 3.0 * n * k * v * acc) / t);
+                }
+            }
+            [acc / a_max, jerk.max(0.0) / j_max]
+        })
+        .collect();
+    move |s: f64| shares[((s / ds).floor().max(0.0) as usize).min(m - 1)]
+}
+
 // The braking distances and envelope live in the motion-profile module; `optim` calls them
 // through here.
 pub(crate) use crate::motion::{bisect_top, braking_distance_from_mm, braking_envelope};
@@ -391,6 +454,7 @@ fn plan_once(
     limits: &Limits,
     ts_s: f64,
     cap: &dyn Fn(f64) -> f64,
+    shares: &dyn Fn(f64) -> [f64; 2],
     reference: &Reference,
     to_ref: f64,
     predictor: Option<&dyn Predictor>,
@@ -404,6 +468,7 @@ fn plan_once(
         limits.jerk_mm_s3,
         ts_s,
         cap,
+        shares,
     )?;
     let n = s_mm.len();
     let feed: Vec<f64> = (0..n)
@@ -489,6 +554,7 @@ pub fn optimize_caps(
         PLANNER_STEP_MM,
         &PLANNER_RULE,
     );
+    let tangential = tangential_shares(&reference, length, limits, PLANNER_STEP_MM, &geometric);
     // Plan, check exactly, and where a sample still breaks a kinematic limit (a corner or
     // curvature step the grid did not resolve), lower the cap around it and plan again.
     let over_step = PLANNER_STEP_MM;
@@ -510,7 +576,16 @@ pub fn optimize_caps(
             ..*limits
         };
         let (samples, s_mm, x, y) = plan_once(
-            path, z_mm, &planning, ts_s, &cap, &reference, to_ref, predictor, &points,
+            path,
+            z_mm,
+            &planning,
+            ts_s,
+            &cap,
+            &tangential,
+            &reference,
+            to_ref,
+            predictor,
+            &points,
         )?;
         let model = predictor.map(|p| (p, e_max, limits.torque_nm));
         let check = check::check(&CheckInput {

@@ -50,8 +50,8 @@ const LEAST_CAP_SHARE: f64 = 0.01;
 const PLAN_SHARE: f64 = 1.0 - 1e-6;
 
 /// Bisection steps of the search for the largest viable step: the step's acceleration to
-/// 2⁻¹⁴ of the span 2A (or its jerk to 2⁻¹⁴ of 2J), 0.06 mm/s² (3 mm/s³) on the Nomad 3.
-const STEP_BISECTIONS: usize = 14;
+/// 2⁻¹² of the span 2A (or its jerk to 2⁻¹² of 2J), 0.25 mm/s² (12 mm/s³) on the Nomad 3.
+const STEP_BISECTIONS: usize = 12;
 
 /// Samples either side of a cell over which its cap holds. A geometric cap is the feed at
 /// which the reference passes the cell *at a constant feed* within the limits; the check's
@@ -65,7 +65,8 @@ const HELD_SAMPLES: f64 = 5.0;
 const BLOCK: usize = 32;
 
 /// Progress (mm, from 0 to `length_mm`) every `ts_s` from rest to rest under `cap_mm_s(s)`,
-/// `f_mm_s`, `a_mm_s2` and `j_mm_s3`.
+/// `f_mm_s`, and the shares `shares(s)` (acceleration, jerk; each in (0, 1]) of `a_mm_s2`
+/// and `j_mm_s3` that the path's own acceleration and jerk may take at s.
 ///
 /// # Errors
 ///
@@ -77,6 +78,7 @@ pub(crate) fn capped_progress_mm(
     j_mm_s3: f64,
     ts_s: f64,
     cap_mm_s: &dyn Fn(f64) -> f64,
+    shares: &dyn Fn(f64) -> [f64; 2],
 ) -> Result<Vec<f64>, OptimError> {
     let positive = |x: f64| x.is_finite() && x > 0.0;
     if ![f_mm_s, a_mm_s2, j_mm_s3, ts_s].into_iter().all(positive) {
@@ -88,9 +90,9 @@ pub(crate) fn capped_progress_mm(
     if !(length_mm.is_finite() && length_mm > 0.0) {
         return Ok(vec![0.0]);
     }
-    let caps = CellCaps::new(length_mm, f_mm_s, ts_s, cap_mm_s);
+    let caps = CellCaps::new(length_mm, f_mm_s, ts_s, cap_mm_s, shares);
     // The longest the profile may take: every cell at its cap, plus the ramps.
-    let slowest: f64 = caps.cap.iter().map(|&c| caps.ds / c).sum::<f64>() + 10.0;
+    let slowest: f64 = caps.cap.values.iter().map(|&c| caps.ds / c).sum::<f64>() + 10.0;
     if slowest.is_nan() || slowest / ts_s > MAX_SAMPLES {
         return Err(OptimError::Settings(format!(
             "the profile would take {slowest:.0} s, more than {MAX_SAMPLES:.0} samples"
@@ -104,6 +106,7 @@ pub(crate) fn capped_progress_mm(
         jerk: PLAN_SHARE * j_mm_s3,
         ts: ts_s,
         s: vec![0.0; 3],
+        brake: BRAKE_SHARES[0],
     };
     // A step too small to matter even to the jerk limit is snapped to L at rest.
     let snap = (1e-9 * length_mm).min(0.01 * j_mm_s3 * ts_s.powi(3));
@@ -129,21 +132,97 @@ pub(crate) fn capped_progress_mm(
     Ok(out)
 }
 
-/// The cap of each grid cell (mm/s, within [1 % of F, F]) and their minima per block of
-/// [`BLOCK`] cells, for the least cap over a stretch.
+/// Shares of the limits of the brakes tried, in order (as the yardstick's): in a curve the
+/// full tangential brake adds to the normal terms on an axis, a softer one may not.
+const BRAKE_SHARES: [f64; 3] = [1.0, 0.5, 0.25];
+
+/// Values per grid cell, for the least value over a stretch in constant time: the minima
+/// from each cell to the end of its block of [`BLOCK`] cells and from its block's start to
+/// it, and a sparse table of the blocks' minima (level l: the least of 2^l blocks).
+struct Cells {
+    values: Vec<f64>,
+    to_end: Vec<f64>,
+    from_start: Vec<f64>,
+    blocks: Vec<Vec<f64>>,
+}
+
+impl Cells {
+    fn new(values: Vec<f64>) -> Cells {
+        let mut to_end = values.clone();
+        let mut from_start = values.clone();
+        for chunk in to_end.chunks_mut(BLOCK) {
+            for i in (0..chunk.len().saturating_sub(1)).rev() {
+                chunk[i] = chunk[i].min(chunk[i + 1]);
+            }
+        }
+        for chunk in from_start.chunks_mut(BLOCK) {
+            for i in 1..chunk.len() {
+                chunk[i] = chunk[i].min(chunk[i - 1]);
+            }
+        }
+        let mut blocks = vec![
+            values
+                .chunks(BLOCK)
+                .map(|b| b.iter().copied().fold(f64::INFINITY, f64::min))
+                .collect::<Vec<f64>>(),
+        ];
+        while 1 << blocks.len() <= blocks[0].len() {
+            let (prev, half) = (&blocks[blocks.len() - 1], 1 << (blocks.len() - 1));
+            let next = (0..prev.len().saturating_sub(half))
+                .map(|i| prev[i].min(prev[i + half]))
+                .collect();
+            blocks.push(next);
+        }
+        Cells {
+            values,
+            to_end,
+            from_start,
+            blocks,
+        }
+    }
+
+    /// The least value of cells `i..=k`.
+    fn least(&self, i: usize, k: usize) -> f64 {
+        let (bi, bk) = (i / BLOCK, k / BLOCK);
+        if bi == bk {
+            return self.values[i..=k]
+                .iter()
+                .copied()
+                .fold(f64::INFINITY, f64::min);
+        }
+        let mut m = self.to_end[i].min(self.from_start[k]);
+        if bk > bi + 1 {
+            let (lo, hi) = (bi + 1, bk - 1);
+            let level = (usize::BITS - 1 - (hi - lo + 1).leading_zeros()) as usize;
+            let t = &self.blocks[level];
+            m = m.min(t[lo]).min(t[hi + 1 - (1 << level)]);
+        }
+        m
+    }
+}
+
+/// The cap of each grid cell (mm/s, within [1 % of F, F]) and the shares of A and J the
+/// path's acceleration and jerk may take there.
 struct CellCaps {
     ds: f64,
-    cap: Vec<f64>,
-    block_min: Vec<f64>,
+    cap: Cells,
+    acc_share: Cells,
+    jerk_share: Cells,
 }
 
 impl CellCaps {
-    fn new(length_mm: f64, f: f64, ts: f64, cap_mm_s: &dyn Fn(f64) -> f64) -> CellCaps {
+    fn new(
+        length_mm: f64,
+        f: f64,
+        ts: f64,
+        cap_mm_s: &dyn Fn(f64) -> f64,
+        shares: &dyn Fn(f64) -> [f64; 2],
+    ) -> CellCaps {
         let m = (length_mm / GRID_MM).ceil().clamp(1.0, 1e7) as usize;
         let ds = length_mm / m as f64;
         // A cell's cap: the least at its start and its middle (a piecewise-constant cap that
         // changes within the cell counts on both sides).
-        let cap: Vec<f64> = (0..m)
+        let raw: Vec<f64> = (0..m)
             .map(|i| {
                 let c = cap_mm_s(i as f64 * ds).min(cap_mm_s((i as f64 + 0.5) * ds));
                 // Written so that NaN takes the least cap.
@@ -156,8 +235,7 @@ impl CellCaps {
             .collect();
         // Each cap holds over the samples at it whose stencils reach the cell (see
         // `HELD_SAMPLES`).
-        let mut cap = cap;
-        let raw = cap.clone();
+        let mut cap = raw.clone();
         for (i, &c) in raw.iter().enumerate().filter(|p| *p.1 < f) {
             let reach = ((HELD_SAMPLES * c * ts) / ds).ceil() as usize + 1;
             let (lo, hi) = (i.saturating_sub(reach), (i + reach).min(m - 1));
@@ -165,36 +243,94 @@ impl CellCaps {
                 *x = x.min(c);
             }
         }
-        let block_min = cap
-            .chunks(BLOCK)
-            .map(|b| b.iter().copied().fold(f64::INFINITY, f64::min))
+        let share: Vec<[f64; 2]> = (0..m)
+            .map(|i| {
+                let [a, j] = shares((i as f64 + 0.5) * ds);
+                // Written so that NaN takes the least share.
+                let clean = |x: f64| if x > MIN_SHARE { x.min(1.0) } else { MIN_SHARE };
+                [clean(a), clean(j)]
+            })
             .collect();
-        CellCaps { ds, cap, block_min }
+        CellCaps {
+            ds,
+            cap: Cells::new(cap),
+            acc_share: Cells::new(share.iter().map(|p| p[0]).collect()),
+            jerk_share: Cells::new(share.iter().map(|p| p[1]).collect()),
+        }
     }
 
     fn cell(&self, s: f64) -> usize {
-        ((s / self.ds).floor().max(0.0) as usize).min(self.cap.len() - 1)
+        ((s / self.ds).floor().max(0.0) as usize).min(self.cap.values.len() - 1)
     }
 
     /// The least cap of the cells that [s0, s1] (mm, s0 ≤ s1) touches.
     fn least(&self, s0: f64, s1: f64) -> f64 {
+        self.cap.least(self.cell(s0), self.cell(s1))
+    }
+
+    /// The least shares of A and J over the cells that [s0, s1] touches.
+    fn shares(&self, s0: f64, s1: f64) -> (f64, f64) {
         let (i, k) = (self.cell(s0), self.cell(s1));
-        let mut m = f64::INFINITY;
-        let mut c = i;
-        while c <= k {
-            if c % BLOCK == 0 && c + BLOCK - 1 <= k {
-                m = m.min(self.block_min[c / BLOCK]);
-                c += BLOCK;
-            } else {
-                m = m.min(self.cap[c]);
-                c += 1;
-            }
-        }
-        m
+        (self.acc_share.least(i, k), self.jerk_share.least(i, k))
     }
 }
 
-/// The planner's state: the progress samples so far (three at rest before the first).
+/// Bisection steps of the brake's landing jerk.
+const LANDING_BISECTIONS: usize = 48;
+
+/// The discrete brake's jerk at feed `v` and acceleration `a` under `ab` and `jb` (the
+/// yardstick's brake, with its landing in closed form): the largest deceleration (jerk −jb,
+/// down to −ab) after which ramping the acceleration back to 0 at jb still ends at a feed
+/// ≥ 0; else the jerk for which that ramp lands at feed 0; `None` if none does.
+fn brake_jerk(v: f64, a: f64, ab: f64, jb: f64, ts: f64) -> Option<f64> {
+    let lands = |j: f64| {
+        let a1 = a + ts * j;
+        ramp_end_feed(v + ts * a1, a1, jb, ts)
+    };
+    let j_lo = ((-ab - a) / ts).clamp(-jb, jb);
+    if lands(j_lo) >= 0.0 {
+        return Some(j_lo);
+    }
+    let j_hi = (-a / ts).clamp(-jb, jb);
+    if lands(j_hi) < 0.0 {
+        return None;
+    }
+    let (mut good, mut bad) = (j_hi, j_lo);
+    for _ in 0..LANDING_BISECTIONS {
+        let mid = 0.5 * (good + bad);
+        if lands(mid) >= 0.0 {
+            good = mid;
+        } else {
+            bad = mid;
+        }
+    }
+    Some(good)
+}
+
+/// The feed at which ramping acceleration `a` (< 0) up to 0 by `jb`·T_s per sample from feed
+/// `v` ends (`v` for a ≥ 0): n = ⌈−a/(jb·T_s)⌉ samples, the accelerations a + i·jb·T_s
+/// before the last (which is 0).
+fn ramp_end_feed(v: f64, a: f64, jb: f64, ts: f64) -> f64 {
+    if a >= 0.0 {
+        return v;
+    }
+    let d = ts * jb;
+    let n = (-a / d).ceil().max(1.0);
+    v + ts * ((n - 1.0) * a + d * (n - 1.0) * n / 2.0)
+}
+
+/// What a sample breaks: a cap (or L), or a cell's share of A or J.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Over {
+    Cap,
+    Share,
+}
+
+/// The least share of A or J a cell allows the path.
+const MIN_SHARE: f64 = 0.05;
+
+/// The planner's state: the progress samples so far (three at rest before the first), and
+/// the share of the brake that holds the last one.
 struct Planner<'a> {
     caps: &'a CellCaps,
     length_mm: f64,
@@ -204,6 +340,7 @@ struct Planner<'a> {
     jerk: f64,
     ts: f64,
     s: Vec<f64>,
+    brake: f64,
 }
 
 impl Planner<'_> {
@@ -213,50 +350,105 @@ impl Planner<'_> {
         (v, (v - (s1 - s2) / self.ts) / self.ts)
     }
 
-    /// Whether candidate `c`'s feed is within the caps and the brake from it keeps every
-    /// feed within them and stops by L.
-    fn viable(&self, c: f64) -> bool {
-        let n = self.s.len();
-        let (b, d) = (self.s[n - 2], self.s[n - 1]);
-        if c.is_nan() || c > self.length_mm || (c - d) / self.ts > self.caps.least(d, c) {
-            return false;
+    /// Whether the sample `s[3]` after `s[0..3]` is within the caps and the cells' shares
+    /// of A and J (over the cells its acceleration and jerk stencils reach).
+    fn within(&self, s: [f64; 4]) -> bool {
+        self.over(s).is_none()
+    }
+
+    /// What the sample `s[3]` after `s[0..3]` breaks first, if anything ([`Planner::within`]).
+    fn over(&self, s: [f64; 4]) -> Option<Over> {
+        let (v, a1) = self.state(s[1], s[2], s[3]);
+        if v > self.caps.least(s[2], s[3]) {
+            return Some(Over::Cap);
         }
-        let (mut v, mut a) = self.state(b, d, c);
-        let mut s = c;
+        let (_, a0) = self.state(s[0], s[1], s[2]);
+        let j = (a1 - a0) / self.ts;
+        let (sa, _) = self.caps.shares(s[1], s[3]);
+        let (_, sj) = self.caps.shares(s[0], s[3]);
+        let ok =
+            a1.abs() <= sa * self.acc * (1.0 + 1e-9) && j.abs() <= sj * self.jerk * (1.0 + 1e-9);
+        (!ok).then_some(Over::Share)
+    }
+
+    /// The share of a brake that holds candidate `c`: `c` within the caps and shares, and
+    /// the brake from it keeping every sample within them and stopping by L.
+    fn viable(&self, c: f64) -> Option<f64> {
+        let n = self.s.len();
+        let w = [self.s[n - 3], self.s[n - 2], self.s[n - 1], c];
+        if c.is_nan() || c > self.length_mm || !self.within(w) {
+            return None;
+        }
+        // A softer brake slows later: where a harder one meets a cap or L, so does it.
+        for share in BRAKE_SHARES {
+            match self.brake_holds(w, share) {
+                None => return Some(share),
+                Some(Over::Cap) => return None,
+                Some(Over::Share) => {}
+            }
+        }
+        None
+    }
+
+    /// What the brake at `share` of A and J from the state of the samples `w` breaks first
+    /// (a cap or L, or a cell's share); `None` when it keeps every sample within them and
+    /// stops by L.
+    fn brake_holds(&self, mut w: [f64; 4], share: f64) -> Option<Over> {
+        let (mut v, mut a) = self.state(w[1], w[2], w[3]);
         let mut steps = 0;
-        let max_steps = (4.0 * (self.feed / self.acc + self.acc / self.jerk) / self.ts) as usize;
+        let max_steps =
+            (4.0 * (self.feed / (share * self.acc) + self.acc / self.jerk) / self.ts) as usize;
         while !(a == 0.0 && v == 0.0) {
             // A brake that lands from here lands from each of its states.
-            let Some((next_v, next_a)) = self.brake_step(v, a) else {
-                return false;
+            let Some((next_v, next_a)) = self.brake_step(v, a, share) else {
+                return Some(Over::Share);
             };
-            // Decelerating and under every cap it can still reach: the rest of the brake
-            // only slows, within the distance a brake from v covers (the continuous brake's
-            // from v at rest acceleration, which overstates it, and four samples at v for the
-            // sampling).
+            // Decelerating and under every cap and within every share it can still reach:
+            // the rest of the brake only slows, within the distance a brake from v covers
+            // (the continuous brake's from v at rest acceleration, which overstates it, and
+            // four samples at v for the sampling).
             if a <= 0.0 {
-                let reach =
-                    crate::motion::braking_distance_from_mm(v, 0.0, 0.0, self.acc, self.jerk)
-                        + 4.0 * self.ts * v;
-                if s + reach <= self.length_mm && v <= self.caps.least(s, s + reach) {
-                    return true;
+                let s = w[3];
+                let reach = crate::motion::braking_distance_from_mm(
+                    v,
+                    0.0,
+                    0.0,
+                    share * self.acc,
+                    share * self.jerk,
+                ) + 4.0 * self.ts * v;
+                // The shares from the oldest sample the next stencils still reach.
+                let (sa, sj) = self.caps.shares(w[0], s + reach);
+                if s + reach <= self.length_mm
+                    && v <= self.caps.least(s, s + reach)
+                    && sa * self.acc >= (share * self.acc).max(a.abs())
+                    && sj >= share
+                {
+                    return None;
                 }
             }
             steps += 1;
             (v, a) = (next_v, next_a);
-            let next = s + self.ts * v;
-            if steps > max_steps || next > self.length_mm || v > self.caps.least(s, next) {
-                return false;
+            let next = w[3] + self.ts * v;
+            w.rotate_left(1);
+            w[3] = next;
+            if steps > max_steps || next > self.length_mm {
+                return Some(Over::Cap);
             }
-            s = next;
+            if let Some(over) = self.over(w) {
+                return Some(over);
+            }
         }
-        true
+        None
     }
 
-    /// Feed and acceleration one brake step after feed `v` and acceleration `a`; `None` when
-    /// no jerk within the limit lands the brake.
-    fn brake_step(&self, v: f64, a: f64) -> Option<(f64, f64)> {
-        let j = super::yardstick::brake_jerk(v, a, self.acc, self.jerk, self.ts)?;
+    /// Feed and acceleration one step after feed `v` and acceleration `a` on the brake at
+    /// `share` of A and J; `None` when no jerk within it lands the brake.
+    fn brake_step(&self, v: f64, a: f64, share: f64) -> Option<(f64, f64)> {
+        let (ab, jb) = (share * self.acc, share * self.jerk);
+        // The landing is found to the last bit; a state read back from rounded samples may
+        // miss it by that, which a nanometre per second absorbs.
+        let j = brake_jerk(v, a, ab, jb, self.ts)
+            .or_else(|| brake_jerk(v + 1e-9 * self.feed, a, ab, jb, self.ts))?;
         let a = a + self.ts * j;
         let v = (v + self.ts * a).max(0.0);
         let rest = a == 0.0 && v <= 1e-12 * self.feed;
@@ -268,47 +460,63 @@ impl Planner<'_> {
         let n = self.s.len();
         let (a0, b0, c0) = (self.s[n - 3], self.s[n - 2], self.s[n - 1]);
         let (v, a) = self.state(a0, b0, c0);
+        // The largest step the limits allow (the shares are checked on the candidates).
         let acc = (a + self.ts * self.jerk).min(self.acc);
         let feed = (v + self.ts * acc).min(self.feed);
         let hi = (c0 + self.ts * feed).min(self.length_mm);
-        // The fallback: the brake's next sample (at rest: stay). The last state is viable, so
-        // its brake lands; where the state read back from the samples misses the landing by
-        // their rounding, the jerk that ends the deceleration soonest stands in.
-        let mut lo = if v == 0.0 && a == 0.0 {
-            c0
-        } else {
-            let (v1, _) = self.brake_step(v, a).unwrap_or_else(|| {
+        // The fallback: the next sample of the brake that holds the last one (at rest:
+        // stay). Where the state read back from the samples misses its landing by their
+        // rounding, the jerk that ends the deceleration soonest stands in.
+        let next = |share: f64| {
+            let (v1, _) = self.brake_step(v, a, share).unwrap_or_else(|| {
                 let a1 = a + self.ts * (-a / self.ts).clamp(-self.jerk, self.jerk);
                 ((v + self.ts * a1).max(0.0), a1)
             });
             // Rounding may carry the brake's last sample past L by an ulp.
             (c0 + self.ts * v1).min(self.length_mm)
         };
-        if hi > lo {
-            if self.viable(hi) {
-                lo = hi;
-            } else {
-                let mut top = hi;
-                for _ in 0..STEP_BISECTIONS {
-                    let mid = 0.5 * (lo + top);
-                    if mid <= lo || mid >= top {
-                        break;
-                    }
-                    if self.viable(mid) {
-                        lo = mid;
-                    } else {
-                        top = mid;
-                    }
-                }
+        let at_rest = v == 0.0 && a == 0.0;
+        let lo = if at_rest { c0 } else { next(self.brake) };
+        if hi > lo
+            && let Some(b) = self.viable(hi)
+        {
+            self.s.push(hi);
+            self.brake = b;
+            return;
+        }
+        // The fallback continues the brake that held the last sample; a harder one may hold
+        // it too, and the search below starts from the one that does. Where the samples'
+        // rounding leaves it unheld, the next sample of another brake that holds stands in.
+        let (mut lo, mut lo_brake) = match self.viable(lo) {
+            Some(b) => (lo, b),
+            None => BRAKE_SHARES
+                .iter()
+                .filter(|&&b| b != self.brake && !at_rest)
+                .find_map(|&b| self.viable(next(b)).map(|h| (next(b), h)))
+                .unwrap_or((lo, self.brake)),
+        };
+        let mut top = hi;
+        for _ in 0..STEP_BISECTIONS {
+            let mid = 0.5 * (lo + top);
+            if mid <= lo || mid >= top {
+                break;
+            }
+            match self.viable(mid) {
+                Some(b) => (lo, lo_brake) = (mid, b),
+                None => top = mid,
             }
         }
         self.s.push(lo);
+        self.brake = lo_brake;
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The whole of A and J everywhere.
+    const FULL: fn(f64) -> [f64; 2] = |_| [1.0, 1.0];
 
     /// Feed, acceleration and jerk of a progress profile by finite differences.
     fn derivatives(s: &[f64], ts: f64) -> (f64, f64, f64) {
@@ -343,7 +551,7 @@ mod tests {
                 f64::INFINITY
             }
         };
-        let s = capped_progress_mm(10.0, f, a, j, ts, &cap).unwrap();
+        let s = capped_progress_mm(10.0, f, a, j, ts, &cap, &FULL).unwrap();
         let (v, acc, jerk) = derivatives(&padded(&s), ts);
         assert!(
             v <= f + 1e-9 && acc <= a * (1.0 + 1e-9) && jerk <= j * (1.0 + 1e-9),
@@ -377,7 +585,7 @@ mod tests {
     #[test]
     fn a_line_is_the_bang_bang_jerk_profile() {
         let (f, a, j, ts) = (15.0, 500.0, 25_000.0, 1e-3);
-        let s = capped_progress_mm(30.0, f, a, j, ts, &|_| f64::INFINITY).unwrap();
+        let s = capped_progress_mm(30.0, f, a, j, ts, &|_| f64::INFINITY, &FULL).unwrap();
         let ideal = 2.0 * (f / a + a / j) + (30.0 - f * (f / a + a / j)) / f;
         let t = (s.len() - 1) as f64 * ts;
         assert!((t - ideal).abs() < 0.004, "{t} against {ideal}");
@@ -389,14 +597,14 @@ mod tests {
     #[test]
     fn bad_limits_are_an_error_not_a_panic() {
         let cap = |_: f64| f64::INFINITY;
-        assert!(capped_progress_mm(10.0, f64::NAN, 500.0, 25_000.0, 1e-3, &cap).is_err());
-        assert!(capped_progress_mm(10.0, 15.0, 0.0, 25_000.0, 1e-3, &cap).is_err());
+        assert!(capped_progress_mm(10.0, f64::NAN, 500.0, 25_000.0, 1e-3, &cap, &FULL).is_err());
+        assert!(capped_progress_mm(10.0, 15.0, 0.0, 25_000.0, 1e-3, &cap, &FULL).is_err());
         assert_eq!(
-            capped_progress_mm(0.0, 15.0, 500.0, 25_000.0, 1e-3, &cap).unwrap(),
+            capped_progress_mm(0.0, 15.0, 500.0, 25_000.0, 1e-3, &cap, &FULL).unwrap(),
             vec![0.0]
         );
         // A NaN cap is the least cap, not a hang.
-        let s = capped_progress_mm(0.1, 15.0, 500.0, 25_000.0, 1e-3, &|_| f64::NAN).unwrap();
+        let s = capped_progress_mm(0.1, 15.0, 500.0, 25_000.0, 1e-3, &|_| f64::NAN, &FULL).unwrap();
         assert_eq!(*s.last().unwrap(), 0.1);
     }
 }

@@ -220,7 +220,7 @@ impl Planner<'_> {
 /// The brake's jerk at feed `v` and acceleration `a`: the largest deceleration (jerk −`jb`,
 /// down to −`ab`) after which ramping the acceleration back to 0 at `jb` still ends at a
 /// feed ≥ 0; else the jerk for which that ramp lands at feed 0. `None` if no jerk does.
-pub(crate) fn brake_jerk(v: f64, a: f64, ab: f64, jb: f64, ts: f64) -> Option<f64> {
+fn brake_jerk(v: f64, a: f64, ab: f64, jb: f64, ts: f64) -> Option<f64> {
     let lands = |j: f64| {
         let a1 = a + ts * j;
         ramp_end_feed(v + ts * a1, a1, jb, ts)

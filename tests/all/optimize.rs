@@ -426,18 +426,20 @@ fn the_jerk_limited_reference_holds_every_limit_and_is_the_fastest() {
 }
 
 /// The cap planner (the campaign's default optimizer) against the jerk-limited reference at
-/// the machine's real jerk limit, without a model: within every exact limit, and close to the
-/// reference's time where its profile used to hold each low cap over F_max·2A/J either side
-/// (1.13× on the airfoil, 1.27× on the tensile part, 6× on the gear's tooth roots). The 2 %
-/// goal of issue 16 is not reached yet: the bounds are the ratios measured, with a margin.
+/// the machine's real jerk limit, without a model: within every exact limit, and within 2 %
+/// of the reference's time on the airfoil, the tensile part (its line–arc joins, where the
+/// moving-average profile dipped to 6–8 mm/s: 1.04–1.06×) and the gear's pass 0 (its tooth
+/// roots: 1.15× with the moving average). Measured: 1.0003, 1.0164, 1.0111 and 1.0195; the
+/// gear's passes 2 and 5 are still 1.033 and 1.037 (README, Benchmarks).
 #[test]
 fn the_cap_planner_is_close_to_the_jerk_limited_reference() {
     let limits = Limits::default();
     let settings = OptimSettings::default();
     for (part, id, bound) in [
-        ("airfoil", 0, 1.035),
-        ("tensile", 0, 1.05),
-        ("gear", 0, 1.16),
+        ("airfoil", 0, 1.005),
+        ("tensile", 0, 1.02),
+        ("tensile", 5, 1.02),
+        ("gear", 0, 1.02),
     ] {
         let p = &sample_passes(part)[id];
         let what = format!("{part} pass {id}");
