@@ -132,9 +132,10 @@ pub(crate) fn capped_progress_mm(
     Ok(out)
 }
 
-/// Shares of the limits of the brakes tried, in order (as the yardstick's): in a curve the
+/// Shares of the limits of the brakes tried, in order (the yardstick's, and down to the
+/// least share a cell allows, so that some brake always fits the shares): in a curve the
 /// full tangential brake adds to the normal terms on an axis, a softer one may not.
-const BRAKE_SHARES: [f64; 3] = [1.0, 0.5, 0.25];
+const BRAKE_SHARES: [f64; 5] = [1.0, 0.5, 0.25, 0.1, MIN_SHARE];
 
 /// Values per grid cell, for the least value over a stretch in constant time: the minima
 /// from each cell to the end of its block of [`BLOCK`] cells and from its block's start to
@@ -397,7 +398,7 @@ impl Planner<'_> {
         let (mut v, mut a) = self.state(w[1], w[2], w[3]);
         let mut steps = 0;
         let max_steps =
-            (4.0 * (self.feed / (share * self.acc) + self.acc / self.jerk) / self.ts) as usize;
+            (4.0 * (self.feed / (share * self.acc) + self.acc / self.jerk) / self.ts) as usize + 16;
         while !(a == 0.0 && v == 0.0) {
             // A brake that lands from here lands from each of its states.
             let Some((next_v, next_a)) = self.brake_step(v, a, share) else {
