@@ -443,6 +443,50 @@ const SLIGHT: f64 = 1.05;
 /// Grid cells on each side of such a sample whose cap is lowered.
 const OVER_REACH: isize = 5;
 
+/// What the re-planning rounds have learned: the shares of A and J the profile plans to,
+/// whether each was softened, and the caps lowered around large excesses (per cell of
+/// `over_step` mm).
+struct Replan {
+    shares: [f64; 2],
+    softened: [bool; 2],
+    over: Vec<f64>,
+    over_step: f64,
+}
+
+impl Replan {
+    /// Takes in a plan's kinematic excesses. A slight one is the path's tangential
+    /// acceleration or jerk adding to its normal ones in a curve, anywhere the profile is at
+    /// its limits: plan every change a little softer, once (an excess the softer profile
+    /// still has is the feature's). A larger one is a feature the caps missed: slow there.
+    fn absorb(&mut self, kinematic: Vec<&check::Violation>, samples: &[PassSample]) {
+        let kind = |v: &check::Violation| usize::from(v.constraint.starts_with("jerk"));
+        let (slight, large): (Vec<_>, Vec<_>) = kinematic
+            .into_iter()
+            .partition(|v| v.max_ratio <= SLIGHT && !self.softened[kind(v)]);
+        for v in slight {
+            let i = kind(v);
+            self.shares[i] = self.shares[i].min(1.0 / (v.max_ratio * (1.0 + 1e-3)));
+            self.softened[i] = true;
+        }
+        for v in large {
+            let k0 = samples
+                .partition_point(|p| p.t_s < v.t_start_s)
+                .min(samples.len().saturating_sub(1));
+            let feed = samples.get(k0).map_or(0.0, |p| p.feed_mm_s).max(1e-3);
+            let target = 0.97 * feed / v.max_ratio.max(1.0).sqrt();
+            let centre = (v.s_mm / self.over_step).round() as isize;
+            for d in -OVER_REACH..=OVER_REACH {
+                if let Some(o) = usize::try_from(centre + d)
+                    .ok()
+                    .and_then(|k| self.over.get_mut(k))
+                {
+                    *o = o.min(target);
+                }
+            }
+        }
+    }
+}
+
 /// A plan: the samples, and their arc lengths, x and y (mm) for the check.
 type Planned = (Vec<PassSample>, Vec<f64>, Vec<f64>, Vec<f64>);
 
@@ -559,20 +603,23 @@ pub fn optimize_caps(
     // curvature step the grid did not resolve), lower the cap around it and plan again.
     let over_step = PLANNER_STEP_MM;
     let n_over = (length / over_step).ceil() as usize + 1;
-    let mut over = vec![f64::INFINITY; n_over];
     let mut round = 0;
     // The shares of A and J the profile plans to (see `SLIGHT`).
-    let mut shares = [1.0f64; 2];
-    let mut softened = [false; 2];
+    let mut replan = Replan {
+        shares: [1.0; 2],
+        softened: [false; 2],
+        over: vec![f64::INFINITY; n_over],
+        over_step,
+    };
     let (samples, check) = loop {
         round += 1;
         let cap = |s: f64| {
             let k = ((s / over_step).floor().max(0.0) as usize).min(n_over - 1);
-            cap_at(s).min(geometric(s)).min(over[k])
+            cap_at(s).min(geometric(s)).min(replan.over[k])
         };
         let planning = Limits {
-            acc_mm_s2: shares[0] * limits.acc_mm_s2,
-            jerk_mm_s3: shares[1] * limits.jerk_mm_s3,
+            acc_mm_s2: replan.shares[0] * limits.acc_mm_s2,
+            jerk_mm_s3: replan.shares[1] * limits.jerk_mm_s3,
             ..*limits
         };
         let (samples, s_mm, x, y) = plan_once(
@@ -610,35 +657,7 @@ pub fn optimize_caps(
         if kinematic.is_empty() || round >= MAX_ROUNDS {
             break (samples, check);
         }
-        // A slight excess is the path's tangential acceleration or jerk adding to its normal
-        // ones in a curve, anywhere the profile is at its limits: plan every change a little
-        // softer. A larger one is a feature the caps missed: slow there.
-        // Once: an excess the softer profile still has is the feature's.
-        let kind = |v: &check::Violation| usize::from(v.constraint.starts_with("jerk"));
-        let (slight, large): (Vec<_>, Vec<_>) = kinematic
-            .into_iter()
-            .partition(|v| v.max_ratio <= SLIGHT && !softened[kind(v)]);
-        for v in slight {
-            let i = kind(v);
-            shares[i] = shares[i].min(1.0 / (v.max_ratio * (1.0 + 1e-3)));
-            softened[i] = true;
-        }
-        for v in large {
-            let k0 = samples
-                .partition_point(|p| p.t_s < v.t_start_s)
-                .min(samples.len() - 1);
-            let feed = samples[k0].feed_mm_s.max(1e-3);
-            let target = 0.97 * feed / v.max_ratio.max(1.0).sqrt();
-            let centre = (v.s_mm / over_step).round() as isize;
-            for d in -OVER_REACH..=OVER_REACH {
-                if let Some(o) = usize::try_from(centre + d)
-                    .ok()
-                    .and_then(|k| over.get_mut(k))
-                {
-                    *o = o.min(target);
-                }
-            }
-        }
+        replan.absorb(kinematic, &samples);
     };
     let n = samples.len();
     let mut result = PassResult {

@@ -429,8 +429,8 @@ fn the_jerk_limited_reference_holds_every_limit_and_is_the_fastest() {
 /// the machine's real jerk limit, without a model: within every exact limit, and within 2 %
 /// of the reference's time on the airfoil, the tensile part (its line–arc joins, where the
 /// moving-average profile dipped to 6–8 mm/s: 1.04–1.06×) and the gear's pass 0 (its tooth
-/// roots: 1.15× with the moving average). Measured: 1.0003, 1.0164, 1.0111 and 1.0195; the
-/// gear's passes 2 and 5 are still 1.033 and 1.037 (README, Benchmarks).
+/// roots: 1.15× with the moving average). Measured: 1.0003, 1.0164, 1.0114 and 1.0195; the
+/// gear's passes 2 and 5 are still 1.028 and 1.032 (README, Benchmarks).
 #[test]
 fn the_cap_planner_is_close_to_the_jerk_limited_reference() {
     let limits = Limits::default();
