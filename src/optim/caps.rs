@@ -6,10 +6,12 @@
 //! top, v_j (found here by a scan and bisection), is the highest feed the model allows at
 //! point j; where no feed at or above the conservative one is feasible, v_j is the
 //! conservative feed (the paper's backup). The
-//! fastest progress under these caps and the kinematic limits is then the velocity-limit
-//! curve problem that [`crate::traj::along_path_capped`] solves: curvature, corner and model
-//! caps, a forward and backward pass for acceleration and a moving average for jerk. Between
-//! two points the cap is the smaller of theirs.
+//! fastest progress under these caps, the reference's geometric caps (curvature, curvature
+//! steps, kinks, sampled blends) and the kinematic limits is then a one-dimensional
+//! jerk-limited profile ([`super::profile`], built sample by sample as the yardstick builds
+//! its own), with the path's tangential acceleration and jerk held to the share each cell's
+//! curvature leaves on the axes ([`tangential_shares`]). Between two points the cap is the
+//! smaller of theirs.
 //!
 //! It trades the SLP's per-window optimality for speed (no LP; one pass over the path) and
 //! is checked by the same exact check. The campaign uses it by default; `--optimizer slp`
@@ -60,6 +62,52 @@ pub(crate) fn geometric_caps<'a>(
     ts_s: f64,
     step_mm: f64,
 ) -> impl Fn(f64) -> f64 + 'a {
+    caps_by_rule(reference, length_mm, limits, ts_s, step_mm, &SLP_RULE)
+}
+
+/// How [`caps_by_rule`] reads a curvature step and how much of the jerk limit it spends.
+struct StepRule {
+    /// Share of the jerk limit the step, kink and sampled caps use.
+    jerk_share: f64,
+    /// The largest sampled jerk a curvature step Δκ makes at a constant feed v, over
+    /// v²·Δκ/T_s (the worst sampling phase of the check's third difference gives 3/4; the
+    /// SLP's caps keep 1, with their margin).
+    phase_factor: f64,
+    /// Whether a step is also read over two cells, so that one falling inside a cell (half
+    /// its Δκ on each side of it) counts whole.
+    two_cells: bool,
+    /// Whether the curvature and step caps hold the normal acceleration and jerk on each axis
+    /// (as the check does: their share on the axis nearest the normal, max(|n_x|, |n_y|) ≥
+    /// 1/√2) rather than along the normal.
+    per_axis: bool,
+}
+
+/// The SLP's caps: its guidance rows were tuned on these.
+const SLP_RULE: StepRule = StepRule {
+    jerk_share: JERK_MARGIN,
+    phase_factor: 1.0,
+    two_cells: false,
+    per_axis: false,
+};
+
+/// The cap planner's: the exact worst case of a step, read whole, at the share of J that the
+/// re-planning leaves for the path's own tangential jerk.
+const PLANNER_RULE: StepRule = StepRule {
+    jerk_share: 0.95,
+    phase_factor: 0.75,
+    two_cells: true,
+    per_axis: true,
+};
+
+/// [`geometric_caps`] under a [`StepRule`].
+fn caps_by_rule<'a>(
+    reference: &'a Reference,
+    length_mm: f64,
+    limits: &Limits,
+    ts_s: f64,
+    step_mm: f64,
+    rule: &StepRule,
+) -> impl Fn(f64) -> f64 + 'a {
     let to_ref = reference.length_mm() / length_mm;
     let m = ((length_mm / step_mm).ceil() as usize).max(1);
     let ds = length_mm / m as f64;
@@ -75,16 +123,24 @@ pub(crate) fn geometric_caps<'a>(
         .collect();
     let c: Vec<f64> = turn.iter().map(|t| t / ds).collect();
     // The grid sees a curvature step up to one step late or early: keep a margin.
-    let (a_max, j_max) = (limits.acc_mm_s2, JERK_MARGIN * limits.jerk_mm_s3);
+    let (a_max, j_max) = (limits.acc_mm_s2, rule.jerk_share * limits.jerk_mm_s3);
     let step_cap = |k: usize| -> f64 {
         let mut v = f64::INFINITY;
+        // The normal's share on the axis nearest it.
+        let axis = if rule.per_axis {
+            let mid = 0.5 * (angles[k] + angles[k + 1]);
+            mid.sin().abs().max(mid.cos().abs())
+        } else {
+            1.0
+        };
         if c[k].abs() > 1e-12 {
-            v = v.min((a_max / c[k].abs()).sqrt());
+            v = v.min((a_max / (c[k].abs() * axis)).sqrt());
         }
         let before = if k > 0 { c[k - 1] } else { 0.0 };
         let after = if k + 1 < c.len() { c[k + 1] } else { 0.0 };
-        for other in [before, after] {
-            let dk = (c[k] - other).abs();
+        let across = if rule.two_cells { after - before } else { 0.0 };
+        for dk in [c[k] - before, after - c[k], across] {
+            let dk = dk.abs() * rule.phase_factor * axis;
             if dk > 1e-9 {
                 v = v.min((j_max * ts_s / dk).sqrt());
             }
@@ -122,6 +178,126 @@ pub(crate) fn geometric_caps<'a>(
             .min(caps[i.saturating_sub(1)])
             .min(caps[(i + 1).min(m - 1)])
     }
+}
+
+/// One point of the optimizers' reference x_d(s), y_d(s), for tools outside the crate (the
+/// TOPP-RA comparison of `benches/toppra`): arc length s (mm), position (mm) and tangent
+/// dx_d/ds, dy_d/ds.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ReferencePoint {
+    pub s_mm: f64,
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub dx_ds: f64,
+    pub dy_ds: f64,
+}
+
+/// Smallest step of [`reference_points`], mm.
+const EXPORT_MIN_STEP_MM: f64 = 1e-5;
+
+/// The reference the SLP and the yardstick follow (the settings' default corner angle and
+/// fine-chord length, s in the reference's own arc length, 0..L) sampled every `step_mm` and,
+/// where the tangent turns by more than `max_turn_rad` between two samples (a blended kink, a
+/// tight curve), more finely, down to 10 nm: enough for an interpolating spline to carry its
+/// curvature.
+pub fn reference_points(path: &Path, step_mm: f64, max_turn_rad: f64) -> Vec<ReferencePoint> {
+    let reference = Reference::new(path, CORNER_DEG, FINE_CHORD_MM);
+    let length = reference.length_mm();
+    let point = |s: f64| {
+        let (p, t) = reference.at(s);
+        ReferencePoint {
+            s_mm: s,
+            x_mm: p[0],
+            y_mm: p[1],
+            dx_ds: t[0],
+            dy_ds: t[1],
+        }
+    };
+    if !(length.is_finite() && length > 0.0 && step_mm.is_finite() && step_mm > 0.0) {
+        return vec![point(0.0)];
+    }
+    let turn = |a: &ReferencePoint, b: &ReferencePoint| {
+        crate::geom::path::turn(a.dy_ds.atan2(a.dx_ds), b.dy_ds.atan2(b.dx_ds)).abs()
+    };
+    let m = (length / step_mm).ceil().clamp(1.0, 1e8) as usize;
+    let mut out = vec![point(0.0)];
+    for k in 1..=m {
+        let end = point((k as f64 * length / m as f64).min(length));
+        // Subdivide this step until every piece turns by at most `max_turn_rad` (a stack of
+        // the pieces still to emit, the nearest on top).
+        let mut todo = vec![end];
+        while let Some(b) = todo.last().copied() {
+            let a = *out.last().unwrap_or(&b);
+            if b.s_mm - a.s_mm > EXPORT_MIN_STEP_MM && turn(&a, &b) > max_turn_rad {
+                todo.push(point(0.5 * (a.s_mm + b.s_mm)));
+            } else {
+                out.push(b);
+                todo.pop();
+            }
+        }
+    }
+    out
+}
+
+/// The shares of A and J the path's own (tangential) acceleration and jerk may take in each
+/// cell of `step_mm` so that, with the normal terms of a curve at the cell's geometric cap
+/// `cap(s)` (at most F), each axis stays within A and J: with t and n the tangent and normal,
+/// κ the curvature and v the cap, the axis acceleration and jerk are
+///
+/// ```text
+/// a = t·s̈ + n·κv²,   j = t·(s⃛ − κ²v³) + n·(3κv·s̈ + κ′v³)
+/// ```
+///
+/// so on an axis with |t_c|, |n_c|: s̈ ≤ (A − |n_c|κv²)/|t_c| and s⃛ ≤ (J − |t_c|κ²v³ −
+/// 3|n_c|κv·s̈_max)/|t_c| (the κ′ term is the curvature step's, which its cap holds at a
+/// constant feed). Cells whose cap is a sampled one (a blend of a few µm, where these
+/// continuous terms do not describe the samples) keep the whole of A and J: their constant-
+/// feed caps hold them.
+fn tangential_shares(
+    reference: &Reference,
+    length_mm: f64,
+    limits: &Limits,
+    step_mm: f64,
+    cap: &dyn Fn(f64) -> f64,
+) -> impl Fn(f64) -> [f64; 2] + use<> {
+    let to_ref = reference.length_mm() / length_mm;
+    let m = ((length_mm / step_mm).ceil() as usize).max(1);
+    let ds = length_mm / m as f64;
+    let angle = |i: usize| {
+        let (_, t) = reference.at((i as f64 * ds).min(length_mm) * to_ref);
+        t[1].atan2(t[0])
+    };
+    let (a_max, j_max, f) = (limits.acc_mm_s2, limits.jerk_mm_s3, limits.feed_mm_s);
+    let mut last = angle(0);
+    let shares: Vec<[f64; 2]> = (0..m)
+        .map(|i| {
+            let next = angle(i + 1);
+            let k = (crate::geom::path::turn(last, next) / ds).abs();
+            let mid = 0.5 * (last + next);
+            last = next;
+            let v = cap((i as f64 + 0.5) * ds).min(f);
+            if k < 1e-9 || v < SIM_SHARE * f {
+                return [1.0, 1.0];
+            }
+            let (c, sn) = (mid.cos().abs(), mid.sin().abs());
+            let an = k * v * v;
+            let mut acc = a_max;
+            for (t, n) in [(c, sn), (sn, c)] {
+                if t > 1e-9 {
+                    acc = acc.min((a_max - n * an) / t);
+                }
+            }
+            let acc = acc.max(0.0);
+            let mut jerk = j_max;
+            for (t, n) in [(c, sn), (sn, c)] {
+                if t > 1e-9 {
+                    jerk = jerk.min((j_max - t * k * k * v * v * v - 3.0 * n * k * v * acc) / t);
+                }
+            }
+            [acc / a_max, jerk.max(0.0) / j_max]
+        })
+        .collect();
+    move |s: f64| shares[((s / ds).floor().max(0.0) as usize).min(m - 1)]
 }
 
 // The braking distances and envelope live in the motion-profile module; `optim` calls them
@@ -261,8 +437,55 @@ pub fn point_caps(
 
 /// Re-planning rounds for samples the geometric caps left over a kinematic limit.
 const MAX_ROUNDS: usize = 8;
+/// Excesses up to this ratio lower the acceleration or jerk the profile plans to, larger ones
+/// the feed cap around them.
+const SLIGHT: f64 = 1.05;
 /// Grid cells on each side of such a sample whose cap is lowered.
 const OVER_REACH: isize = 5;
+
+/// What the re-planning rounds have learned: the shares of A and J the profile plans to,
+/// whether each was softened, and the caps lowered around large excesses (per cell of
+/// `over_step` mm).
+struct Replan {
+    shares: [f64; 2],
+    softened: [bool; 2],
+    over: Vec<f64>,
+    over_step: f64,
+}
+
+impl Replan {
+    /// Takes in a plan's kinematic excesses. A slight one is the path's tangential
+    /// acceleration or jerk adding to its normal ones in a curve, anywhere the profile is at
+    /// its limits: plan every change a little softer, once (an excess the softer profile
+    /// still has is the feature's). A larger one is a feature the caps missed: slow there.
+    fn absorb(&mut self, kinematic: Vec<&check::Violation>, samples: &[PassSample]) {
+        let kind = |v: &check::Violation| usize::from(v.constraint.starts_with("jerk"));
+        let (slight, large): (Vec<_>, Vec<_>) = kinematic
+            .into_iter()
+            .partition(|v| v.max_ratio <= SLIGHT && !self.softened[kind(v)]);
+        for v in slight {
+            let i = kind(v);
+            self.shares[i] = self.shares[i].min(1.0 / (v.max_ratio * (1.0 + 1e-3)));
+            self.softened[i] = true;
+        }
+        for v in large {
+            let k0 = samples
+                .partition_point(|p| p.t_s < v.t_start_s)
+                .min(samples.len().saturating_sub(1));
+            let feed = samples.get(k0).map_or(0.0, |p| p.feed_mm_s).max(1e-3);
+            let target = 0.97 * feed / v.max_ratio.max(1.0).sqrt();
+            let centre = (v.s_mm / self.over_step).round() as isize;
+            for d in -OVER_REACH..=OVER_REACH {
+                if let Some(o) = usize::try_from(centre + d)
+                    .ok()
+                    .and_then(|k| self.over.get_mut(k))
+                {
+                    *o = o.min(target);
+                }
+            }
+        }
+    }
+}
 
 /// A plan: the samples, and their arc lengths, x and y (mm) for the check.
 type Planned = (Vec<PassSample>, Vec<f64>, Vec<f64>, Vec<f64>);
@@ -275,6 +498,7 @@ fn plan_once(
     limits: &Limits,
     ts_s: f64,
     cap: &dyn Fn(f64) -> f64,
+    shares: &dyn Fn(f64) -> [f64; 2],
     reference: &Reference,
     to_ref: f64,
     predictor: Option<&dyn Predictor>,
@@ -288,6 +512,7 @@ fn plan_once(
         limits.jerk_mm_s3,
         ts_s,
         cap,
+        shares,
     )?;
     let n = s_mm.len();
     let feed: Vec<f64> = (0..n)
@@ -365,21 +590,49 @@ pub fn optimize_caps(
     let cap_at = stretch_caps(&points, caps);
     let reference = Reference::new(path, CORNER_DEG, FINE_CHORD_MM);
     let to_ref = reference.length_mm() / length;
-    let geometric = geometric_caps(&reference, length, limits, ts_s, PLANNER_STEP_MM);
+    let geometric = caps_by_rule(
+        &reference,
+        length,
+        limits,
+        ts_s,
+        PLANNER_STEP_MM,
+        &PLANNER_RULE,
+    );
+    let tangential = tangential_shares(&reference, length, limits, PLANNER_STEP_MM, &geometric);
     // Plan, check exactly, and where a sample still breaks a kinematic limit (a corner or
     // curvature step the grid did not resolve), lower the cap around it and plan again.
     let over_step = PLANNER_STEP_MM;
     let n_over = (length / over_step).ceil() as usize + 1;
-    let mut over = vec![f64::INFINITY; n_over];
     let mut round = 0;
+    // The shares of A and J the profile plans to (see `SLIGHT`).
+    let mut replan = Replan {
+        shares: [1.0; 2],
+        softened: [false; 2],
+        over: vec![f64::INFINITY; n_over],
+        over_step,
+    };
     let (samples, check) = loop {
         round += 1;
         let cap = |s: f64| {
             let k = ((s / over_step).floor().max(0.0) as usize).min(n_over - 1);
-            cap_at(s).min(geometric(s)).min(over[k])
+            cap_at(s).min(geometric(s)).min(replan.over[k])
+        };
+        let planning = Limits {
+            acc_mm_s2: replan.shares[0] * limits.acc_mm_s2,
+            jerk_mm_s3: replan.shares[1] * limits.jerk_mm_s3,
+            ..*limits
         };
         let (samples, s_mm, x, y) = plan_once(
-            path, z_mm, limits, ts_s, &cap, &reference, to_ref, predictor, &points,
+            path,
+            z_mm,
+            &planning,
+            ts_s,
+            &cap,
+            &tangential,
+            &reference,
+            to_ref,
+            predictor,
+            &points,
         )?;
         let model = predictor.map(|p| (p, e_max, limits.torque_nm));
         let check = check::check(&CheckInput {
@@ -404,22 +657,7 @@ pub fn optimize_caps(
         if kinematic.is_empty() || round >= MAX_ROUNDS {
             break (samples, check);
         }
-        for v in kinematic {
-            let k0 = samples
-                .partition_point(|p| p.t_s < v.t_start_s)
-                .min(samples.len() - 1);
-            let feed = samples[k0].feed_mm_s.max(1e-3);
-            let target = 0.9 * feed / v.max_ratio.max(1.0);
-            let centre = (v.s_mm / over_step).round() as isize;
-            for d in -OVER_REACH..=OVER_REACH {
-                if let Some(o) = usize::try_from(centre + d)
-                    .ok()
-                    .and_then(|k| over.get_mut(k))
-                {
-                    *o = o.min(target);
-                }
-            }
-        }
+        replan.absorb(kinematic, &samples);
     };
     let n = samples.len();
     let mut result = PassResult {
@@ -681,7 +919,14 @@ mod sample_tests {
                     r.check.max_ratio,
                     &r.check.violations[..r.check.violations.len().min(4)]
                 );
-                assert!(r.check.monotone && r.check.end_error_mm < 1e-6);
+                assert!(
+                    r.check.monotone && r.check.end_error_mm < 1e-6,
+                    "{part:?} pass {}: monotone {}, end error {} mm, {:?}",
+                    p.id,
+                    r.check.monotone,
+                    r.check.end_error_mm,
+                    r.slowdown
+                );
             }
         }
     }
