@@ -61,8 +61,20 @@ fn holds(r: &PassResult) -> Result<(), String> {
     Ok(())
 }
 
+/// The property tests' configuration: `LIMIT_CASES` cases (default 12) from a fixed seed
+/// (`LIMIT_SEED`, default 1), so a CI run is the same on every machine; a new seed searches
+/// new limit sets.
+fn limit_config() -> ProptestConfig {
+    let env = |name: &str| std::env::var(name).ok().and_then(|v| v.parse().ok());
+    ProptestConfig {
+        cases: env("LIMIT_CASES").map_or(12, |c: u64| c as u32),
+        rng_seed: proptest::test_runner::RngSeed::Fixed(env("LIMIT_SEED").unwrap_or(1)),
+        ..ProptestConfig::default()
+    }
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: std::env::var("LIMIT_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(12), ..ProptestConfig::default() })]
+    #![proptest_config(limit_config())]
 
     /// Both optimizers keep every exact ratio within 1.01 under any accepted limits, on a
     /// path that takes them about two seconds (longer, the SLP's windows would make the
@@ -119,7 +131,7 @@ fn limits_in_ranges(u: [f64; 4]) -> Limits {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: std::env::var("LIMIT_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(12), ..ProptestConfig::default() })]
+    #![proptest_config(limit_config())]
 
     /// Over the whole accepted ranges, their corners included, both optimizers keep every
     /// exact kinematic ratio within 1 + the acceptance tolerance (where a plan breaks one, the
