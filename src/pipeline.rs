@@ -69,18 +69,7 @@ pub const WITHIN_TOL: f64 = 0.01;
 
 /// Whether `r` holds every kinematic limit (by its exact check, within [`WITHIN_TOL`]).
 pub fn within_kinematics(r: &PassResult) -> bool {
-    let m = &r.check.max_ratio;
-    [
-        m.feed,
-        m.acc_x,
-        m.acc_y,
-        m.acc_path,
-        m.jerk_x,
-        m.jerk_y,
-        m.jerk_path,
-    ]
-    .into_iter()
-    .all(|x| x <= 1.0 + WITHIN_TOL)
+    r.check.max_ratio.kinematic() <= 1.0 + WITHIN_TOL
 }
 
 /// Whether `r` keeps the model's contour-error and torque bounds (its exact check, within

@@ -912,7 +912,7 @@ pub fn evaluate(
         max_torque_at_mm: f64::NAN,
     };
     let confirm_time_s = t_confirm.elapsed().as_secs_f64();
-    let kinematic_max_ratio = run::kinematic_ratio(&result.check.max_ratio);
+    let kinematic_max_ratio = result.check.max_ratio.kinematic();
     let contour_error_ratio = m.max_contour_error_um / e_max;
     let torque_ratio = m.max_torque_nm / t_max;
     Ok(PassYardstick {

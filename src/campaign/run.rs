@@ -13,7 +13,7 @@ use crate::geom::path::Path as GeomPath;
 use crate::interp::{self, Segment};
 use crate::learn::{self, Geometry, LearnSettings, PassPredictor, Predictor, Store};
 use crate::limits::Limits;
-use crate::optim::{self, OptimSettings};
+use crate::optim::OptimSettings;
 use crate::traj::{self, Trajectory};
 use crate::twin::{self, Machine, Workpiece};
 use std::path::{Path, PathBuf};
@@ -708,7 +708,7 @@ impl<'a> Campaign<'a> {
             Err(e) => return Motion::fallback(&cons.traj, format!("the optimizer gave up: {e}")),
         };
         let r = &o.result;
-        let ratio = kinematic_ratio(&r.check.max_ratio);
+        let ratio = r.check.max_ratio.kinematic();
         let mut motion = if ratio <= 1.0 + KINEMATIC_TOL && r.cycle_time_s <= cons.time_s {
             Motion::planned(Mode::Optimized, r.to_trajectory(self.part.spindle_rpm))
         } else if ratio > 1.0 + KINEMATIC_TOL {
@@ -882,22 +882,8 @@ impl<'a> Campaign<'a> {
 }
 
 /// Share above a kinematic limit an optimized trajectory may have and still be executed
-/// (the 1 % for the exact finite-difference check).
-pub const KINEMATIC_TOL: f64 = 0.01;
-
-pub(super) fn kinematic_ratio(r: &optim::check::Ratios) -> f64 {
-    [
-        r.feed,
-        r.acc_x,
-        r.acc_y,
-        r.acc_path,
-        r.jerk_x,
-        r.jerk_y,
-        r.jerk_path,
-    ]
-    .into_iter()
-    .fold(0.0, f64::max)
-}
+/// (the 1 % for the exact finite-difference check): the pipeline's own.
+pub const KINEMATIC_TOL: f64 = crate::pipeline::WITHIN_TOL;
 
 fn plan_fallback() -> Mode {
     Mode::Conservative {

@@ -78,6 +78,11 @@ impl Ratios {
         }
     }
 
+    /// The largest of the kinematic ratios (feed, accelerations and jerks; not the model's).
+    pub fn kinematic(&self) -> f64 {
+        (0..7).map(|i| self.get(i)).fold(0.0, f64::max)
+    }
+
     /// The largest of all ratios.
     pub fn max(&self) -> f64 {
         (0..9).map(|i| self.get(i)).fold(0.0, f64::max)
