@@ -397,10 +397,11 @@ pub fn optimize_pass(
     let (nc, d, nw) = (set.cp_interval_samples, set.degree, set.window_samples);
     let basis = Basis::new(d, nc, set.ts_s);
     let model = predictor.map(|p| (p, limits.contour_error_um(class), limits.torque_nm));
-    let (feed_caps, tight_mm) = feed_caps_of(&reference, length, limits, model, set);
+    let guides = feed_caps_of(&reference, length, limits, model, set);
     let ctx = slp::Ctx {
-        feed_caps: &feed_caps,
-        tight_mm: &tight_mm,
+        feed_caps: &guides.fresh,
+        in_brake_caps: &guides.in_brake,
+        tight_mm: &guides.tight_mm,
         basis: &basis,
         reference: &reference,
         scales: Scales {
@@ -950,18 +951,34 @@ pub(super) fn pass_samples(
         .collect()
 }
 
-/// The window LPs' feed caps on the grid along the path, as (s mm, cap mm/s) where under
-/// F_max, and the arc lengths (mm) of the tight cells (see the comments within).
+/// The feed caps along the path, each list as (s mm, cap mm/s) where under F_max.
+#[derive(Debug, Default)]
+struct GuideCaps {
+    /// Lowered to their braking envelope from a brake that starts at zero acceleration: a
+    /// state at rest in acceleration under them can always brake in time. The backup, the
+    /// warm start and a window's last sample keep to them.
+    fresh: Vec<(f64, f64)>,
+    /// Lowered to the envelope of a brake already in progress (`in_brake_feed_mm_s`): the
+    /// highest feed any jerk-limited brake has there. The LP's cap rows inside a window.
+    in_brake: Vec<(f64, f64)>,
+    /// Arc lengths (mm) of the grid cells whose geometric cap is under SIM_SHARE of F_max:
+    /// kinks and tiny-chord clusters, near which the SLP's linearization holds only over µm.
+    tight_mm: Vec<f64>,
+}
+
+/// The window LPs' feed caps on the grid along the path and the tight cells (see the
+/// comments within).
 fn feed_caps_of(
     reference: &Reference,
     length: f64,
     limits: &Limits,
     model: Option<(&dyn Predictor, f64, f64)>,
     set: &OptimSettings,
-) -> (Vec<(f64, f64)>, Vec<f64>) {
-    // Arc lengths (mm) of the grid cells whose geometric cap is under SIM_SHARE of F_max:
-    // kinks and tiny-chord clusters, near which the SLP's linearization holds only over µm.
-    let mut tight_mm: Vec<f64> = Vec::new();
+) -> GuideCaps {
+    let mut out = GuideCaps::default();
+    if !set.feed_caps {
+        return out;
+    }
     // Feed caps on a grid along the path (see `slp::feed_cap_rows`): the reference's geometric
     // caps and, with a model, between two constraint points the lower of the feeds the model
     // allows there (its bound is checked only at the points, which the plan would otherwise
@@ -969,7 +986,7 @@ fn feed_caps_of(
     // allows no feed at all, the conservative one (the paper's backup). They are then lowered
     // to their braking envelope (`caps::braking_envelope`), so a window's last samples know
     // the features past its end. The backup and the warm start target them too.
-    let feed_caps: Vec<(f64, f64)> = if set.feed_caps {
+    {
         let floor = MIN_CAP_SHARE * limits.feed_mm_s;
         let (acc, jerk) = (
             ENVELOPE_ACC_SHARE * limits.acc_mm_s2,
@@ -997,24 +1014,75 @@ fn feed_caps_of(
             .map(|i| {
                 let g = geometric(at(i));
                 if g < tight_feed {
-                    tight_mm.push(at(i));
+                    out.tight_mm.push(at(i));
                 }
                 g.min(model_cap(at(i)))
             })
             .collect();
-        caps::braking_envelope(&mut grid, length / m as f64, limits.feed_mm_s, acc, jerk);
+        let ds_mm = length / m as f64;
+        let in_brake = in_brake_envelope(&grid, ds_mm, limits.feed_mm_s, acc, jerk);
+        caps::braking_envelope(&mut grid, ds_mm, limits.feed_mm_s, acc, jerk);
         // A row at every cell where the cap is low (a crawl, where each µm costs ms), on the
         // coarser CAP_STEP_MM elsewhere (the envelope is smooth there; ten times fewer rows).
         let thin = ((caps::CAP_STEP_MM / step_mm).round() as usize).max(1);
-        grid.into_iter()
-            .enumerate()
-            .filter(|&(i, c)| c < tight_feed || (i % thin == 0 && c < limits.feed_mm_s))
-            .map(|(i, c)| (at(i), c))
-            .collect()
-    } else {
-        Vec::new()
-    };
-    (feed_caps, tight_mm)
+        let listed = |grid: Vec<f64>| -> Vec<(f64, f64)> {
+            grid.into_iter()
+                .enumerate()
+                .filter(|&(i, c)| c < tight_feed || (i % thin == 0 && c < limits.feed_mm_s))
+                .map(|(i, c)| (at(i), c))
+                .collect()
+        };
+        out.fresh = listed(grid);
+        out.in_brake = listed(in_brake);
+    }
+    out
+}
+
+/// The highest feed (mm/s) a jerk-limited brake can have `d_mm` (mm) before it reaches `c`
+/// (mm/s) at zero acceleration, under `a` (mm/s²) and `j` (mm/s³): the brake's last phase
+/// backwards, its deceleration ramped from 0 up to `a` at `j`, then held. Unlike
+/// `braking_distance_mm` (a brake that starts at zero acceleration), the brake is taken as
+/// already under way: the feed of the time-optimal brake there.
+fn in_brake_feed_mm_s(d_mm: f64, c: f64, a: f64, j: f64) -> f64 {
+    // The ramp: t before the end, the feed is c + j t²/2 and the distance c t + j t³/6.
+    let t1 = a / j;
+    let s1 = c * t1 + j * t1.powi(3) / 6.0;
+    let v1 = c + 0.5 * a * t1;
+    if d_mm >= s1 {
+        return (v1 * v1 + 2.0 * a * (d_mm - s1)).sqrt();
+    }
+    // Newton from above on the convex c t + j t³/6 = d converges monotonically.
+    let mut t = (6.0 * d_mm / j).cbrt();
+    if c > 0.0 {
+        t = t.min(d_mm / c);
+    }
+    for _ in 0..8 {
+        let f = c * t + j * t.powi(3) / 6.0 - d_mm;
+        let df = c + 0.5 * j * t * t;
+        if df.is_nan() || df <= 0.0 {
+            break;
+        }
+        t -= f / df;
+    }
+    c + 0.5 * j * t * t
+}
+
+/// Caps (mm/s) on a grid of step `ds_mm` (mm) lowered to the envelope of brakes under way
+/// (`in_brake_feed_mm_s`) towards every later cell's cap; caps at or above `f_max_mm_s`
+/// start none.
+fn in_brake_envelope(raw: &[f64], ds_mm: f64, f_max_mm_s: f64, a: f64, j: f64) -> Vec<f64> {
+    let mut out = raw.to_vec();
+    for (k, &c) in raw.iter().enumerate().filter(|p| *p.1 < f_max_mm_s) {
+        for back in 1..=k {
+            let v = in_brake_feed_mm_s(back as f64 * ds_mm, c, a, j);
+            if v >= f_max_mm_s {
+                break;
+            }
+            let i = k - back;
+            out[i] = out[i].min(v);
+        }
+    }
+    out
 }
 
 /// The bounds of the constraint point nearest to `s_mm` at `feed_mm_s`.
@@ -1033,4 +1101,55 @@ fn nearest_bounds(p: &dyn Predictor, s_mm: f64, feed_mm_s: f64) -> (f64, f64) {
     };
     let pr = p.predict(j, feed_mm_s.max(0.0));
     (pr.contour_error_um.bound(), pr.torque_nm.bound())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The in-brake feed is that of the time-optimal brake integrated backwards from the cap
+    /// in small steps (deceleration ramped up at J, then held at A), above the feed of a brake
+    /// that starts at zero acceleration, and the cap itself at the cap.
+    #[test]
+    fn the_in_brake_feed_is_the_time_optimal_brakes() {
+        let (a, j) = (400.0, 25_000.0);
+        for c in [0.0, 0.5, 3.0, 10.0] {
+            assert_eq!(in_brake_feed_mm_s(0.0, c, a, j), c);
+            // Backwards from the cap at rest in acceleration: dt = 1 µs.
+            let dt = 1e-6;
+            let (mut v, mut dec, mut s) = (c, 0.0f64, 0.0);
+            for step in 1..=60_000 {
+                dec = (dec + j * dt).min(a);
+                v += dec * dt;
+                s += v * dt;
+                if step % 5_000 == 0 {
+                    let got = in_brake_feed_mm_s(s, c, a, j);
+                    assert!(
+                        (got - v).abs() <= 1e-3 * (1.0 + v),
+                        "c = {c}, d = {s}: {got} against {v}"
+                    );
+                    let fresh = crate::motion::braking_distance_mm(got, c, a, j);
+                    assert!(fresh >= s * (1.0 - 1e-9), "c = {c}, d = {s}: {fresh}");
+                }
+            }
+        }
+    }
+
+    /// The envelope lowers the cells before a cap to the in-brake feed and leaves the cap and
+    /// what is past it.
+    #[test]
+    fn the_in_brake_envelope_falls_to_each_cap() {
+        let (a, j, f) = (500.0, 25_000.0, 15.0);
+        let ds = 0.002;
+        let mut raw = vec![f; 400];
+        raw[300] = 0.5;
+        let env = in_brake_envelope(&raw, ds, f, a, j);
+        assert_eq!(env[300], 0.5);
+        assert!(env[301..].iter().all(|&v| v == f));
+        for back in [1, 10, 100] {
+            let want = in_brake_feed_mm_s(back as f64 * ds, 0.5, a, j).min(f);
+            assert_eq!(env[300 - back], want);
+        }
+        assert!(env.windows(2).take(300).all(|w| w[0] >= w[1]));
+    }
 }

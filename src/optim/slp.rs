@@ -86,6 +86,9 @@ pub(crate) struct Ctx<'a> {
     /// Feed caps from the reference's geometry, (s mm, cap mm/s) ascending in s, where the cap
     /// is under F_max (see [`feed_cap_rows`]).
     pub feed_caps: &'a [(f64, f64)],
+    /// The same caps lowered only to the envelope of brakes under way, (s mm, cap mm/s): the
+    /// rows inside a window (see [`feed_cap_rows`]).
+    pub in_brake_caps: &'a [(f64, f64)],
     /// Arc lengths (mm, ascending) of the tight features: grid cells whose geometric cap is
     /// under a fifth of F_max (kinks, clusters of tiny chords).
     pub tight_mm: &'a [f64],
@@ -271,6 +274,13 @@ fn model_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) -> Result
 /// infeasible. They cost time only where the caps are stricter than the exact constraints
 /// (the jerk caps keep a 20 % margin). The exact check does not include them.
 ///
+/// Inside the window the caps are those of brakes under way (`Ctx::in_brake_caps`): the
+/// exact rows see to the rest of a brake, and the caps of a brake that starts at zero
+/// acceleration held the feed before each tooth root of the gear at that of a fresh brake,
+/// not of the brake in progress (1.6-2.4 % of its passes' cycle times at the real J). Only
+/// the window's last sample, which the next window may have to brake from afresh, keeps to
+/// such a cap (`Ctx::feed_caps`).
+///
 /// A cap the window cannot brake to from its first sample's feed and acceleration (under the
 /// machine's limits) and that the equilibrium is over may keep its value there: the caps
 /// only guide. Every other cap holds, even where the equilibrium is over it.
@@ -280,9 +290,7 @@ fn feed_cap_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) {
     let v0 = (eq.s[4] - eq.s[2]) / (2.0 * ts);
     let a0 = (eq.s[4] - 2.0 * eq.s[3] + eq.s[2]) / (ts * ts);
     let (a_max, j_max) = (1.0 / ctx.scales.inv_acc, 1.0 / ctx.scales.inv_jerk);
-    let caps = ctx.feed_caps;
-    let first = caps.partition_point(|p| p.0 <= lo);
-    for &(sj, cap) in caps[first..].iter().take_while(|p| p.0 <= hi) {
+    let mut cap_row = |sj: f64, cap: f64| {
         let (l, c) = feed_at_point(eq, nw, ts, sj);
         let c = c.map(|ci| ci / cap);
         let at_eq: f64 = (0..4).map(|i| c[i] * eq.s[l[i] as usize]).sum();
@@ -298,6 +306,20 @@ fn feed_cap_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) {
                 0.0
             },
         });
+    };
+    let caps = ctx.in_brake_caps;
+    let first = caps.partition_point(|p| p.0 <= lo);
+    for &(sj, cap) in caps[first..].iter().take_while(|p| p.0 <= hi) {
+        cap_row(sj, cap);
+    }
+    // The last sample under the fresh brake's cap there (the next listed one, the envelope
+    // falling towards what it brakes for; none where the list skips a stretch under F_max).
+    let fresh = ctx.feed_caps;
+    if let Some(&(s_next, cap)) = fresh.get(fresh.partition_point(|p| p.0 < hi))
+        && s_next - hi <= super::caps::CAP_STEP_MM
+        && hi > lo
+    {
+        cap_row(hi, cap);
     }
     // The caps' braking envelope assumes a brake that starts at zero acceleration: the
     // window ends not accelerating, so the next one can brake for what lies past it.
