@@ -57,7 +57,7 @@ use crate::limits::{LimitError, Limits};
 use crate::traj::{TrajSample, Trajectory};
 use backup::{BackupLimits, State};
 use bspline::Basis;
-use check::{CheckInput, Scales};
+use check::{CheckInput, Scales, kinematic_ratios};
 use reference::Reference;
 use serde::Serialize;
 use std::time::Instant;
@@ -907,7 +907,61 @@ fn sample_progress(cps: &[f64], ctx: &slp::Ctx, jerk_mm_s3: f64) -> Vec<f64> {
     if let Some(l) = s.last_mut() {
         *l = length;
     }
+    trim_rests(&mut s, ctx);
     s
+}
+
+/// Most samples [`trim_rests`] drops at either end.
+const MAX_TRIMMED_SAMPLES: usize = 40;
+
+/// Drops the spline's slow start and stop where the exact stencils allow: a spline of
+/// degree d leaves rest with its first d − 1 derivatives at 0, so over its first knot
+/// interval it creeps (s ∝ t⁴), where the time-optimal start jumps to the jerk or
+/// acceleration limit in one sample; the same before the end. At each end the most samples
+/// next to the rest sample are dropped (up to [`MAX_TRIMMED_SAMPLES`]) such that every
+/// stencil across the new joint, with the check's padding at rest, is within the limits
+/// (`kinematic_ratios` ≤ 1); the stencils away from the joint are the spline's own. At
+/// J = 10⁹ the spline's start and stop took 11 ms each over the reference's.
+fn trim_rests(s: &mut Vec<f64>, ctx: &slp::Ctx) {
+    // The stencils of `q` (progress, mm) ending at indices 3.. of it.
+    let within = |q: &[f64]| {
+        let (mut x, mut y) = (Vec::with_capacity(q.len()), Vec::with_capacity(q.len()));
+        for &v in q {
+            let p = ctx.reference.at(v).0;
+            x.push(p[0]);
+            y.push(p[1]);
+        }
+        (3..q.len()).all(|m| {
+            kinematic_ratios(q, &x, &y, m, &ctx.scales)
+                .iter()
+                .all(|&r| r <= 1.0)
+        })
+    };
+    let n = s.len();
+    if n < 2 * MAX_TRIMMED_SAMPLES + 8 {
+        return;
+    }
+    // The start: rest (three padding samples and s_0), then s_{m+1}.. after dropping m.
+    let head = (1..=MAX_TRIMMED_SAMPLES)
+        .filter(|&m| {
+            let mut q = vec![s[0]; 4];
+            q.extend_from_slice(&s[m + 1..m + 4]);
+            within(&q)
+        })
+        .max()
+        .unwrap_or(0);
+    // The end: ..s_{n−2−m}, then L and the padding at rest.
+    let tail = (1..=MAX_TRIMMED_SAMPLES)
+        .filter(|&m| {
+            let last = n - 2 - m;
+            let mut q = s[last - 3..=last].to_vec();
+            q.extend([s[n - 1]; 4]);
+            within(&q)
+        })
+        .max()
+        .unwrap_or(0);
+    s.drain(n - 1 - tail..n - 1);
+    s.drain(1..=head);
 }
 
 /// The pass's samples from its progress `s` and positions `x`, `y` (mm) at T_s = `ts` s:
