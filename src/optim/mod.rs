@@ -1074,7 +1074,9 @@ fn feed_caps_of(
             })
             .collect();
         let ds_mm = length / m as f64;
-        let in_brake = in_brake_envelope(&grid, ds_mm, limits.feed_mm_s, acc, jerk);
+        let in_brake = envelope(&grid, ds_mm, limits.feed_mm_s, |d, c| {
+            in_brake_feed_mm_s(d, c, acc, jerk)
+        });
         caps::braking_envelope(&mut grid, ds_mm, limits.feed_mm_s, acc, jerk);
         // A row at every cell where the cap is low (a crawl, where each µm costs ms), on the
         // coarser CAP_STEP_MM elsewhere (the envelope is smooth there; ten times fewer rows).
@@ -1121,14 +1123,19 @@ fn in_brake_feed_mm_s(d_mm: f64, c: f64, a: f64, j: f64) -> f64 {
     c + 0.5 * j * t * t
 }
 
-/// Caps (mm/s) on a grid of step `ds_mm` (mm) lowered to the envelope of brakes under way
-/// (`in_brake_feed_mm_s`) towards every later cell's cap; caps at or above `f_max_mm_s`
-/// start none.
-fn in_brake_envelope(raw: &[f64], ds_mm: f64, f_max_mm_s: f64, a: f64, j: f64) -> Vec<f64> {
+/// Caps (mm/s) on a grid of step `ds_mm` (mm) lowered to their braking envelope: each cell
+/// to `feed_before(d, c)`, the highest feed `d` mm before a cap `c` (increasing in `d`), for
+/// every later cell's cap; caps at or above `f_max_mm_s` start none.
+fn envelope(
+    raw: &[f64],
+    ds_mm: f64,
+    f_max_mm_s: f64,
+    feed_before: impl Fn(f64, f64) -> f64,
+) -> Vec<f64> {
     let mut out = raw.to_vec();
     for (k, &c) in raw.iter().enumerate().filter(|p| *p.1 < f_max_mm_s) {
         for back in 1..=k {
-            let v = in_brake_feed_mm_s(back as f64 * ds_mm, c, a, j);
+            let v = feed_before(back as f64 * ds_mm, c);
             if v >= f_max_mm_s {
                 break;
             }
@@ -1197,7 +1204,7 @@ mod tests {
         let ds = 0.002;
         let mut raw = vec![f; 400];
         raw[300] = 0.5;
-        let env = in_brake_envelope(&raw, ds, f, a, j);
+        let env = envelope(&raw, ds, f, |d, c| in_brake_feed_mm_s(d, c, a, j));
         assert_eq!(env[300], 0.5);
         assert!(env[301..].iter().all(|&v| v == f));
         for back in [1, 10, 100] {

@@ -426,11 +426,14 @@ fn the_jerk_limited_reference_holds_every_limit_and_is_the_fastest() {
 }
 
 /// The SLP against the jerk-limited reference, without a model: within 2 % at the machine's
-/// jerk limit and 0.5 % with the jerk limit lifted, where it reaches that; the gear's
-/// pass 5 (2.4 %) and the gear at J = 10⁹ (0.9-1.0 %: the 10 ms knots round each brake's
-/// acceleration corners at the tooth roots) are held to the ratios measured, with a margin.
-/// Before the guide caps' 2 µm grid the gear took 1.045-1.065× and the tensile part up to
-/// 1.052× at the real J. Every exact ratio within the check's tolerance.
+/// jerk limit and 0.5 % with the jerk limit lifted, where it reaches that, each held to the
+/// ratio measured with a margin of about 0.3 %. Measured at the real J: airfoil pass 5
+/// 1.002, tensile pass 0 1.007, gear pass 0 1.011, pass 5 1.011 (1.016 and 1.024 while
+/// the guide caps held each brake to a fresh brake's feed); at J = 10⁹: airfoil pass 0
+/// 1.002 and tensile pass 0 1.001 (1.003 and 1.002 before the creeping start and stop were
+/// trimmed), gear pass 0 1.009 (its 10 ms knots round each tooth root's bang-bang
+/// acceleration). Before the guide caps' 2 µm grid the gear took 1.045-1.065× and the
+/// tensile part up to 1.052× at the real J. Every exact ratio within the check's tolerance.
 #[test]
 fn the_slp_is_close_to_the_jerk_limited_reference() {
     let real = Limits::default();
@@ -440,11 +443,12 @@ fn the_slp_is_close_to_the_jerk_limited_reference() {
     };
     let settings = OptimSettings::default();
     for (part, id, limits, bound) in [
-        ("airfoil", 5, real, 1.02),
-        ("tensile", 0, real, 1.02),
-        ("gear", 0, real, 1.02),
-        ("gear", 5, real, 1.03),
-        ("tensile", 0, lifted, 1.005),
+        ("airfoil", 5, real, 1.005),
+        ("tensile", 0, real, 1.01),
+        ("gear", 0, real, 1.014),
+        ("gear", 5, real, 1.014),
+        ("airfoil", 0, lifted, 1.004),
+        ("tensile", 0, lifted, 1.003),
         ("gear", 0, lifted, 1.012),
     ] {
         let p = &sample_passes(part)[id];
