@@ -48,7 +48,11 @@ pub(crate) const PLANNER_STEP_MM: f64 = 0.002;
 /// - a curvature step Δκ (line into arc) steps the normal acceleration within one sample:
 ///   v ≤ √(J·Ts/Δκ);
 /// - a kink (a turn much larger than the curvature explains) turns the velocity within one
-///   sample, a jerk of 2v·sin(θ/2)/Ts²: v ≤ J·Ts²/(2 sin(θ/2)).
+///   sample, a jerk of 2v·sin(θ/2)/Ts²: v ≤ J·Ts²/(2 sin(θ/2));
+/// - (the cap planner's rule only) the velocity turning at a constant feed is a jerk κ²v³
+///   along the tangent: v ≤ ∛(0.75·J/κ²), so that a tight fillet (κ = 10/mm) leaves the
+///   path's own acceleration a quarter of J (where it took all of J, the profile could not
+///   change its feed there and crawled or stopped).
 ///
 /// Where these put a cell's cap under [`SIM_SHARE`] of F_max, the cap is instead the highest
 /// constant feed at which the reference, sampled as the exact check samples it, stays within
@@ -80,6 +84,9 @@ struct StepRule {
     /// (as the check does: their share on the axis nearest the normal, max(|n_x|, |n_y|) ≥
     /// 1/√2) rather than along the normal.
     per_axis: bool,
+    /// Share of J the turning of the velocity at a constant feed, κ²v³, may take on an axis
+    /// (`None`: not capped).
+    turning_share: Option<f64>,
 }
 
 /// The SLP's caps: its guidance rows were tuned on these.
@@ -88,7 +95,15 @@ const SLP_RULE: StepRule = StepRule {
     phase_factor: 1.0,
     two_cells: false,
     per_axis: false,
+    turning_share: None,
 };
+
+/// Share of J a curve's turning at a constant feed (κ²v³) may take under the cap planner's
+/// caps, so that the path's own jerk keeps some.
+const TURN_SHARE: f64 = 0.75;
+/// Share of the jerk a curve's turning leaves that the tangential acceleration's term
+/// 3κv·s̈ may take.
+const ACC_OF_JERK_LEFT: f64 = 0.5;
 
 /// The cap planner's: the exact worst case of a step, read whole, at the share of J that the
 /// re-planning leaves for the path's own tangential jerk.
@@ -97,6 +112,7 @@ const PLANNER_RULE: StepRule = StepRule {
     phase_factor: 0.75,
     two_cells: true,
     per_axis: true,
+    turning_share: Some(TURN_SHARE),
 };
 
 /// [`geometric_caps`] under a [`StepRule`].
@@ -135,6 +151,9 @@ fn caps_by_rule<'a>(
         };
         if c[k].abs() > 1e-12 {
             v = v.min((a_max / (c[k].abs() * axis)).sqrt());
+            if let Some(share) = rule.turning_share {
+                v = v.min((share * limits.jerk_mm_s3 / (c[k] * c[k] * axis)).cbrt());
+            }
         }
         let before = if k > 0 { c[k - 1] } else { 0.0 };
         let after = if k + 1 < c.len() { c[k + 1] } else { 0.0 };
@@ -285,6 +304,14 @@ fn tangential_shares(
             for (t, n) in [(c, sn), (sn, c)] {
                 if t > 1e-9 {
                     acc = acc.min((a_max - n * an) / t);
+                }
+            }
+            // The tangential acceleration's jerk term 3κv·s̈ may not eat the jerk the
+            // turning leaves: keep a share of it for s⃛.
+            for (t, n) in [(c, sn), (sn, c)] {
+                if n > 1e-9 {
+                    let left = (j_max - t * k * k * v * v * v).max(0.0);
+                    acc = acc.min(ACC_OF_JERK_LEFT * left / (3.0 * n * k * v));
                 }
             }
             let acc = acc.max(0.0);

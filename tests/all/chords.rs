@@ -236,3 +236,39 @@ fn chords_of_an_oval_are_as_fast_as_its_arcs() {
 fn a_corner_among_chords_stays_a_corner() {
     check_shape("lens", &lens());
 }
+
+/// A 12 × 8 mm rectangle with R0.1 corners (bCNC's own CAM writes such fillets as nine
+/// chords of 0.02–0.03 mm), counter-clockwise from (0.1, 0).
+fn tiny_fillets() -> Vec<Shape> {
+    let (r, w, h) = (0.1, 12.0, 8.0);
+    vec![
+        Shape::Line([r, 0.0], [w - r, 0.0]),
+        Shape::Arc([w - r, r], r, -FRAC_PI_2, FRAC_PI_2),
+        Shape::Line([w, r], [w, h - r]),
+        Shape::Arc([w - r, h - r], r, 0.0, FRAC_PI_2),
+        Shape::Line([w - r, h], [r, h]),
+        Shape::Arc([r, h - r], r, FRAC_PI_2, FRAC_PI_2),
+        Shape::Line([0.0, h - r], [0.0, r]),
+        Shape::Arc([r, r], r, PI, FRAC_PI_2),
+    ]
+}
+
+/// Through a fillet of 0.1 mm the turning of the velocity alone, κ²v³, is a jerk of J at
+/// 5.9 mm/s. Before the cap planner's caps held it, its cells there left the path no jerk of
+/// its own: on the chords it stopped with "no progress", on the arcs it took 1.12× the SLP's
+/// time. Now it passes within 15 % of the SLP (1.07× on the arcs, 1.12× on the chords: the
+/// rest is the tangential shares, computed at the cap's feed, which a slower profile does
+/// not need).
+#[test]
+fn the_cap_planner_passes_tiny_fillets_without_crawling() {
+    for w in [Writing::Arcs, Writing::Chords(0.02, 4)] {
+        let (t, off, _) = pass_times(&program(&tiny_fillets(), w));
+        eprintln!("tiny fillets {w:?}: {t:?}, off the chords by {off:.4} mm");
+        assert!(
+            t.caps_s <= 1.15 * t.slp_s,
+            "{w:?}: caps {} s, slp {} s",
+            t.caps_s,
+            t.slp_s
+        );
+    }
+}
