@@ -1002,6 +1002,22 @@ fn feed_caps_of(
                 g.min(model_cap(at(i)))
             })
             .collect();
+        // The pass ends at rest at L, which a window sees only through its last point, over
+        // its own span. Where a brake from F_max is longer than half a window at F_max (a
+        // low jerk against a high feed: centimetres), the windows would reach the end too
+        // fast to stop, so the envelope brakes for it, to a feed at L from which a brake to
+        // rest takes half a window. (The ratio of braking distance to a window's span grows
+        // with the feed, so F_max is the worst.)
+        let half_window_s = 0.5 * set.window_samples as f64 * set.ts_s;
+        if reach > limits.feed_mm_s * half_window_s
+            && let Some(end) = grid.last_mut()
+        {
+            // A brake to rest of duration T covers v T / 2.
+            let stops = |v: f64| {
+                crate::motion::braking_distance_mm(v, 0.0, acc, jerk) <= 0.5 * v * half_window_s
+            };
+            *end = end.min(caps::bisect_top(0.0, limits.feed_mm_s, 40, stops));
+        }
         caps::braking_envelope(&mut grid, length / m as f64, limits.feed_mm_s, acc, jerk);
         // A row at every cell where the cap is low (a crawl, where each µm costs ms), on the
         // coarser CAP_STEP_MM elsewhere (the envelope is smooth there; ten times fewer rows).

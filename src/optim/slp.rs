@@ -300,8 +300,13 @@ fn feed_cap_rows(ctx: &Ctx, eq: &Samples, nw: usize, rows: &mut Vec<Row>) {
         });
     }
     // The caps' braking envelope assumes a brake that starts at zero acceleration: the
-    // window ends not accelerating, so the next one can brake for what lies past it.
-    let a = ctx.scales.inv_acc / (ctx.scales.ts * ctx.scales.ts);
+    // window ends not accelerating, so the next one can brake for what lies past it. The
+    // excess is relative to the least of A_max and what J_max takes back over half a window:
+    // where the jerk limit is low against A_max, an end acceleration far under A_max is
+    // already one the next window cannot remove.
+    let half_window_s = 0.5 * nw as f64 * ctx.scales.ts;
+    let inv = ctx.scales.inv_acc.max(ctx.scales.inv_jerk / half_window_s);
+    let a = inv / (ctx.scales.ts * ctx.scales.ts);
     let lm = (nw + 3) as u16;
     rows.push(Row {
         q: 0,
@@ -438,6 +443,12 @@ const REJECT_RATIO: f64 = 2.0;
 /// progress in mm of the window's mean: far under [`SLACK_PRICE`], so that no exact limit is
 /// ever given up for a guide, yet enough that a reachable cap is met.
 const GUIDE_PRICE: f64 = 10.0;
+
+/// The guide rows' least price per mm of the window's reach F_max N_w T_s (`Ctx::trust0_mm`),
+/// the most progress a window can make: running over a guide by e (relative) gains up to
+/// about e times the reach, so a price in plain mm lets a fast machine's windows buy their
+/// way past the guides (at 500 mm/s into a state no brake can mend).
+const GUIDE_REACH_PRICE: f64 = 2.0;
 
 /// The least initial trust-region half-width near a tight feature, mm (see `solve_window`).
 const TIGHT_TRUST_MM: f64 = 1e-3;
@@ -761,7 +772,7 @@ impl<'c, 'a> Window<'c, 'a> {
             }
         }
         obj[n] = -SLACK_PRICE;
-        obj[n + 1] = -GUIDE_PRICE;
+        obj[n + 1] = -GUIDE_PRICE.max(GUIDE_REACH_PRICE * ctx.trust0_mm);
         let nc = ctx.basis.samples_per_interval;
         let mut rows = Vec::with_capacity(ROWS_PER_SAMPLE * nw + 16);
         kinematic_rows(ctx, nw, &mut rows);

@@ -194,6 +194,13 @@ fn the_corners_that_broke_the_limits_hold() {
         at(500.0, 447.0, 25_000.0, 0.4),
         at(15.0, 500.0, 1000.0, 0.4),
         at(475.26, 10.0, 1000.0, 0.05),
+        // A fast machine with a low jerk limit: the SLP's windows bought their way past the
+        // soft guides (priced in mm, not in the window's reach) into states no brake could
+        // mend, and reached the pass's end too fast to stop; the slowdown ran out of samples
+        // with the axis jerk 277 times its limit (seed 15 of a probe at F = 500 mm/s).
+        at(500.0, 5875.169, 1000.0, 0.1256),
+        // The same, slowed within its limits but to 148 s where 7.1 s hold them.
+        at(500.0, 20_000.0, 1000.0, 0.5161),
     ];
     let kinematic = |r: &PassResult| (0..7).map(|i| r.check.max_ratio.get(i)).fold(0.0, f64::max);
     for limits in cases {
