@@ -197,7 +197,8 @@ fn the_corners_that_broke_the_limits_hold() {
         // A fast machine with a low jerk limit: the SLP's windows bought their way past the
         // soft guides (priced in mm, not in the window's reach) into states no brake could
         // mend, and reached the pass's end too fast to stop; the slowdown ran out of samples
-        // with the axis jerk 277 times its limit (seed 15 of a probe at F = 500 mm/s).
+        // with the axis jerk 277 times its limit (`SWEEP_FEED=500 cargo run --release --example
+        // limit_sweep -- 11 12`, the tenth set).
         at(500.0, 5875.169, 1000.0, 0.1256),
         // The same, slowed within its limits but to 148 s where 7.1 s hold them.
         at(500.0, 20_000.0, 1000.0, 0.5161),
