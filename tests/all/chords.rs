@@ -44,7 +44,11 @@ impl Shape {
 
 /// The sample's 30 × 20 mm rectangle with R4 corners, counter-clockwise from (4, 0).
 fn rounded_rectangle() -> Vec<Shape> {
-    let (r, w, h) = (4.0, 30.0, 20.0);
+    rectangle(4.0, 30.0, 20.0)
+}
+
+/// A `w` × `h` mm rectangle with corners of radius `r` mm, counter-clockwise from (r, 0).
+fn rectangle(r: f64, w: f64, h: f64) -> Vec<Shape> {
     vec![
         Shape::Line([r, 0.0], [w - r, 0.0]),
         Shape::Arc([w - r, r], r, -FRAC_PI_2, FRAC_PI_2),
@@ -240,17 +244,7 @@ fn a_corner_among_chords_stays_a_corner() {
 /// A 12 × 8 mm rectangle with R0.1 corners (bCNC's own CAM writes such fillets as nine
 /// chords of 0.02–0.03 mm), counter-clockwise from (0.1, 0).
 fn tiny_fillets() -> Vec<Shape> {
-    let (r, w, h) = (0.1, 12.0, 8.0);
-    vec![
-        Shape::Line([r, 0.0], [w - r, 0.0]),
-        Shape::Arc([w - r, r], r, -FRAC_PI_2, FRAC_PI_2),
-        Shape::Line([w, r], [w, h - r]),
-        Shape::Arc([w - r, h - r], r, 0.0, FRAC_PI_2),
-        Shape::Line([w - r, h], [r, h]),
-        Shape::Arc([r, h - r], r, FRAC_PI_2, FRAC_PI_2),
-        Shape::Line([0.0, h - r], [0.0, r]),
-        Shape::Arc([r, r], r, PI, FRAC_PI_2),
-    ]
+    rectangle(0.1, 12.0, 8.0)
 }
 
 /// Through a fillet of 0.1 mm the turning of the velocity alone, κ²v³, is a jerk of J at
