@@ -115,6 +115,21 @@ const PLANNER_RULE: StepRule = StepRule {
     turning_share: Some(TURN_SHARE),
 };
 
+/// The grid of `step_mm` (at most) over a pass of `length_mm`: its cells m, their width (mm)
+/// and the reference's tangent angle at each of the m + 1 nodes (radians).
+fn grid_angles(reference: &Reference, length_mm: f64, step_mm: f64) -> (usize, f64, Vec<f64>) {
+    let to_ref = reference.length_mm() / length_mm;
+    let m = ((length_mm / step_mm).ceil() as usize).max(1);
+    let ds = length_mm / m as f64;
+    let angles = (0..=m)
+        .map(|i| {
+            let (_, t) = reference.at((i as f64 * ds).min(length_mm) * to_ref);
+            t[1].atan2(t[0])
+        })
+        .collect();
+    (m, ds, angles)
+}
+
 /// [`geometric_caps`] under a [`StepRule`].
 fn caps_by_rule<'a>(
     reference: &'a Reference,
@@ -125,13 +140,7 @@ fn caps_by_rule<'a>(
     rule: &StepRule,
 ) -> impl Fn(f64) -> f64 + 'a {
     let to_ref = reference.length_mm() / length_mm;
-    let m = ((length_mm / step_mm).ceil() as usize).max(1);
-    let ds = length_mm / m as f64;
-    let angle = |i: usize| {
-        let (_, t) = reference.at((i as f64 * ds).min(length_mm) * to_ref);
-        t[1].atan2(t[0])
-    };
-    let angles: Vec<f64> = (0..=m).map(angle).collect();
+    let (m, ds, angles) = grid_angles(reference, length_mm, step_mm);
     // Turn over each step, and the signed curvature of each step (turn per mm).
     let turn: Vec<f64> = angles
         .windows(2)
@@ -279,21 +288,13 @@ fn tangential_shares(
     step_mm: f64,
     cap: &dyn Fn(f64) -> f64,
 ) -> impl Fn(f64) -> [f64; 2] + use<> {
-    let to_ref = reference.length_mm() / length_mm;
-    let m = ((length_mm / step_mm).ceil() as usize).max(1);
-    let ds = length_mm / m as f64;
-    let angle = |i: usize| {
-        let (_, t) = reference.at((i as f64 * ds).min(length_mm) * to_ref);
-        t[1].atan2(t[0])
-    };
+    let (m, ds, angles) = grid_angles(reference, length_mm, step_mm);
     let (a_max, j_max, f) = (limits.acc_mm_s2, limits.jerk_mm_s3, limits.feed_mm_s);
-    let mut last = angle(0);
     let shares: Vec<[f64; 2]> = (0..m)
         .map(|i| {
-            let next = angle(i + 1);
+            let (last, next) = (angles[i], angles[i + 1]);
             let k = (crate::geom::path::turn(last, next) / ds).abs();
             let mid = 0.5 * (last + next);
-            last = next;
             let v = cap((i as f64 + 0.5) * ds).min(f);
             if k < 1e-9 || v < SIM_SHARE * f {
                 return [1.0, 1.0];
