@@ -86,6 +86,17 @@ const GUIDE_REACH_CELLS: f64 = 250.0;
 const ENVELOPE_ACC_SHARE: f64 = 0.8;
 const ENVELOPE_JERK_SHARE: f64 = 1.0;
 
+/// The share of A_max the in-brake caps (the LP's cap rows inside a window) assume where the
+/// jerk limit turns the acceleration within a knot interval (A_max / J_max under it, as at
+/// J = 10⁹ mm/s³): the time-optimal brake before each of the gear's tooth roots is at the
+/// full A_max from its first sample, and at 0.8 A_max the plan braked at 400 mm/s² where the
+/// reference brakes at 500, 3–4 ms per root (with the dip between a root's two corners, 0.2 %
+/// of each gear pass's cycle time). Higher still, the windows' plans hug the exact limits
+/// and more SLP iterations follow (1.0: 40 % more pivots) for no less time. At the real J the
+/// brake's jerk-limited ends are long against the knots, and 0.95 took 0.1 % longer on the
+/// gear's pass 0: the caps keep `ENVELOPE_ACC_SHARE` there.
+const FAST_JERK_IN_BRAKE_ACC_SHARE: f64 = 0.95;
+
 /// Optimizer settings; the defaults are the paper's (Sec. 4.2), but for the knots and the
 /// window (see `cp_interval_samples`).
 #[derive(Debug, Clone, PartialEq)]
@@ -1141,8 +1152,14 @@ fn feed_caps_of(
             *end = end.min(caps::bisect_top(0.0, limits.feed_mm_s, 40, stops));
         }
         let ds_mm = length / m as f64;
+        let turn_s = limits.acc_mm_s2 / limits.jerk_mm_s3;
+        let in_brake_acc = if turn_s < set.cp_interval_samples as f64 * set.ts_s {
+            FAST_JERK_IN_BRAKE_ACC_SHARE * limits.acc_mm_s2
+        } else {
+            acc
+        };
         let in_brake = envelope(&grid, ds_mm, limits.feed_mm_s, |d, c| {
-            in_brake_feed_mm_s(d, c, acc, jerk)
+            in_brake_feed_mm_s(d, c, in_brake_acc, jerk)
         });
         let grid = envelope(&grid, ds_mm, limits.feed_mm_s, |d, c| {
             fresh_brake_feed_mm_s(d, c, acc, jerk)

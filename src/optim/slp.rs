@@ -35,7 +35,9 @@
 //! when steps stop shrinking, grown where an accepted step reached its edge; a step from an
 //! exactly feasible equilibrium to more than `REJECT_RATIO` times the limits is rejected (Δ
 //! quartered), and a window whose slack stays above 0.5 restarts from its best exactly
-//! feasible point. Near a tight feature (a kink) the Taylor rows of x and y hold only over a
+//! feasible point (or, with none yet, after `PATIENCE_WITHOUT_FEASIBLE` iterations, ends
+//! infeasible); oscillating steps shrink the region, much further between points the exact
+//! check rejects. Near a tight feature (a kink) the Taylor rows of x and y hold only over a
 //! step that does not reach it, so the points there start with a region of that distance
 //! (at least [`TIGHT_TRUST_MM`]) instead of waiting for rejections to quarter it.
 
@@ -477,6 +479,23 @@ const TIGHT_TRUST_MM: f64 = 1e-3;
 
 /// Upper bound of the elastic slack (a relative violation far beyond any repair).
 const SIGMA_MAX: f64 = 1e3;
+
+/// The least trust region an oscillation between exactly feasible points shrinks to, as a
+/// share of the initial one (`Ctx::trust0_mm`).
+const OSCILLATION_FLOOR: f64 = 1e-3;
+
+/// The same between points the exact check rejects, where the LP's linearization is met
+/// (slack 0) but not the exact limits. At the 1e-3 floor (0.9 µm at J = 10⁹ mm/s³) windows
+/// before the gear's tooth roots kept stepping between points 0.25 % over a limit for all
+/// their iterations and went to the backup, which crawled through the root (12 ms).
+const INFEASIBLE_OSCILLATION_FLOOR: f64 = 1e-6;
+
+/// SLP iterations a window with a slack over 0.5 and no exactly feasible point yet gets
+/// before it is declared infeasible (with such a point, 2, then restarts from it): a warm
+/// start that enters a tooth root's corner too fast is 3–6 times over its limits, and its
+/// slack falls over the next few iterations; stopped at the second, the window went to the
+/// backup, whose conservative brake then crawled through the root.
+const PATIENCE_WITHOUT_FEASIBLE: usize = 5;
 
 /// Solves `max c·x` s.t. the bounds (as rows) and `rows` with clarabel.
 fn solve_clarabel(p: &lp::Problem, stats: &mut LpStats) -> Lp {
@@ -1145,7 +1164,12 @@ impl<'c, 'a> Window<'c, 'a> {
         {
             return Some(WindowStatus::Converged);
         }
-        if self.iterations >= 2 && self.sigma > 0.5 {
+        let patience = if self.best.is_some() {
+            2
+        } else {
+            PATIENCE_WITHOUT_FEASIBLE
+        };
+        if self.iterations >= patience && self.sigma > 0.5 {
             return self.restart_from_best(step);
         }
         if set.trust_region {
@@ -1193,8 +1217,16 @@ impl<'c, 'a> Window<'c, 'a> {
                 }
             }
         } else if self.iterations >= 3 && step > 0.9 * self.prev_step {
-            // Steps that stop shrinking are an oscillation between two vertices.
-            let t = (0.5 * step).max(1e-3 * ctx.trust0_mm);
+            // Steps that stop shrinking are an oscillation between two vertices. Between
+            // points the exact check rejects, the linearization does not hold over the
+            // step at all (next to a tooth root's corner, the Taylor rows of x and y hold
+            // over less than a µm): the region may shrink much further there.
+            let floor = if feasible {
+                OSCILLATION_FLOOR
+            } else {
+                INFEASIBLE_OSCILLATION_FLOOR
+            };
+            let t = (0.5 * step).max(floor * ctx.trust0_mm);
             trust.iter_mut().for_each(|v| *v = v.min(t));
         }
     }
