@@ -275,6 +275,13 @@ impl OptimSettings {
     }
 }
 
+/// The jerk limit turns the acceleration from 0 to A_max within a knot interval of `set`
+/// (A_max / J_max under T_c): the time-optimal profile's acceleration jumps at each sharp
+/// corner, and the window SLP keeps its in-brake caps and its trust region to that.
+fn jerk_turns_within_a_knot(limits: &Limits, set: &OptimSettings) -> bool {
+    limits.acc_mm_s2 / limits.jerk_mm_s3 < set.cp_interval_samples as f64 * set.ts_s
+}
+
 /// The knot interval (samples) of [`OptimSettings::fast_jerk_knots`].
 pub const FAST_JERK_KNOT_SAMPLES: usize = 2;
 
@@ -476,6 +483,7 @@ pub fn optimize_pass(
         length_mm: length,
         settings: set,
         trust0_mm: limits.feed_mm_s * nw as f64 * set.ts_s,
+        fast_jerk: jerk_turns_within_a_knot(limits, set),
     };
     let mut windows = WindowLoop::new(&ctx, limits);
     windows.run()?;
@@ -1152,8 +1160,7 @@ fn feed_caps_of(
             *end = end.min(caps::bisect_top(0.0, limits.feed_mm_s, 40, stops));
         }
         let ds_mm = length / m as f64;
-        let turn_s = limits.acc_mm_s2 / limits.jerk_mm_s3;
-        let in_brake_acc = if turn_s < set.cp_interval_samples as f64 * set.ts_s {
+        let in_brake_acc = if jerk_turns_within_a_knot(limits, set) {
             FAST_JERK_IN_BRAKE_ACC_SHARE * limits.acc_mm_s2
         } else {
             acc

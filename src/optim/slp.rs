@@ -98,6 +98,9 @@ pub(crate) struct Ctx<'a> {
     pub settings: &'a OptimSettings,
     /// Initial trust-region half-width, mm.
     pub trust0_mm: f64,
+    /// The jerk limit turns the acceleration within a knot interval (A_max / J_max under
+    /// T_c, as at J = 10⁹ mm/s³): see [`INFEASIBLE_OSCILLATION_FLOOR`].
+    pub fast_jerk: bool,
 }
 
 /// The equilibrium (or a candidate) sampled over the window: local index `l` is sample
@@ -485,9 +488,11 @@ const SIGMA_MAX: f64 = 1e3;
 const OSCILLATION_FLOOR: f64 = 1e-3;
 
 /// The same between points the exact check rejects, where the LP's linearization is met
-/// (slack 0) but not the exact limits. At the 1e-3 floor (0.9 µm at J = 10⁹ mm/s³) windows
-/// before the gear's tooth roots kept stepping between points 0.25 % over a limit for all
-/// their iterations and went to the backup, which crawled through the root (12 ms).
+/// (slack 0) but not the exact limits, where the jerk limit hardly limits (`Ctx::fast_jerk`).
+/// At the 1e-3 floor (0.9 µm at J = 10⁹ mm/s³) windows before the gear's tooth roots kept
+/// stepping between points 0.25 % over a limit for all their iterations and went to the
+/// backup, which crawled through the root (10 ms). At the real J no window was stuck so,
+/// and the smaller regions only moved the plans: the gear's pass 1 took 0.25 % longer.
 const INFEASIBLE_OSCILLATION_FLOOR: f64 = 1e-6;
 
 /// SLP iterations a window with a slack over 0.5 and no exactly feasible point yet gets
@@ -1221,10 +1226,10 @@ impl<'c, 'a> Window<'c, 'a> {
             // points the exact check rejects, the linearization does not hold over the
             // step at all (next to a tooth root's corner, the Taylor rows of x and y hold
             // over less than a µm): the region may shrink much further there.
-            let floor = if feasible {
-                OSCILLATION_FLOOR
-            } else {
+            let floor = if !feasible && ctx.fast_jerk {
                 INFEASIBLE_OSCILLATION_FLOOR
+            } else {
+                OSCILLATION_FLOOR
             };
             let t = (0.5 * step).max(floor * ctx.trust0_mm);
             trust.iter_mut().for_each(|v| *v = v.min(t));
