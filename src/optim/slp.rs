@@ -35,9 +35,9 @@
 //! when steps stop shrinking, grown where an accepted step reached its edge; a step from an
 //! exactly feasible equilibrium to more than `REJECT_RATIO` times the limits is rejected (Δ
 //! quartered), and a window whose slack stays above 0.5 restarts from its best exactly
-//! feasible point (or, with none yet, after `PATIENCE_WITHOUT_FEASIBLE` iterations, ends
-//! infeasible); oscillating steps shrink the region, much further between points the exact
-//! check rejects. Near a tight feature (a kink) the Taylor rows of x and y hold only over a
+//! feasible point (or, with none yet, ends infeasible; where J hardly limits only after
+//! `PATIENCE_WITHOUT_FEASIBLE` iterations); oscillating steps shrink the region, there much
+//! further between points the exact check rejects. Near a tight feature (a kink) the Taylor rows of x and y hold only over a
 //! step that does not reach it, so the points there start with a region of that distance
 //! (at least [`TIGHT_TRUST_MM`]) instead of waiting for rejections to quarter it.
 
@@ -99,7 +99,8 @@ pub(crate) struct Ctx<'a> {
     /// Initial trust-region half-width, mm.
     pub trust0_mm: f64,
     /// The jerk limit turns the acceleration within a knot interval (A_max / J_max under
-    /// T_c, as at J = 10⁹ mm/s³): see [`INFEASIBLE_OSCILLATION_FLOOR`].
+    /// T_c, as at J = 10⁹ mm/s³): see [`INFEASIBLE_OSCILLATION_FLOOR`] and
+    /// [`PATIENCE_WITHOUT_FEASIBLE`].
     pub fast_jerk: bool,
 }
 
@@ -496,10 +497,13 @@ const OSCILLATION_FLOOR: f64 = 1e-3;
 const INFEASIBLE_OSCILLATION_FLOOR: f64 = 1e-6;
 
 /// SLP iterations a window with a slack over 0.5 and no exactly feasible point yet gets
-/// before it is declared infeasible (with such a point, 2, then restarts from it): a warm
+/// before it is declared infeasible, where the jerk limit hardly limits (`Ctx::fast_jerk`;
+/// elsewhere, and with such a point, 2, then it restarts from it): at J = 10⁹ mm/s³ a warm
 /// start that enters a tooth root's corner too fast is 3–6 times over its limits, and its
 /// slack falls over the next few iterations; stopped at the second, the window went to the
-/// backup, whose conservative brake then crawled through the root.
+/// backup, whose conservative brake then crawled through the root. (At the real J it moved
+/// the SLP's campaigns with a model: the gear's took 37 % more SLP iterations for the same
+/// cycle time.)
 const PATIENCE_WITHOUT_FEASIBLE: usize = 5;
 
 /// Solves `max c·x` s.t. the bounds (as rows) and `rows` with clarabel.
@@ -1169,10 +1173,10 @@ impl<'c, 'a> Window<'c, 'a> {
         {
             return Some(WindowStatus::Converged);
         }
-        let patience = if self.best.is_some() {
-            2
-        } else {
+        let patience = if self.best.is_none() && ctx.fast_jerk {
             PATIENCE_WITHOUT_FEASIBLE
+        } else {
+            2
         };
         if self.iterations >= patience && self.sigma > 0.5 {
             return self.restart_from_best(step);

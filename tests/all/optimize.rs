@@ -367,12 +367,10 @@ fn active_set_with_row_generation_matches_the_clarabel_reference() {
 
 /// Without the feed caps (`feed_caps: false`) the windows see a sharp corner only when their
 /// equilibrium is there, and one commits a feed the next cannot brake from: that one is
-/// redone with the backup (backtracked), and the pass stays within the limits. (Turns of 90°
-/// and 130° no longer need it: the windows find a way on in the iterations a window without
-/// an exactly feasible point is given, `slp::PATIENCE_WITHOUT_FEASIBLE`.)
+/// redone with the backup (backtracked), and the pass stays within the limits.
 #[test]
 fn a_window_that_leaves_no_way_on_is_redone_with_the_backup() {
-    for deg in [170.0f64, 179.0] {
+    for deg in [90.0f64, 130.0] {
         let turn = deg.to_radians();
         let path = Path::new(
             vec![
