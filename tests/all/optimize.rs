@@ -437,9 +437,8 @@ fn the_jerk_limited_reference_holds_every_limit_and_is_the_fastest() {
 /// tensile pass 0 1.0053, gear pass 0 1.0030, pass 5 1.0045 (1.002, 1.007, 1.010 and 1.011
 /// with the paper's 10 ms knots and 0.2 s windows); at J = 10⁹ (2 ms knots): airfoil pass 0
 /// 1.0000, tensile pass 0 1.0000, gear pass 0 1.0020, pass 2 1.0019, pass 5 1.0016 (1.0035,
-/// 1.0039 and 1.0043 while the in-brake caps braked at 0.8 A_max and windows before a tooth
-/// root went to the backup; 1.002, 1.001, 1.009 and 1.009 with 10 ms knots, which round each
-/// tooth root's bang-bang acceleration). Before
+/// 1.0039 and 1.0043 while the in-brake caps braked at 0.8 A_max; 1.002, 1.001, 1.009 and
+/// 1.009 with 10 ms knots, which round each tooth root's bang-bang acceleration). Before
 /// the guide caps' 2 µm grid the gear took 1.045-1.065× and the tensile part up to 1.052× at
 /// the real J. Every exact ratio within the check's tolerance.
 #[test]
