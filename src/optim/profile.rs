@@ -147,7 +147,13 @@ impl Rounds {
         let held = held_samples(a_mm_s2, j_mm_s3, ts_s);
         let caps = CellCaps::new(length_mm, f_mm_s, ts_s, held, cap_mm_s, shares);
         // The longest the profile may take: every cell at its cap, plus the ramps.
-        let slowest: f64 = caps.cap.values.iter().map(|&c| caps.ds / c).sum::<f64>() + 10.0;
+        let slowest: f64 = caps
+            .cells
+            .values
+            .iter()
+            .map(|c| caps.ds / c.cap)
+            .sum::<f64>()
+            + 10.0;
         if slowest.is_nan() || slowest / ts_s > MAX_SAMPLES {
             return Err(OptimError::Settings(format!(
                 "the profile would take {slowest:.0} s, more than {MAX_SAMPLES:.0} samples"
@@ -214,18 +220,58 @@ impl Rounds {
 /// full tangential brake adds to the normal terms on an axis, a softer one may not.
 const BRAKE_SHARES: [f64; 5] = [1.0, 0.5, 0.25, 0.1, MIN_SHARE];
 
-/// Values per grid cell, for the least value over a stretch in constant time: the minima
+/// A cell's cap (mm/s) and the shares of A and J the path may take there, or the least of
+/// each over a stretch of cells.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Least {
+    cap: f64,
+    acc: f64,
+    jerk: f64,
+}
+
+impl Least {
+    /// The least of an empty stretch.
+    const NONE: Least = Least {
+        cap: f64::INFINITY,
+        acc: f64::INFINITY,
+        jerk: f64::INFINITY,
+    };
+
+    /// Each value's least of `self`'s and `other`'s. A plain comparison: the values hold no
+    /// NaN, and `f64::min`'s NaN handling costs more than the comparison on the planner's
+    /// hottest path.
+    #[inline]
+    fn min(self, other: Least) -> Least {
+        let least = |x: f64, y: f64| if y < x { y } else { x };
+        Least {
+            cap: least(self.cap, other.cap),
+            acc: least(self.acc, other.acc),
+            jerk: least(self.jerk, other.jerk),
+        }
+    }
+
+    /// Whether the two hold the same values, bit for bit.
+    fn same_bits(&self, other: &Least) -> bool {
+        self.cap.to_bits() == other.cap.to_bits()
+            && self.acc.to_bits() == other.acc.to_bits()
+            && self.jerk.to_bits() == other.jerk.to_bits()
+    }
+}
+
+/// Values per grid cell, for the least values over a stretch in constant time: the minima
 /// from each cell to the end of its block of [`BLOCK`] cells and from its block's start to
-/// it, and a sparse table of the blocks' minima (level l: the least of 2^l blocks).
+/// it, and a sparse table of the blocks' minima (level l: the least of 2^l blocks). The cap
+/// and the two shares are kept together, since the planner reads them over the same
+/// stretches.
 struct Cells {
-    values: Vec<f64>,
-    to_end: Vec<f64>,
-    from_start: Vec<f64>,
-    blocks: Vec<Vec<f64>>,
+    values: Vec<Least>,
+    to_end: Vec<Least>,
+    from_start: Vec<Least>,
+    blocks: Vec<Vec<Least>>,
 }
 
 impl Cells {
-    fn new(values: Vec<f64>) -> Cells {
+    fn new(values: Vec<Least>) -> Cells {
         let mut to_end = values.clone();
         let mut from_start = values.clone();
         for chunk in to_end.chunks_mut(BLOCK) {
@@ -241,8 +287,8 @@ impl Cells {
         let mut blocks = vec![
             values
                 .chunks(BLOCK)
-                .map(|b| b.iter().copied().fold(f64::INFINITY, f64::min))
-                .collect::<Vec<f64>>(),
+                .map(|b| b.iter().copied().fold(Least::NONE, Least::min))
+                .collect::<Vec<Least>>(),
         ];
         while 1 << blocks.len() <= blocks[0].len() {
             let (prev, half) = (&blocks[blocks.len() - 1], 1 << (blocks.len() - 1));
@@ -259,19 +305,17 @@ impl Cells {
         }
     }
 
-    /// The least value of cells `i..=k`.
-    fn least(&self, i: usize, k: usize) -> f64 {
+    /// The least values of cells `i..=k`.
+    #[inline]
+    fn least(&self, i: usize, k: usize) -> Least {
         let (bi, bk) = (i / BLOCK, k / BLOCK);
+        if i == k {
+            return self.values[i];
+        }
         if bi == bk {
-            // A plain comparison: the values hold no NaN, and `f64::min`'s NaN handling
-            // costs more than the comparison on the planner's hottest path.
-            let mut m = f64::INFINITY;
-            for &x in &self.values[i..=k] {
-                if x < m {
-                    m = x;
-                }
-            }
-            return m;
+            return self.values[i..=k]
+                .iter()
+                .fold(Least::NONE, |m, &x| m.min(x));
         }
         let mut m = self.to_end[i].min(self.from_start[k]);
         if bk > bi + 1 {
@@ -288,9 +332,7 @@ impl Cells {
 /// path's acceleration and jerk may take there.
 struct CellCaps {
     ds: f64,
-    cap: Cells,
-    acc_share: Cells,
-    jerk_share: Cells,
+    cells: Cells,
     /// The last cell read so far (see [`Rounds`]).
     read: std::cell::Cell<usize>,
 }
@@ -338,11 +380,14 @@ impl CellCaps {
                 [clean(a), clean(j)]
             })
             .collect();
+        let values = cap
+            .iter()
+            .zip(&share)
+            .map(|(&cap, &[acc, jerk])| Least { cap, acc, jerk })
+            .collect();
         CellCaps {
             ds,
-            cap: Cells::new(cap),
-            acc_share: Cells::new(share.iter().map(|p| p[0]).collect()),
-            jerk_share: Cells::new(share.iter().map(|p| p[1]).collect()),
+            cells: Cells::new(values),
             read: std::cell::Cell::new(0),
         }
     }
@@ -350,16 +395,11 @@ impl CellCaps {
     /// The first cell whose cap or shares differ between `self` and `other` (bit for bit),
     /// or the number of cells.
     fn first_difference(&self, other: &CellCaps) -> usize {
-        let first = |a: &Cells, b: &Cells| {
-            a.values
-                .iter()
-                .zip(&b.values)
-                .position(|(x, y)| x.to_bits() != y.to_bits())
-                .unwrap_or(a.values.len().min(b.values.len()))
-        };
-        first(&self.cap, &other.cap)
-            .min(first(&self.acc_share, &other.acc_share))
-            .min(first(&self.jerk_share, &other.jerk_share))
+        let (a, b) = (&self.cells.values, &other.cells.values);
+        a.iter()
+            .zip(b)
+            .position(|(x, y)| !x.same_bits(y))
+            .unwrap_or(a.len().min(b.len()))
     }
 
     /// Notes that cell `k` was read.
@@ -369,28 +409,18 @@ impl CellCaps {
         }
     }
 
-    /// The least share of A over cells `i..=k`.
-    fn acc_least(&self, i: usize, k: usize) -> f64 {
-        self.note(k);
-        self.acc_share.least(i, k)
-    }
-
-    /// The least share of J over cells `i..=k`.
-    fn jerk_least(&self, i: usize, k: usize) -> f64 {
-        self.note(k);
-        self.jerk_share.least(i, k)
-    }
-
     fn cell(&self, s: f64) -> usize {
         // `as` truncates toward 0 and takes NaN and negatives to 0: the floor of the
         // non-negative quotients, without a call to the software `floor`.
-        ((s / self.ds) as usize).min(self.cap.values.len() - 1)
+        ((s / self.ds) as usize).min(self.cells.values.len() - 1)
     }
 
-    /// The least cap of cells `i..=k`.
-    fn cap_least(&self, i: usize, k: usize) -> f64 {
+    /// The least cap and shares of cells `i..=k`: every read of a cap or a share goes
+    /// through here, which notes the cell (see [`Rounds`]).
+    #[inline]
+    fn least(&self, i: usize, k: usize) -> Least {
         self.note(k);
-        self.cap.least(i, k)
+        self.cells.least(i, k)
     }
 }
 
@@ -435,13 +465,29 @@ fn landing_jerk(v: f64, a: f64, ab: f64, jb: f64, ts: f64, bracketed: bool) -> O
     };
     let bracket = closed_form.and_then(|a1| {
         let j = (a1 - a) / ts;
-        // Far wider than the rounding of the closed form, far narrower than the span.
-        let eps = (j_hi - j_lo) * LANDING_BRACKET + 1e-12 * (a.abs() + a1.abs()) / ts;
+        // Far wider than the rounding of the closed form and of the end feed, far narrower
+        // than the span (an unconfirmed bracket evaluates every halving).
+        let eps = (j_hi - j_lo) * LANDING_BRACKET + 1e-14 * (a.abs() + a1.abs()) / ts;
         let (lo, hi) = (j - eps, j + eps);
         (lands(hi) >= 0.0 && lands(lo) < 0.0).then_some((lo, hi))
     });
     let (mut good, mut bad) = (j_hi, j_lo);
-    for _ in 0..LANDING_BISECTIONS {
+    let mut halvings = 0;
+    if let Some((lo, hi)) = bracket {
+        // Up to the first midpoint inside the bracket the outcomes are known, and as good as
+        // random: taken by selects, not branches.
+        while halvings < LANDING_BISECTIONS {
+            let mid = 0.5 * (good + bad);
+            if mid > lo && mid < hi {
+                break;
+            }
+            let ok = mid >= hi;
+            good = if ok { mid } else { good };
+            bad = if ok { bad } else { mid };
+            halvings += 1;
+        }
+    }
+    for _ in halvings..LANDING_BISECTIONS {
         let mid = 0.5 * (good + bad);
         let ok = match bracket {
             Some((lo, _)) if mid <= lo => false,
@@ -458,11 +504,13 @@ fn landing_jerk(v: f64, a: f64, ab: f64, jb: f64, ts: f64, bracketed: bool) -> O
 }
 
 /// 2⁵², from which on every f64 is an integer.
-const TWO_52: f64 = (1u64 << 52) as f64;
+const TWO_52: f64 = (1u64 << 46) as f64;
 
-/// Half-width of [`brake_jerk`]'s bracket as a share of the jerks' span: 2⁻⁴⁰, so that about
-/// nine of the 48 halvings evaluate.
-const LANDING_BRACKET: f64 = 1.0 / (1u64 << 40) as f64;
+/// Half-width of [`brake_jerk`]'s bracket as a share of the jerks' span: 2⁻⁴⁶, so that a few
+/// of the 48 halvings evaluate (with the rounding term, 1e-14 of the accelerations, still
+/// some 100 times the ulps the closed form and the end feed round by: the 300,000 seeded
+/// states of the unit test agree to the bit down to 2⁻⁵² and 1e-16; 2⁻⁴⁰ and 1e-12 before).
+const LANDING_BRACKET: f64 = 1.0 / (1u64 << 46) as f64;
 
 /// The brake's least and greatest jerk from acceleration `a`: the one that takes it to −ab
 /// and the one that takes it to 0, within ±jb.
@@ -526,11 +574,27 @@ fn ceil_positive(x: f64) -> f64 {
     }
 }
 
-/// Four consecutive samples (mm) and their cells.
+/// Four consecutive samples (mm), their cells, and the least cap and shares over each of
+/// the three steps between them (`steps[i]`: cells `cells[i]..=cells[i + 1]`), so that a
+/// window moved on by a sample reads only its new step's cells.
 #[derive(Clone, Copy)]
 struct Window {
     s: [f64; 4],
     cells: [usize; 4],
+    steps: [Least; 3],
+}
+
+impl Window {
+    /// The window moved on to the sample `next` (mm) in cell `cell`.
+    #[inline]
+    fn push(&mut self, next: f64, cell: usize, caps: &CellCaps) {
+        self.s.rotate_left(1);
+        self.cells.rotate_left(1);
+        self.steps.rotate_left(1);
+        self.s[3] = next;
+        self.cells[3] = cell;
+        self.steps[2] = caps.least(self.cells[2], cell);
+    }
 }
 
 /// What a sample breaks: a cap (or L), or a cell's share of A or J.
@@ -601,9 +665,12 @@ impl Planner<'_> {
     fn window(&self, c: f64) -> Window {
         let n = self.s.len();
         let s = [self.s[n - 3], self.s[n - 2], self.s[n - 1], c];
+        let cells = s.map(|x| self.caps.cell(x));
+        let step = |i: usize| self.caps.least(cells[i], cells[i + 1]);
         Window {
             s,
-            cells: s.map(|x| self.caps.cell(x)),
+            cells,
+            steps: [step(0), step(1), step(2)],
         }
     }
 
@@ -613,18 +680,19 @@ impl Planner<'_> {
     /// also returns the acceleration at `w.s[3]`, the next window's `a_prev`.
     fn over(&self, w: &Window, a_prev: f64) -> (Option<Over>, f64) {
         let (v, a1) = self.state(w.s[1], w.s[2], w.s[3]);
-        if v > self.caps.cap_least(w.cells[2], w.cells[3]) {
+        let [s0, s1, s2] = w.steps;
+        if v > s2.cap {
             return (Some(Over::Cap), a1);
         }
         let j = (a1 - a_prev) / self.ts;
         // The acceleration's share over the cells its stencil reaches, then the jerk's.
         // Written so that NaN breaks them.
-        let sa = self.caps.acc_least(w.cells[1], w.cells[3]);
+        let sa = s1.min(s2).acc;
         let acc_ok = a1.abs() <= sa * self.acc * (1.0 + 1e-9);
         if !acc_ok {
             return (Some(Over::Share), a1);
         }
-        let sj = self.caps.jerk_least(w.cells[0], w.cells[3]);
+        let sj = s0.min(s1).min(s2).jerk;
         let jerk_ok = j.abs() <= sj * self.jerk * (1.0 + 1e-9);
         ((!jerk_ok).then_some(Over::Share), a1)
     }
@@ -676,7 +744,7 @@ impl Planner<'_> {
             let least = if end > self.length_mm {
                 0.0
             } else {
-                self.caps.cap_least(self.caps.cell(s), self.caps.cell(end))
+                self.caps.least(self.caps.cell(s), self.caps.cell(end)).cap
             };
             if least >= target {
                 break;
@@ -733,10 +801,7 @@ impl Planner<'_> {
             steps += 1;
             (v, a) = (next_v, next_a);
             let next = w.s[3] + self.ts * v;
-            w.s.rotate_left(1);
-            w.cells.rotate_left(1);
-            w.s[3] = next;
-            w.cells[3] = self.caps.cell(next);
+            w.push(next, self.caps.cell(next), self.caps);
             if steps > max_steps || next > self.length_mm {
                 return Err(Over::Cap);
             }
@@ -762,13 +827,15 @@ impl Planner<'_> {
             return false;
         }
         let end = self.caps.cell(far);
-        let under = v <= self.caps.cap_least(w.cells[3], end);
+        let ahead = self.caps.least(w.cells[3], end);
+        let under = v <= ahead.cap;
         if !under {
             return false;
         }
         // The shares from the oldest sample the next stencils still reach.
-        self.caps.acc_least(w.cells[0], end) * self.acc >= (share * self.acc).max(a.abs())
-            && self.caps.jerk_least(w.cells[0], end) >= share
+        let [s0, s1, s2] = w.steps;
+        let reach = s0.min(s1).min(s2).min(ahead);
+        reach.acc * self.acc >= (share * self.acc).max(a.abs()) && reach.jerk >= share
     }
 
     /// The feed a brake at feed `v` lands on (its target while it levels, else 0) and the
