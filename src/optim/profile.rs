@@ -74,8 +74,9 @@ fn held_samples(a_mm_s2: f64, j_mm_s3: f64, ts_s: f64) -> f64 {
     HELD_SAMPLES.min(a_mm_s2 / (j_mm_s3 * ts_s))
 }
 
-/// Cells per block of [`CellCaps`]'s block minima.
-const BLOCK: usize = 32;
+/// Cells per block of [`CellCaps`]'s block minima: a brake step's stretch (up to 8 cells at F
+/// on the Nomad 3) is mostly within one block or two.
+const BLOCK: usize = 8;
 
 /// Progress (mm, from 0 to `length_mm`) every `ts_s` from rest to rest under `cap_mm_s(s)`,
 /// `f_mm_s`, and the shares `shares(s)` (acceleration, jerk; each in (0, 1]) of `a_mm_s2`
