@@ -87,6 +87,16 @@ struct StepRule {
     /// Share of J the turning of the velocity at a constant feed, κ²v³, may take on an axis
     /// (`None`: not capped).
     turning_share: Option<f64>,
+    /// Whether a cell's sampled cap (see [`constant_feed_ok`]) holds over that cell alone,
+    /// not also over the cells either side as every formula's cap does, where J swings the
+    /// acceleration through A_max within one sample (A_max / J_max < T_s). The sampling
+    /// already reads the reference three samples either side of the cell, and at such a J the
+    /// profile leaves a crawl at once: the spread held the gear's tooth-root crawls over
+    /// 8–11 samples where the time-optimal profile touches its least feed for one or two
+    /// (3–4 ms per root at J = 10⁹ mm/s³). At the real J the spread stays: without it the
+    /// profile reached the crawls later and re-planning lowered more caps (gear pass 2
+    /// 1.0178 → 1.0199 of the jerk-limited reference).
+    sampled_alone_at_fast_jerk: bool,
 }
 
 /// The SLP's caps: its guidance rows were tuned on these.
@@ -96,6 +106,7 @@ const SLP_RULE: StepRule = StepRule {
     two_cells: false,
     per_axis: false,
     turning_share: None,
+    sampled_alone_at_fast_jerk: false,
 };
 
 /// Share of J a curve's turning at a constant feed (κ²v³) may take under the cap planner's
@@ -113,6 +124,7 @@ const PLANNER_RULE: StepRule = StepRule {
     two_cells: true,
     per_axis: true,
     turning_share: Some(TURN_SHARE),
+    sampled_alone_at_fast_jerk: true,
 };
 
 /// The grid of `step_mm` (at most) over a pass of `length_mm`: its cells m, their width (mm)
@@ -187,8 +199,13 @@ fn caps_by_rule<'a>(
     // run's curvature jumps at its table nodes). The feed the cell allows at constant speed,
     // by sampling it as the check does, replaces them.
     let (lo_v, hi_v) = (SIM_MIN_SHARE * limits.feed_mm_s, limits.feed_mm_s);
+    let alone = rule.sampled_alone_at_fast_jerk && limits.acc_mm_s2 < limits.jerk_mm_s3 * ts_s;
+    let sampled: Vec<bool> = caps
+        .iter()
+        .map(|&c| c < SIM_SHARE * limits.feed_mm_s)
+        .collect();
     for (k, cap) in caps.iter_mut().enumerate() {
-        if *cap < SIM_SHARE * limits.feed_mm_s {
+        if sampled[k] {
             let span = (k as f64 * ds * to_ref, (k + 1) as f64 * ds * to_ref);
             let ok = |v: f64| constant_feed_ok(reference, span, v, ts_s, a_max, j_max);
             *cap = if ok(hi_v) {
@@ -204,9 +221,16 @@ fn caps_by_rule<'a>(
         // `as` truncates toward 0 and takes NaN and negatives to 0 (the floor, clamped,
         // without a call to the software `floor`: the planner looks caps up per cell).
         let i = ((s / ds) as usize).min(m - 1);
+        let beside = |k: usize| {
+            if alone && sampled[k] {
+                f64::INFINITY
+            } else {
+                caps[k]
+            }
+        };
         caps[i]
-            .min(caps[i.saturating_sub(1)])
-            .min(caps[(i + 1).min(m - 1)])
+            .min(beside(i.saturating_sub(1)))
+            .min(beside((i + 1).min(m - 1)))
     }
 }
 

@@ -507,8 +507,10 @@ fn against_the_reference(
 /// (its line–arc joins, where the moving-average profile dipped to 6–8 mm/s: 1.04–1.06×) and
 /// the airfoil; with J = 10⁹ within 0.5 % on the gear (1.010–1.015× while each crawl was held
 /// over five samples either side). Measured: 1.0003, 1.0164, 1.0101, 1.0148, 1.0178, 1.0165
-/// at the real J and 1.0031, 1.0032, 1.0035 at J = 10⁹ (1.0041 while an acceleration excess at a
-/// root's exit lowered the feed cap there instead of the acceleration's share).
+/// at the real J and 1.0027, 1.0033, 1.0034 at J = 10⁹ (1.0031, 1.0032, 1.0035 while each
+/// root's sampled crawl cap also held over the cells either side; 1.0041 on pass 5 while an
+/// acceleration excess at a root's exit lowered the feed cap there instead of the
+/// acceleration's share).
 #[test]
 fn the_cap_planner_is_close_to_the_jerk_limited_reference() {
     let (real, lifted) = real_and_lifted_jerk();
@@ -519,9 +521,9 @@ fn the_cap_planner_is_close_to_the_jerk_limited_reference() {
         ("gear", 0, real, 1.016),
         ("gear", 2, real, 1.019),
         ("gear", 5, real, 1.018),
-        ("gear", 0, lifted, 1.005),
-        ("gear", 2, lifted, 1.005),
-        ("gear", 5, lifted, 1.004),
+        ("gear", 0, lifted, 1.003),
+        ("gear", 2, lifted, 1.0036),
+        ("gear", 5, lifted, 1.0035),
     ];
     against_the_reference("caps", &cases, |p, limits, settings| {
         optim::caps::optimize_caps(&p.path, p.z_mm, p.class, limits, None, settings.ts_s)
