@@ -116,7 +116,7 @@ def main():
         ]
         print(
             f"| {part}/{p} | {t:.3f} | "
-            + " | ".join(f"{x:.3f}" for x in ratios)
+            + " | ".join(f"{x:.4f}" for x in ratios)
             + f" | {compute:.1f} |"
         )
 
