@@ -37,9 +37,10 @@
 //! quartered), and a window whose slack stays above 0.5 restarts from its best exactly
 //! feasible point (or, with none yet, ends infeasible; where J hardly limits only after
 //! `PATIENCE_WITHOUT_FEASIBLE` iterations); oscillating steps shrink the region, there much
-//! further between points the exact check rejects. Near a tight feature (a kink) the Taylor rows of x and y hold only over a
-//! step that does not reach it, so the points there start with a region of that distance
-//! (at least [`TIGHT_TRUST_MM`]) instead of waiting for rejections to quarter it.
+//! further between points the exact check rejects. Near a tight feature (a kink) the Taylor
+//! rows of x and y hold only over a step that does not reach it, so the points there start
+//! with a region of that distance (at least [`TIGHT_TRUST_MM`]) instead of waiting for
+//! rejections to quarter it.
 
 use super::bspline::Basis;
 use super::check::{Scales, feed_at, kinematic_ratios};
