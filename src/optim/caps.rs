@@ -199,7 +199,8 @@ fn caps_by_rule<'a>(
     // run's curvature jumps at its table nodes). The feed the cell allows at constant speed,
     // by sampling it as the check does, replaces them.
     let (lo_v, hi_v) = (SIM_MIN_SHARE * limits.feed_mm_s, limits.feed_mm_s);
-    let alone = rule.sampled_alone_at_fast_jerk && limits.acc_mm_s2 < limits.jerk_mm_s3 * ts_s;
+    let alone = rule.sampled_alone_at_fast_jerk
+        && super::profile::swing_samples(limits.acc_mm_s2, limits.jerk_mm_s3, ts_s) < 1.0;
     let sampled: Vec<bool> = caps
         .iter()
         .map(|&c| c < SIM_SHARE * limits.feed_mm_s)

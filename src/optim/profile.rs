@@ -71,7 +71,13 @@ const HELD_SAMPLES: f64 = 5.0;
 /// Samples either side of a cell over which its cap holds under acceleration `a_mm_s2` and
 /// jerk `j_mm_s3` sampled every `ts_s` (see [`HELD_SAMPLES`]).
 fn held_samples(a_mm_s2: f64, j_mm_s3: f64, ts_s: f64) -> f64 {
-    HELD_SAMPLES.min(a_mm_s2 / (j_mm_s3 * ts_s))
+    HELD_SAMPLES.min(swing_samples(a_mm_s2, j_mm_s3, ts_s))
+}
+
+/// The samples of `ts_s` that jerk `j_mm_s3` takes to swing the acceleration from 0 to
+/// `a_mm_s2`, A/(J·T_s): 20 on the Nomad 3, 5·10⁻⁴ at J = 10⁹ mm/s³.
+pub(super) fn swing_samples(a_mm_s2: f64, j_mm_s3: f64, ts_s: f64) -> f64 {
+    a_mm_s2 / (j_mm_s3 * ts_s)
 }
 
 /// Cells per block of [`CellCaps`]'s block minima: a brake step's stretch (up to 8 cells at F
@@ -992,17 +998,22 @@ mod tests {
         p
     }
 
+    /// A cap of `cap_mm_s` over `[from_mm, to_mm]` and none elsewhere.
+    fn cap_over(from_mm: f64, to_mm: f64, cap_mm_s: f64) -> impl Fn(f64) -> f64 {
+        move |s: f64| {
+            if (from_mm..=to_mm).contains(&s) {
+                cap_mm_s
+            } else {
+                f64::INFINITY
+            }
+        }
+    }
+
     #[test]
     fn a_low_cap_is_held_only_where_it_is() {
         // 10 mm, a 0.5 mm/s cap over 5.00–5.02 mm; F 15 mm/s, A 500, J 25 000.
         let (f, a, j, ts) = (15.0, 500.0, 25_000.0, 1e-3);
-        let cap = |s: f64| {
-            if (5.0..=5.02).contains(&s) {
-                0.5
-            } else {
-                f64::INFINITY
-            }
-        };
+        let cap = cap_over(5.0, 5.02, 0.5);
         let s = capped_progress_mm(10.0, f, a, j, ts, &cap, &FULL).unwrap();
         let (v, acc, jerk) = derivatives(&padded(&s), ts);
         assert!(
@@ -1043,13 +1054,7 @@ mod tests {
     /// mm/s over `[from_mm, to_mm]`, at the Nomad 3's limits; the profile within them.
     fn least_feed_under_a_cap(c: f64, from_mm: f64, to_mm: f64) -> f64 {
         let (f, a, j, ts) = (15.0, 500.0, 25_000.0, 1e-3);
-        let cap = |s: f64| {
-            if (from_mm..=to_mm).contains(&s) {
-                c
-            } else {
-                f64::INFINITY
-            }
-        };
+        let cap = cap_over(from_mm, to_mm, c);
         let s = capped_progress_mm(10.0, f, a, j, ts, &cap, &FULL).unwrap();
         let (v, acc, jerk) = derivatives(&padded(&s), ts);
         assert!(
@@ -1141,13 +1146,7 @@ mod tests {
         // (as re-planning lowers caps around an excess): the resumed plan is the fresh
         // plan to the bit, and it kept the samples before the new cap's reach.
         let (f, a, j, ts) = (15.0, 500.0, 25_000.0, 1e-3);
-        let first = |s: f64| {
-            if (3.0..=3.02).contains(&s) {
-                2.0
-            } else {
-                f64::INFINITY
-            }
-        };
+        let first = cap_over(3.0, 3.02, 2.0);
         let second = |s: f64| {
             if (7.0..=7.01).contains(&s) {
                 0.7
