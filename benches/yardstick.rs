@@ -2,7 +2,8 @@
 //! (airfoil, tensile, gear; passes 0, 2 and 5), without a model, the SLP's and the cap
 //! planner's cycle times over the reference's, at the machine's limits (`samples/nomad3.json`)
 //! and with the jerk limit lifted to 10⁹ mm/s³, and each one's real-time factor (machining s
-//! per compute s). One run per case prints the table; criterion then times the reference on
+//! per compute s, the median of `YARDSTICK_REPEATS` runs, default 3, which must plan alike to
+//! the bit). One pass over the cases prints the table; criterion then times the reference on
 //! the airfoil's pass 0 (one element is one millisecond of machining, so `Kelem/s` is the
 //! real-time factor). With `YARDSTICK_EXPORT=dir` it also writes each pass's reference path,
 //! limits and cycle times for the TOPP-RA comparison (`benches/toppra/compare.py`).
@@ -28,6 +29,35 @@ fn machine_limits() -> Limits {
     ))
     .unwrap();
     Limits::from_machine_json(&serde_json::from_str(&text).unwrap()).unwrap()
+}
+
+/// How many times each case is solved (`YARDSTICK_REPEATS`, default 3).
+fn repeats() -> usize {
+    std::env::var("YARDSTICK_REPEATS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or(3)
+}
+
+/// The result of `solve`, run `repeats()` times, with the median compute time (s) of the runs:
+/// one run's compute time is at the mercy of whatever else the host runs for that moment, the
+/// median of a few is not. Every run must plan the same samples to the bit (determinism).
+fn repeated(solve: impl Fn() -> PassResult) -> PassResult {
+    let mut first = solve();
+    let mut compute_s = vec![first.compute_time_s];
+    for _ in 1..repeats() {
+        let again = solve();
+        let same = again.samples.len() == first.samples.len()
+            && again.samples.iter().zip(&first.samples).all(|(a, b)| {
+                a.s_mm.to_bits() == b.s_mm.to_bits() && a.t_s.to_bits() == b.t_s.to_bits()
+            });
+        assert!(same, "two runs of one case planned different samples");
+        compute_s.push(again.compute_time_s);
+    }
+    compute_s.sort_by(f64::total_cmp);
+    first.compute_time_s = compute_s[compute_s.len() / 2];
+    first
 }
 
 /// Cycle time over the reference's, and real-time factor.
@@ -108,13 +138,17 @@ fn table(limits: &Limits, label: &str) -> Vec<Times> {
         let all = passes_of(name);
         for id in [0, 2, 5] {
             let p = &all[id];
-            let reference =
-                optim::yardstick::time_optimal(&p.path, p.z_mm, limits, &settings).unwrap();
-            let slp =
-                optim::optimize_pass(&p.path, p.z_mm, p.class, limits, None, &settings).unwrap();
-            let (caps, _) =
+            let reference = repeated(|| {
+                optim::yardstick::time_optimal(&p.path, p.z_mm, limits, &settings).unwrap()
+            });
+            let slp = repeated(|| {
+                optim::optimize_pass(&p.path, p.z_mm, p.class, limits, None, &settings).unwrap()
+            });
+            let caps = repeated(|| {
                 optim::caps::optimize_caps(&p.path, p.z_mm, p.class, limits, None, settings.ts_s)
-                    .unwrap();
+                    .unwrap()
+                    .0
+            });
             if std::env::var("YARDSTICK_WHERE").is_ok() {
                 eprintln!(
                     "{label}: {name}/{id} SLP loses {}",
