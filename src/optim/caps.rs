@@ -66,7 +66,8 @@ pub(crate) fn geometric_caps<'a>(
     ts_s: f64,
     step_mm: f64,
 ) -> impl Fn(f64) -> f64 + 'a {
-    caps_by_rule(reference, length_mm, limits, ts_s, step_mm, &SLP_RULE)
+    let grid = Grid::new(reference, length_mm, step_mm, false);
+    caps_by_rule(reference, &grid, length_mm, limits, ts_s, &SLP_RULE)
 }
 
 /// How [`caps_by_rule`] reads a curvature step and how much of the jerk limit it spends.
@@ -127,32 +128,74 @@ const PLANNER_RULE: StepRule = StepRule {
     sampled_alone_at_fast_jerk: true,
 };
 
-/// The grid of `step_mm` (at most) over a pass of `length_mm`: its cells m, their width (mm)
-/// and the reference's tangent angle at each of the m + 1 nodes (radians).
-fn grid_angles(reference: &Reference, length_mm: f64, step_mm: f64) -> (usize, f64, Vec<f64>) {
-    let to_ref = reference.length_mm() / length_mm;
-    let m = ((length_mm / step_mm).ceil() as usize).max(1);
-    let ds = length_mm / m as f64;
-    let angles = (0..=m)
-        .map(|i| {
-            let (_, t) = reference.at((i as f64 * ds).min(length_mm) * to_ref);
-            t[1].atan2(t[0])
-        })
-        .collect();
-    (m, ds, angles)
+/// The grid of `step_mm` (at most) over a pass, read once for the geometric caps and the
+/// tangential shares.
+struct Grid {
+    /// Cells.
+    m: usize,
+    /// Their width, mm.
+    ds: f64,
+    /// The reference's tangent angle at each of the m + 1 nodes, radians.
+    angles: Vec<f64>,
+    /// Per cell, |cos| and |sin| of the mean of its nodes' angles: the shares of the cell's
+    /// tangent (and normal) on the axes (empty unless asked for).
+    axes: Vec<[f64; 2]>,
+}
+
+impl Grid {
+    /// The grid over a pass of `length_mm`, with the cells' axis shares if `with_axes`.
+    fn new(reference: &Reference, length_mm: f64, step_mm: f64, with_axes: bool) -> Grid {
+        let to_ref = reference.length_mm() / length_mm;
+        let m = ((length_mm / step_mm).ceil() as usize).max(1);
+        let ds = length_mm / m as f64;
+        let angles: Vec<f64> = (0..=m)
+            .map(|i| {
+                let (_, t) = reference.at((i as f64 * ds).min(length_mm) * to_ref);
+                t[1].atan2(t[0])
+            })
+            .collect();
+        let axes = if with_axes {
+            angles
+                .windows(2)
+                .map(|w| {
+                    let mid = 0.5 * (w[0] + w[1]);
+                    [mid.cos().abs(), mid.sin().abs()]
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        Grid {
+            m,
+            ds,
+            angles,
+            axes,
+        }
+    }
+
+    /// The share of cell `k`'s normal on the axis nearest it, max(|n_x|, |n_y|).
+    fn nearest_axis(&self, k: usize) -> f64 {
+        match self.axes.get(k) {
+            Some(&[c, s]) => s.max(c),
+            None => {
+                let mid = 0.5 * (self.angles[k] + self.angles[k + 1]);
+                mid.sin().abs().max(mid.cos().abs())
+            }
+        }
+    }
 }
 
 /// [`geometric_caps`] under a [`StepRule`].
 fn caps_by_rule<'a>(
     reference: &'a Reference,
+    grid: &Grid,
     length_mm: f64,
     limits: &Limits,
     ts_s: f64,
-    step_mm: f64,
     rule: &StepRule,
-) -> impl Fn(f64) -> f64 + 'a {
+) -> impl Fn(f64) -> f64 + use<'a> {
     let to_ref = reference.length_mm() / length_mm;
-    let (m, ds, angles) = grid_angles(reference, length_mm, step_mm);
+    let (m, ds, angles) = (grid.m, grid.ds, &grid.angles);
     // Turn over each step, and the signed curvature of each step (turn per mm).
     let turn: Vec<f64> = angles
         .windows(2)
@@ -165,8 +208,7 @@ fn caps_by_rule<'a>(
         let mut v = f64::INFINITY;
         // The normal's share on the axis nearest it.
         let axis = if rule.per_axis {
-            let mid = 0.5 * (angles[k] + angles[k + 1]);
-            mid.sin().abs().max(mid.cos().abs())
+            grid.nearest_axis(k)
         } else {
             1.0
         };
@@ -309,24 +351,27 @@ pub fn reference_points(path: &Path, step_mm: f64, max_turn_rad: f64) -> Vec<Ref
 /// continuous terms do not describe the samples) keep the whole of A and J: their constant-
 /// feed caps hold them.
 fn tangential_shares(
-    reference: &Reference,
-    length_mm: f64,
+    grid: &Grid,
     limits: &Limits,
-    step_mm: f64,
     cap: &dyn Fn(f64) -> f64,
 ) -> impl Fn(f64) -> [f64; 2] + use<> {
-    let (m, ds, angles) = grid_angles(reference, length_mm, step_mm);
+    let (m, ds, angles) = (grid.m, grid.ds, &grid.angles);
     let (a_max, j_max, f) = (limits.acc_mm_s2, limits.jerk_mm_s3, limits.feed_mm_s);
     let shares: Vec<[f64; 2]> = (0..m)
         .map(|i| {
             let (last, next) = (angles[i], angles[i + 1]);
             let k = (crate::geom::path::turn(last, next) / ds).abs();
-            let mid = 0.5 * (last + next);
             let v = cap((i as f64 + 0.5) * ds).min(f);
             if k < 1e-9 || v < SIM_SHARE * f {
                 return [1.0, 1.0];
             }
-            let (c, sn) = (mid.cos().abs(), mid.sin().abs());
+            let [c, sn] = match grid.axes.get(i) {
+                Some(&axes) => axes,
+                None => {
+                    let mid = 0.5 * (last + next);
+                    [mid.cos().abs(), mid.sin().abs()]
+                }
+            };
             let an = k * v * v;
             let mut acc = a_max;
             for (t, n) in [(c, sn), (sn, c)] {
@@ -671,15 +716,11 @@ pub fn optimize_caps(
     let cap_at = stretch_caps(&points, caps);
     let reference = Reference::new(path, CORNER_DEG, FINE_CHORD_MM);
     let to_ref = reference.length_mm() / length;
-    let geometric = caps_by_rule(
-        &reference,
-        length,
-        limits,
-        ts_s,
-        PLANNER_STEP_MM,
-        &PLANNER_RULE,
-    );
-    let tangential = tangential_shares(&reference, length, limits, PLANNER_STEP_MM, &geometric);
+    // The planner's rule reads each cell's axes, as the shares do: read them once.
+    let grid = Grid::new(&reference, length, PLANNER_STEP_MM, true);
+    let geometric = caps_by_rule(&reference, &grid, length, limits, ts_s, &PLANNER_RULE);
+    let tangential = tangential_shares(&grid, limits, &geometric);
+    drop(grid);
     // Plan, check exactly, and where a sample still breaks a kinematic limit (a corner or
     // curvature step the grid did not resolve), lower the cap around it and plan again.
     let mut round = 0;

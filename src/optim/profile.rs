@@ -109,10 +109,15 @@ pub(crate) fn capped_progress_mm(
 /// differ from the last round's in a few places: a step reads the cells from its samples'
 /// to as far as its brakes reach, and a step that read no cell at or past the first one
 /// whose cap or share changed makes the same sample, so the next round starts from the
-/// last such step (to the bit the profile planned from the start).
+/// last such step (to the bit the profile planned from the start). The cells' minima are
+/// kept too, and refreshed from the first changed block on.
 #[derive(Default)]
 pub(crate) struct Rounds {
     last: Option<LastPlan>,
+    /// Scratch of [`cell_values`]: the cells' caps before they are held either side.
+    raw: Vec<f64>,
+    /// The next round's cell values (the buffer the last round's values return to).
+    values: Vec<Least>,
 }
 
 /// What a plan leaves the next round: its limits (as bits), its cells, its samples (three at
@@ -152,7 +157,15 @@ impl Rounds {
         }
         let last = self.last.take();
         let held = held_samples(a_mm_s2, j_mm_s3, ts_s);
-        let caps = CellCaps::new(length_mm, f_mm_s, ts_s, held, cap_mm_s, shares);
+        let limits = [length_mm, f_mm_s, a_mm_s2, j_mm_s3, ts_s].map(f64::to_bits);
+        let ds = cell_values(
+            (length_mm, f_mm_s, ts_s, held),
+            cap_mm_s,
+            shares,
+            &mut self.raw,
+            &mut self.values,
+        );
+        let (caps, resume) = self.cell_caps(last, ds, limits);
         // The longest the profile may take: every cell at its cap, plus the ramps.
         let slowest: f64 = caps
             .cells
@@ -166,7 +179,6 @@ impl Rounds {
                 "the profile would take {slowest:.0} s, more than {MAX_SAMPLES:.0} samples"
             )));
         }
-        let limits = [length_mm, f_mm_s, a_mm_s2, j_mm_s3, ts_s].map(f64::to_bits);
         let mut planner = Planner {
             caps: &caps,
             length_mm,
@@ -183,9 +195,8 @@ impl Rounds {
             brakes: Vec::new(),
             reads: Vec::new(),
         };
-        if let Some(last) = last.filter(|l| l.limits == limits) {
-            let changed = last.caps.first_difference(&caps);
-            planner.resume(last, changed);
+        if let Some((changed, kept)) = resume {
+            planner.resume(kept, changed);
         }
         // A step too small to matter even to the jerk limit is snapped to L at rest.
         let snap = (1e-9 * length_mm).min(0.01 * j_mm_s3 * ts_s.powi(3));
@@ -220,7 +231,48 @@ impl Rounds {
         });
         Ok(out)
     }
+
+    /// The cells of this round's values (in `self.values`, of width `ds` mm): the last plan's
+    /// cells refreshed from the first cell that differs, where the grid is the same, and
+    /// with the first difference and the last plan's steps where the limits are too.
+    fn cell_caps(
+        &mut self,
+        last: Option<LastPlan>,
+        ds: f64,
+        limits: [u64; 5],
+    ) -> (CellCaps, Option<(usize, Steps)>) {
+        match last {
+            Some(LastPlan {
+                limits: last_limits,
+                mut caps,
+                s,
+                brakes,
+                reads,
+            }) if caps.ds.to_bits() == ds.to_bits()
+                && caps.cells.values.len() == self.values.len() =>
+            {
+                let changed = first_difference(&caps.cells.values, &self.values);
+                std::mem::swap(&mut caps.cells.values, &mut self.values);
+                caps.cells.refresh(changed);
+                caps.read.set(0);
+                let resume = (last_limits == limits).then_some((changed, (s, brakes, reads)));
+                (caps, resume)
+            }
+            _ => {
+                let caps = CellCaps {
+                    ds,
+                    cells: Cells::new(std::mem::take(&mut self.values)),
+                    read: std::cell::Cell::new(0),
+                };
+                (caps, None)
+            }
+        }
+    }
 }
+
+/// A plan's samples (three at rest first), and after each step the brake that holds its
+/// sample and the last cell read by any step up to it.
+type Steps = (Vec<f64>, Vec<Brake>, Vec<usize>);
 
 /// Shares of the limits of the brakes tried, in order (the yardstick's, and down to the
 /// least share a cell allows, so that some brake always fits the shares): in a curve the
@@ -279,36 +331,70 @@ struct Cells {
 
 impl Cells {
     fn new(values: Vec<Least>) -> Cells {
-        let mut to_end = values.clone();
-        let mut from_start = values.clone();
-        for chunk in to_end.chunks_mut(BLOCK) {
-            for i in (0..chunk.len().saturating_sub(1)).rev() {
-                chunk[i] = chunk[i].min(chunk[i + 1]);
-            }
-        }
-        for chunk in from_start.chunks_mut(BLOCK) {
-            for i in 1..chunk.len() {
-                chunk[i] = chunk[i].min(chunk[i - 1]);
-            }
-        }
-        let mut blocks = vec![
-            values
-                .chunks(BLOCK)
-                .map(|b| b.iter().copied().fold(Least::NONE, Least::min))
-                .collect::<Vec<Least>>(),
-        ];
-        while 1 << blocks.len() <= blocks[0].len() {
-            let (prev, half) = (&blocks[blocks.len() - 1], 1 << (blocks.len() - 1));
-            let next = (0..prev.len().saturating_sub(half))
-                .map(|i| prev[i].min(prev[i + half]))
-                .collect();
-            blocks.push(next);
-        }
-        Cells {
+        let mut cells = Cells {
             values,
-            to_end,
-            from_start,
-            blocks,
+            to_end: Vec::new(),
+            from_start: Vec::new(),
+            blocks: Vec::new(),
+        };
+        cells.refresh(0);
+        cells
+    }
+
+    /// Brings the minima up to date with `values`, which differ from the ones they were
+    /// taken of from cell `from` on (or in their number): only the blocks from `from`'s on,
+    /// and the block minima that reach them, are taken again (the least of the same values,
+    /// so the same bits as taken afresh).
+    fn refresh(&mut self, from: usize) {
+        let m = self.values.len();
+        let n_blocks = m.div_ceil(BLOCK);
+        let same_size =
+            self.to_end.len() == m && self.blocks.first().map(Vec::len) == Some(n_blocks);
+        let b0 = if same_size { from / BLOCK } else { 0 };
+        if !same_size {
+            self.to_end = vec![Least::NONE; m];
+            self.from_start = vec![Least::NONE; m];
+            self.blocks = vec![vec![Least::NONE; n_blocks]];
+            while 1 << self.blocks.len() <= n_blocks {
+                let len = self.blocks[self.blocks.len() - 1].len();
+                let half = 1 << (self.blocks.len() - 1);
+                self.blocks
+                    .push(vec![Least::NONE; len.saturating_sub(half)]);
+            }
+        }
+        if b0 >= n_blocks {
+            return;
+        }
+        let at = b0 * BLOCK;
+        let chunks = self.values[at..].chunks(BLOCK);
+        let to_end = self.to_end[at..].chunks_mut(BLOCK);
+        let from_start = self.from_start[at..].chunks_mut(BLOCK);
+        for (((v, e), f), b) in chunks
+            .zip(to_end)
+            .zip(from_start)
+            .zip(&mut self.blocks[0][b0..])
+        {
+            e.copy_from_slice(v);
+            for i in (0..e.len().saturating_sub(1)).rev() {
+                e[i] = e[i].min(e[i + 1]);
+            }
+            f.copy_from_slice(v);
+            for i in 1..f.len() {
+                f[i] = f[i].min(f[i - 1]);
+            }
+            *b = v.iter().copied().fold(Least::NONE, Least::min);
+        }
+        // Level l's entry i is the least of level l − 1's i and i + 2^(l−1): it changed where
+        // either did.
+        let mut start = b0;
+        for level in 1..self.blocks.len() {
+            let half = 1 << (level - 1);
+            start = start.saturating_sub(half);
+            let (lower, upper) = self.blocks.split_at_mut(level);
+            let prev = &lower[level - 1];
+            for (i, x) in upper[0].iter_mut().enumerate().skip(start) {
+                *x = prev[i].min(prev[i + half]);
+            }
         }
     }
 
@@ -344,71 +430,65 @@ struct CellCaps {
     read: std::cell::Cell<usize>,
 }
 
+/// The cap of each grid cell of a pass of `length_mm` (mm/s, within [1 % of F, F]), held
+/// over `held` samples either side under feed `f` sampled every `ts`, and the shares of A
+/// and J the path's acceleration and jerk may take there, written into `values` (`raw`:
+/// scratch); returns the cells' width (mm).
+fn cell_values(
+    (length_mm, f, ts, held): (f64, f64, f64, f64),
+    cap_mm_s: &dyn Fn(f64) -> f64,
+    shares: &dyn Fn(f64) -> [f64; 2],
+    raw: &mut Vec<f64>,
+    values: &mut Vec<Least>,
+) -> f64 {
+    let m = (length_mm / GRID_MM).ceil().clamp(1.0, 1e7) as usize;
+    let ds = length_mm / m as f64;
+    // A cell's cap: the least at its start and its middle (a piecewise-constant cap that
+    // changes within the cell counts on both sides).
+    raw.clear();
+    raw.extend((0..m).map(|i| {
+        let c = cap_mm_s(i as f64 * ds).min(cap_mm_s((i as f64 + 0.5) * ds));
+        // Written so that NaN takes the least cap.
+        if c >= LEAST_CAP_SHARE * f {
+            c.min(f)
+        } else {
+            LEAST_CAP_SHARE * f
+        }
+    }));
+    values.clear();
+    values.extend(raw.iter().enumerate().map(|(i, &cap)| {
+        let [a, j] = shares((i as f64 + 0.5) * ds);
+        // Written so that NaN takes the least share.
+        let clean = |x: f64| if x > MIN_SHARE { x.min(1.0) } else { MIN_SHARE };
+        Least {
+            cap,
+            acc: clean(a),
+            jerk: clean(j),
+        }
+    }));
+    // Each cap holds over `held` samples at it either side, and a cell more at the full
+    // hold (see `HELD_SAMPLES`): the cell scales with the hold, so that at a high J the
+    // cap reaches the one cell either side its stencils need.
+    for (i, &c) in raw.iter().enumerate().filter(|p| *p.1 < f) {
+        let reach = (held * (c * ts / ds + 1.0 / HELD_SAMPLES)).ceil() as usize;
+        let (lo, hi) = (i.saturating_sub(reach), (i + reach).min(m - 1));
+        for x in &mut values[lo..=hi] {
+            x.cap = x.cap.min(c);
+        }
+    }
+    ds
+}
+
+/// The first cell whose cap or shares differ between `a` and `b` (bit for bit), or the
+/// number of cells.
+fn first_difference(a: &[Least], b: &[Least]) -> usize {
+    a.iter()
+        .zip(b)
+        .position(|(x, y)| !x.same_bits(y))
+        .unwrap_or(a.len().min(b.len()))
+}
+
 impl CellCaps {
-    fn new(
-        length_mm: f64,
-        f: f64,
-        ts: f64,
-        held: f64,
-        cap_mm_s: &dyn Fn(f64) -> f64,
-        shares: &dyn Fn(f64) -> [f64; 2],
-    ) -> CellCaps {
-        let m = (length_mm / GRID_MM).ceil().clamp(1.0, 1e7) as usize;
-        let ds = length_mm / m as f64;
-        // A cell's cap: the least at its start and its middle (a piecewise-constant cap that
-        // changes within the cell counts on both sides).
-        let raw: Vec<f64> = (0..m)
-            .map(|i| {
-                let c = cap_mm_s(i as f64 * ds).min(cap_mm_s((i as f64 + 0.5) * ds));
-                // Written so that NaN takes the least cap.
-                if c >= LEAST_CAP_SHARE * f {
-                    c.min(f)
-                } else {
-                    LEAST_CAP_SHARE * f
-                }
-            })
-            .collect();
-        // Each cap holds over `held` samples at it either side, and a cell more at the full
-        // hold (see `HELD_SAMPLES`): the cell scales with the hold, so that at a high J the
-        // cap reaches the one cell either side its stencils need.
-        let mut cap = raw.clone();
-        for (i, &c) in raw.iter().enumerate().filter(|p| *p.1 < f) {
-            let reach = (held * (c * ts / ds + 1.0 / HELD_SAMPLES)).ceil() as usize;
-            let (lo, hi) = (i.saturating_sub(reach), (i + reach).min(m - 1));
-            for x in &mut cap[lo..=hi] {
-                *x = x.min(c);
-            }
-        }
-        let share: Vec<[f64; 2]> = (0..m)
-            .map(|i| {
-                let [a, j] = shares((i as f64 + 0.5) * ds);
-                // Written so that NaN takes the least share.
-                let clean = |x: f64| if x > MIN_SHARE { x.min(1.0) } else { MIN_SHARE };
-                [clean(a), clean(j)]
-            })
-            .collect();
-        let values = cap
-            .iter()
-            .zip(&share)
-            .map(|(&cap, &[acc, jerk])| Least { cap, acc, jerk })
-            .collect();
-        CellCaps {
-            ds,
-            cells: Cells::new(values),
-            read: std::cell::Cell::new(0),
-        }
-    }
-
-    /// The first cell whose cap or shares differ between `self` and `other` (bit for bit),
-    /// or the number of cells.
-    fn first_difference(&self, other: &CellCaps) -> usize {
-        let (a, b) = (&self.cells.values, &other.cells.values);
-        a.iter()
-            .zip(b)
-            .position(|(x, y)| !x.same_bits(y))
-            .unwrap_or(a.len().min(b.len()))
-    }
-
     /// Notes that cell `k` was read.
     fn note(&self, k: usize) {
         if k > self.read.get() {
@@ -887,14 +967,8 @@ impl Planner<'_> {
 
     /// Starts from the last plan's samples, up to the last step that read no cell at or past
     /// `changed` (the first cell whose cap or share differs).
-    fn resume(&mut self, last: LastPlan, changed: usize) {
-        let kept = last.reads.partition_point(|&r| r < changed);
-        let LastPlan {
-            mut s,
-            mut brakes,
-            mut reads,
-            ..
-        } = last;
+    fn resume(&mut self, (mut s, mut brakes, mut reads): Steps, changed: usize) {
+        let kept = reads.partition_point(|&r| r < changed);
         s.truncate(3 + kept);
         brakes.truncate(kept);
         reads.truncate(kept);
@@ -1187,6 +1261,58 @@ mod tests {
             .unwrap();
         let fresh = capped_progress_mm(10.0, f, 0.9 * a, j, ts, &second, &FULL).unwrap();
         assert_eq!(softer, fresh);
+    }
+
+    #[test]
+    fn refreshed_cells_are_cells_taken_afresh() {
+        // Seeded values over a few sizes (a block's and a level's edges among them), changed
+        // from a seeded cell on (or nowhere, or everywhere), refreshed from there: every
+        // minimum the bits of the cells built from the new values.
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut checked = 0;
+        for m in [1, 7, 8, 9, 64, 65, 1000, 4099] {
+            let value = |u: &mut dyn FnMut() -> f64| Least {
+                cap: 1.0 + 14.0 * u(),
+                acc: u(),
+                jerk: u(),
+            };
+            let first: Vec<Least> = (0..m).map(|_| value(&mut uniform)).collect();
+            for from in [0, m / 3, m - 1, m] {
+                let mut values = first.clone();
+                for v in &mut values[from..] {
+                    if uniform() < 0.3 {
+                        *v = value(&mut uniform);
+                    }
+                }
+                let mut refreshed = Cells::new(first.clone());
+                refreshed.values.clone_from(&values);
+                refreshed.refresh(from);
+                let fresh = Cells::new(values);
+                let same = |a: &[Least], b: &[Least]| {
+                    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.same_bits(y))
+                };
+                assert!(same(&refreshed.to_end, &fresh.to_end), "m {m} from {from}");
+                assert!(same(&refreshed.from_start, &fresh.from_start));
+                assert_eq!(refreshed.blocks.len(), fresh.blocks.len());
+                for (a, b) in refreshed.blocks.iter().zip(&fresh.blocks) {
+                    assert!(same(a, b), "m {m} from {from}");
+                }
+                checked += 1;
+            }
+        }
+        // A different number of cells is taken afresh.
+        let mut cells = Cells::new(vec![Least::NONE; 10]);
+        cells.values = vec![Least::NONE; 30];
+        cells.refresh(25);
+        assert_eq!(cells.to_end.len(), 30);
+        assert_eq!(cells.blocks[0].len(), 4);
+        assert_eq!(checked, 32);
     }
 
     #[test]
