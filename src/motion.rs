@@ -348,14 +348,7 @@ impl SCurve {
 /// Distance (mm) a jerk-limited brake from `v` to `c` (mm/s, c ≤ v) takes, starting and
 /// ending at zero acceleration, under acceleration `a` (mm/s²) and jerk `j` (mm/s³).
 pub fn braking_distance_mm(v: f64, c: f64, a: f64, j: f64) -> f64 {
-    let dv = v - c;
-    if dv <= 0.0 {
-        0.0
-    } else if dv >= a * a / j {
-        0.5 * (v + c) * (dv / a + a / j)
-    } else {
-        (v + c) * (dv / j).sqrt()
-    }
+    BrakeLimits::new(a, j).distance_mm(v, c)
 }
 
 /// Distance (mm) a jerk-limited brake to `c` (mm/s) takes from feed `v` and acceleration
@@ -363,10 +356,59 @@ pub fn braking_distance_mm(v: f64, c: f64, a: f64, j: f64) -> f64 {
 /// and the distance meanwhile added); a deceleration is taken as none, which overstates the
 /// distance.
 pub fn braking_distance_from_mm(v: f64, acc: f64, c: f64, a: f64, j: f64) -> f64 {
-    let acc = acc.max(0.0);
-    let t = acc / j;
-    let gain = 0.5 * acc * t;
-    (v + 0.5 * gain) * t + braking_distance_mm(v + gain, c, a, j)
+    BrakeLimits::new(a, j).distance_from_mm(v, acc, c)
+}
+
+/// A brake's acceleration `a` (mm/s²) and jerk `j` (mm/s³) limits with the two ratios its
+/// distances take of them, so that a caller that takes many distances under the same limits
+/// divides once ([`braking_distance_mm`] and [`braking_distance_from_mm`] are these, to the
+/// bit).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BrakeLimits {
+    a: f64,
+    j: f64,
+    /// a²/j (mm/s): the feed a brake loses while its jerk swings the acceleration to a.
+    a2_j: f64,
+    /// a/j (s).
+    a_j: f64,
+}
+
+impl BrakeLimits {
+    pub fn new(a: f64, j: f64) -> BrakeLimits {
+        BrakeLimits {
+            a,
+            j,
+            a2_j: a * a / j,
+            a_j: a / j,
+        }
+    }
+
+    /// See [`braking_distance_mm`].
+    #[inline]
+    pub fn distance_mm(&self, v: f64, c: f64) -> f64 {
+        let dv = v - c;
+        if dv <= 0.0 {
+            0.0
+        } else if dv >= self.a2_j {
+            0.5 * (v + c) * (dv / self.a + self.a_j)
+        } else {
+            (v + c) * (dv / self.j).sqrt()
+        }
+    }
+
+    /// See [`braking_distance_from_mm`]. From no acceleration or a deceleration (and a finite
+    /// feed) the time and gain are 0 and the sum is the plain distance: that is taken
+    /// without the division.
+    #[inline]
+    pub fn distance_from_mm(&self, v: f64, acc: f64, c: f64) -> f64 {
+        if (acc <= 0.0 || acc.is_nan()) && v.is_finite() {
+            return self.distance_mm(v + 0.0, c);
+        }
+        let acc = acc.max(0.0);
+        let t = acc / self.j;
+        let gain = 0.5 * acc * t;
+        (v + 0.5 * gain) * t + self.distance_mm(v + gain, c)
+    }
 }
 
 /// Lowers caps (mm/s) on a grid of step `ds_mm` (mm) to their braking envelope: the highest feed at
@@ -433,6 +475,62 @@ pub fn feed_after_mm_s(v: f64, a: f64, d_mm: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn brake_limits_take_the_distances_to_the_bit() {
+        // The distances as written before `BrakeLimits` divided once, against its own, on
+        // seeded feeds and accelerations (decelerations, ±0 and NaN among them).
+        let plain = |v: f64, c: f64, a: f64, j: f64| {
+            let dv = v - c;
+            if dv <= 0.0 {
+                0.0
+            } else if dv >= a * a / j {
+                0.5 * (v + c) * (dv / a + a / j)
+            } else {
+                (v + c) * (dv / j).sqrt()
+            }
+        };
+        let plain_from = |v: f64, acc: f64, c: f64, a: f64, j: f64| {
+            let acc = acc.max(0.0);
+            let t = acc / j;
+            let gain = 0.5 * acc * t;
+            (v + 0.5 * gain) * t + plain(v + gain, c, a, j)
+        };
+        let mut x = 0x853c_49e6_748f_ea9bu64;
+        let mut uniform = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for (a, j) in [
+            (500.0, 25_000.0),
+            (25.0, 1250.0),
+            (500.0, 1e9),
+            (0.05, 1e-3),
+        ] {
+            let limits = BrakeLimits::new(a, j);
+            for k in 0..20_000 {
+                let v = 20.0 * uniform();
+                let c = if k % 3 == 0 { 0.0 } else { 15.0 * uniform() };
+                let acc = match k % 5 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    2 => f64::NAN,
+                    _ => a * (2.0 * uniform() - 1.0),
+                };
+                let bits = |x: f64| x.to_bits();
+                assert_eq!(bits(limits.distance_mm(v, c)), bits(plain(v, c, a, j)));
+                assert_eq!(
+                    bits(limits.distance_from_mm(v, acc, c)),
+                    bits(plain_from(v, acc, c, a, j)),
+                    "v {v} acc {acc} c {c}"
+                );
+            }
+        }
+        let inf = BrakeLimits::new(500.0, 25_000.0).distance_from_mm(f64::INFINITY, -1.0, 0.0);
+        assert!(inf.is_nan());
+    }
 
     #[test]
     fn limits_are_positive_finite_and_the_first_bad_one_is_named() {

@@ -37,6 +37,7 @@
 //! Arc length mm, feed mm/s, acceleration mm/s², jerk mm/s³, time s.
 
 use super::OptimError;
+use crate::motion::BrakeLimits;
 
 /// Grid of the cap, mm.
 pub(crate) const GRID_MM: f64 = super::caps::PLANNER_STEP_MM;
@@ -194,6 +195,13 @@ impl Rounds {
             },
             brakes: Vec::new(),
             reads: Vec::new(),
+            // The same products as `share * self.acc` and `share * self.jerk`.
+            brake_limits: BRAKE_SHARES.map(|share| {
+                BrakeLimits::new(
+                    share * (PLAN_SHARE * a_mm_s2),
+                    share * (PLAN_SHARE * j_mm_s3),
+                )
+            }),
         };
         if let Some((changed, kept)) = resume {
             planner.resume(kept, changed);
@@ -374,13 +382,14 @@ impl Cells {
             .zip(from_start)
             .zip(&mut self.blocks[0][b0..])
         {
-            e.copy_from_slice(v);
-            for i in (0..e.len().saturating_sub(1)).rev() {
-                e[i] = e[i].min(e[i + 1]);
+            let n = v.len();
+            e[n - 1] = v[n - 1];
+            for i in (0..n - 1).rev() {
+                e[i] = v[i].min(e[i + 1]);
             }
-            f.copy_from_slice(v);
-            for i in 1..f.len() {
-                f[i] = f[i].min(f[i - 1]);
+            f[0] = v[0];
+            for i in 1..n {
+                f[i] = v[i].min(f[i - 1]);
             }
             *b = v.iter().copied().fold(Least::NONE, Least::min);
         }
@@ -675,12 +684,14 @@ impl Window {
     /// The window moved on to the sample `next` (mm) in cell `cell`.
     #[inline]
     fn push(&mut self, next: f64, cell: usize, caps: &CellCaps) {
-        self.s.rotate_left(1);
-        self.cells.rotate_left(1);
-        self.steps.rotate_left(1);
-        self.s[3] = next;
-        self.cells[3] = cell;
-        self.steps[2] = caps.least(self.cells[2], cell);
+        // Element by element: `rotate_left`, once not inlined, went through the general
+        // slice rotation (5 % of the planner's instructions).
+        let [_, s1, s2, s3] = self.s;
+        let [_, c1, c2, c3] = self.cells;
+        let [_, t1, t2] = self.steps;
+        self.s = [s1, s2, s3, next];
+        self.cells = [c1, c2, c3, cell];
+        self.steps = [t1, t2, caps.least(c3, cell)];
     }
 }
 
@@ -739,9 +750,20 @@ struct Planner<'a> {
     /// After each step, the brake that holds its sample and the last cell read so far.
     brakes: Vec<Brake>,
     reads: Vec<usize>,
+    /// The limits of the brake at each of [`BRAKE_SHARES`] (`share` × `acc` and `jerk`).
+    brake_limits: [BrakeLimits; BRAKE_SHARES.len()],
 }
 
 impl Planner<'_> {
+    /// The limits of the brake at `share` of `acc` and `jerk`.
+    #[inline]
+    fn brake_limits(&self, share: f64) -> BrakeLimits {
+        match BRAKE_SHARES.iter().position(|&s| s == share) {
+            Some(i) => self.brake_limits[i],
+            None => BrakeLimits::new(share * self.acc, share * self.jerk),
+        }
+    }
+
     /// Feed and acceleration at the last of `s2`, `s1`, `s0` (in order of time).
     fn state(&self, s2: f64, s1: f64, s0: f64) -> (f64, f64) {
         let v = (s0 - s1) / self.ts;
@@ -763,13 +785,16 @@ impl Planner<'_> {
 
     /// What the sample `w.s[3]` after `w.s[0..3]` breaks first, if anything: the caps of the
     /// cells its step crosses, the cells' shares of A and J over the cells its acceleration
-    /// and jerk stencils reach. `a_prev` is the acceleration at `w.s[2]` (from `w.s[0..3]`);
-    /// also returns the acceleration at `w.s[3]`, the next window's `a_prev`.
-    fn over(&self, w: &Window, a_prev: f64) -> (Option<Over>, f64) {
-        let (v, a1) = self.state(w.s[1], w.s[2], w.s[3]);
+    /// and jerk stencils reach. `(v_prev, a_prev)` is the state at `w.s[2]` (from `w.s[0..3]`,
+    /// [`Planner::state`]); also returns the state at `w.s[3]`, the next window's (the same
+    /// bits as `state` takes of `w.s[1..4]`: its feed is the one a window later).
+    #[inline]
+    fn over(&self, w: &Window, (v_prev, a_prev): (f64, f64)) -> (Option<Over>, (f64, f64)) {
+        let v = (w.s[3] - w.s[2]) / self.ts;
+        let a1 = (v - v_prev) / self.ts;
         let [s0, s1, s2] = w.steps;
         if v > s2.cap {
-            return (Some(Over::Cap), a1);
+            return (Some(Over::Cap), (v, a1));
         }
         let j = (a1 - a_prev) / self.ts;
         // The acceleration's share over the cells its stencil reaches, then the jerk's.
@@ -777,11 +802,11 @@ impl Planner<'_> {
         let sa = s1.min(s2).acc;
         let acc_ok = a1.abs() <= sa * self.acc * (1.0 + 1e-9);
         if !acc_ok {
-            return (Some(Over::Share), a1);
+            return (Some(Over::Share), (v, a1));
         }
         let sj = s0.min(s1).min(s2).jerk;
         let jerk_ok = j.abs() <= sj * self.jerk * (1.0 + 1e-9);
-        ((!jerk_ok).then_some(Over::Share), a1)
+        ((!jerk_ok).then_some(Over::Share), (v, a1))
     }
 
     /// The brake that holds candidate `c`: `c` within the caps and shares, and the brake from
@@ -791,15 +816,14 @@ impl Planner<'_> {
             return None;
         }
         let w = self.window(c);
-        let (_, a_prev) = self.state(w.s[0], w.s[1], w.s[2]);
-        if self.over(&w, a_prev).0.is_some() {
+        let (over, (v, a)) = self.over(&w, self.state(w.s[0], w.s[1], w.s[2]));
+        if over.is_some() {
             return None;
         }
-        let (v, a) = self.state(w.s[1], w.s[2], w.s[3]);
         // A softer brake slows later: where a harder one meets a cap or L, so does it.
         for share in BRAKE_SHARES {
             let brake = self.brake_for(c, v, a, share);
-            match self.brake_holds(w, brake) {
+            match self.brake_holds(w, brake, (v, a)) {
                 Ok(brake) => return Some(brake),
                 Err(Over::Cap) => return None,
                 Err(Over::Share) => {}
@@ -811,11 +835,12 @@ impl Planner<'_> {
     /// The distance (mm) a brake at `share` from feed `v` and acceleration `a` still covers
     /// when it levels at `target` and then brakes to rest (the continuous brakes', which
     /// overstate it, and four samples at `v` for the sampling).
+    #[inline]
     fn reach(&self, v: f64, a: f64, target: f64, share: f64) -> f64 {
-        let (ab, jb) = (share * self.acc, share * self.jerk);
-        let to_rest = crate::motion::braking_distance_mm(target.min(v), 0.0, ab, jb);
+        let limits = self.brake_limits(share);
+        let to_rest = limits.distance_mm(target.min(v), 0.0);
         let level = if v > target {
-            crate::motion::braking_distance_from_mm(v, a, target, ab, jb)
+            limits.distance_from_mm(v, a, target)
         } else {
             0.0
         };
@@ -848,13 +873,13 @@ impl Planner<'_> {
 
     /// What the brake from the state of the samples `w` breaks first (a cap or L, or a
     /// cell's share), or the brake (with the share it brakes to rest at) when it keeps every
-    /// sample within them and stops by L.
-    fn brake_holds(&self, mut w: Window, brake: Brake) -> Result<Brake, Over> {
+    /// sample within them and stops by L. `state`: the state of `w.s[1..4]` ([`Planner::state`]).
+    fn brake_holds(&self, mut w: Window, brake: Brake, state: (f64, f64)) -> Result<Brake, Over> {
         let share = brake.share;
-        let (mut v, mut a) = self.state(w.s[1], w.s[2], w.s[3]);
-        // The acceleration of the samples at the window's last (the brake's own `a` is
-        // the one it plans to, which their rounding may miss).
-        let mut a_last = a;
+        let (mut v, mut a) = state;
+        // The state of the samples at the window's last (the brake's own `v` and `a` are
+        // the ones it plans to, which their rounding may miss).
+        let mut last = state;
         let mut steps = 0;
         let max_steps =
             (4.0 * (self.feed / (share * self.acc) + self.acc / self.jerk) / self.ts) as usize + 16;
@@ -868,7 +893,7 @@ impl Planner<'_> {
                         target: 0.0,
                         rest,
                     };
-                    match self.brake_holds(w, to_rest) {
+                    match self.brake_holds(w, to_rest, last) {
                         Ok(_) => return Ok(Brake { rest, ..brake }),
                         Err(Over::Cap) => return Err(Over::Cap),
                         Err(Over::Share) => {}
@@ -892,11 +917,11 @@ impl Planner<'_> {
             if steps > max_steps || next > self.length_mm {
                 return Err(Over::Cap);
             }
-            let (over, a_next) = self.over(&w, a_last);
+            let (over, next_state) = self.over(&w, last);
             if let Some(over) = over {
                 return Err(over);
             }
-            a_last = a_next;
+            last = next_state;
         }
         Ok(brake)
     }
