@@ -78,6 +78,7 @@ pub trait Predictor {
 }
 
 mod blr;
+mod noise;
 pub mod log;
 pub mod observe;
 pub mod store;

@@ -33,6 +33,7 @@
 //! for both strategies.
 
 use super::blr::{Posterior, Stats, scales};
+use super::noise::{CONTOUR, Noise, Residuals, TORQUE, widen};
 use super::log::Log;
 use super::observe::{GeomFeatures, Geometry, LocateSettings, LogReport, Observation, TrainingRow};
 use super::{Band, LearnError, PointPrediction, Predictor};
@@ -248,9 +249,6 @@ pub struct Store {
     pub logs: Vec<LogRecord>,
 }
 
-/// The two quantities.
-const CONTOUR: usize = 0;
-const TORQUE: usize = 1;
 
 fn target(row: &TrainingRow, q: usize) -> Option<f64> {
     if q == CONTOUR {
@@ -304,52 +302,27 @@ pub struct FitReport {
 /// Posteriors of one pass: per quantity, per sample point j.
 struct ModelSet {
     posts: [Vec<Posterior>; 2],
-    sigma: [f64; 2],
+    noise: [Noise; 2],
+    /// Per sample point, the highest feed of the rows that trained its models, mm/s.
+    feed_hi_mm_s: Vec<f64>,
     used: Vec<usize>,
     replay: Vec<ReplayStep>,
 }
 
-/// The least noise a model may assume, per quantity: contour error 5/√12 µm, the rms
-/// quantization error of the rig's 5 µm encoders; torque 0.002 N·m, the drive's current
-/// noise (0.01 A) through K_t = 0.2 N·m/A.
-const NOISE_FLOOR: [f64; 2] = [1.443, 0.002];
-
-/// Sums of squared prediction residuals per quantity and sample point, and their counts.
-struct Residuals {
-    ss: [Vec<f64>; 2],
-    count: [Vec<usize>; 2],
-}
-
-impl Residuals {
-    fn new(n_points: usize) -> Self {
-        Residuals {
-            ss: [vec![0.0; n_points], vec![0.0; n_points]],
-            count: [vec![0; n_points], vec![0; n_points]],
-        }
-    }
-
-    fn add(&mut self, q: usize, j: usize, e: f64) {
-        self.ss[q][j] += e * e;
-        self.count[q][j] += 1;
-    }
-
-    /// The RMS residual of quantity `q` at point `j`, if it has any.
-    fn rms(&self, q: usize, j: usize) -> Option<f64> {
-        (self.count[q][j] > 0).then(|| (self.ss[q][j] / self.count[q][j] as f64).sqrt())
-    }
-
-    /// Eq. 10: the largest per-point RMS of quantity `q`, never below `NOISE_FLOOR[q]`; none
-    /// without residuals.
-    fn worst_rms(&self, q: usize) -> Option<f64> {
-        let w = (0..self.ss[q].len())
-            .filter_map(|j| self.rms(q, j))
-            .fold(f64::NEG_INFINITY, f64::max);
-        (w.is_finite() && w > 0.0).then_some(w.max(NOISE_FLOOR[q]))
-    }
-}
-
 /// Per log and quantity, the raw statistics per sample point.
 type LogStats = [Vec<Stats>; 2];
+
+/// Per sample point, the highest feed over the logs `used` (of `feeds`, per log and
+/// point), mm/s.
+fn feed_hi(used: &[usize], feeds: &[Vec<f64>], n_points: usize) -> Vec<f64> {
+    let mut hi = vec![0.0f64; n_points];
+    for f in used.iter().filter_map(|&i| feeds.get(i)) {
+        for (h, &v) in hi.iter_mut().zip(f) {
+            *h = h.max(v);
+        }
+    }
+    hi
+}
 
 impl Store {
     /// An empty store for the part of `geom`.
@@ -507,6 +480,23 @@ impl Store {
             .collect()
     }
 
+    /// Per log, the highest feed of its rows at each sample point, mm/s (0 where it has none).
+    fn log_feed_hi(&self, assign: &[usize], n_points: usize) -> Vec<Vec<f64>> {
+        self.logs
+            .iter()
+            .map(|r| {
+                let mut hi = vec![0.0f64; n_points];
+                for (k, row) in r.observation.rows.iter().enumerate() {
+                    if let (Some(row), Some(h)) = (row, assign.get(k).and_then(|&j| hi.get_mut(j)))
+                    {
+                        *h = h.max(row.feed_mm_s);
+                    }
+                }
+                hi
+            })
+            .collect()
+    }
+
     /// Whether log pass `from` may train the models of pass `to` under `strategy`.
     fn trains(&self, geom: &Geometry, strategy: Strategy, from: usize, to: usize) -> bool {
         let table = |p| geom.table_of(p).map(|t| t.0);
@@ -565,35 +555,32 @@ impl Store {
         let n_points = table.s_star_mm.len();
         let assign = self.assignment(n_points);
         let stats = self.log_stats(&assign, n_points);
+        let feeds = self.log_feed_hi(&assign, n_points);
         let class = geom.analysis.passes[pass].class;
         let (all, of_class, replay) =
-            self.replay(geom, strategy, (ti, class), &assign, &stats, n_points);
+            self.replay(geom, strategy, (ti, class), &assign, (&stats, &feeds));
         let initial = [
             self.settings.initial_noise_um,
             self.settings.initial_noise_nm,
         ];
-        // Eq. 10 per class: the largest per-point RMS of the class's own residuals (of all the
-        // table's while the class has none), never below the floor the measurement itself
-        // sets (NOISE_FLOOR: the encoder's quantization, the current noise). Per-point σ_η
-        // (each point's own RMS, shrunk towards the class's, floored at it) was tried: it
-        // halved the finishing bounds but covered only 92–98 % of the measured points on the
-        // airfoil and tensile campaigns, with violations, as the models extrapolate to feeds
-        // never logged; the largest RMS keeps the paper's margin.
-        let sigma = [CONTOUR, TORQUE].map(|q| {
-            of_class
-                .worst_rms(q)
-                .or_else(|| all.worst_rms(q))
-                .unwrap_or(initial[q])
-        });
-        let sigma_pts = sigma.map(|s| vec![s; n_points]);
+        // Eq. 10 per class and point, with the price of extrapolating in feed (see
+        // `noise`): σ_η of each point from the class's own residuals where the model had
+        // data, shrunk towards the class's pooled noise and floored at what the measurement
+        // itself sets; past the highest feed a point has run, σ grows at the rate the
+        // replay's extrapolated residuals showed.
+        let noise = [CONTOUR, TORQUE]
+            .map(|q| Noise::of(q, &of_class, &all, initial[q], n_points));
         let used: Vec<usize> = (0..self.logs.len())
             .filter(|&i| self.trains(geom, strategy, self.logs[i].observation.pass, pass))
             .collect();
+        let sigma_pts = [noise[CONTOUR].sigma.clone(), noise[TORQUE].sigma.clone()];
         let posts = self.fit_posts(&stats, &used, n_points, &sigma_pts);
+        let feed_hi_mm_s = feed_hi(&used, &feeds, n_points);
         Ok((
             ModelSet {
                 posts,
-                sigma,
+                noise,
+                feed_hi_mm_s,
                 used,
                 replay,
             },
@@ -611,9 +598,9 @@ impl Store {
         strategy: Strategy,
         (ti, class): (usize, PassClass),
         assign: &[usize],
-        stats: &[LogStats],
-        n_points: usize,
+        (stats, feeds): (&[LogStats], &[Vec<f64>]),
     ) -> (Residuals, Residuals, Vec<ReplayStep>) {
+        let n_points = feeds.first().map_or(0, Vec::len);
         let pass_of = |i: usize| self.logs[i].observation.pass;
         let mut all = Residuals::new(n_points);
         let mut of_class = Residuals::new(n_points);
@@ -631,21 +618,23 @@ impl Store {
             }
             let unit = [vec![1.0; n_points], vec![1.0; n_points]];
             let posts = self.fit_posts(stats, &before, n_points, &unit);
+            let hi = feed_hi(&before, feeds, n_points);
             let same_class = geom.analysis.passes.get(pk).map(|p| p.class) == Some(class);
             let mut step = Residuals::new(1);
             for (a, row) in self.logs[k].observation.rows.iter().enumerate() {
                 let (Some(row), Some(&j)) = (row, assign.get(a)) else {
                     continue;
                 };
+                let beyond = (row.feed_mm_s - hi.get(j).copied().unwrap_or(0.0)).max(0.0);
                 for q in [CONTOUR, TORQUE] {
                     if let Some(y) = target(row, q) {
                         let phi_j = phi(self.features(q), row.feed_mm_s, &row.geom);
                         let e = y - posts[q][j].mean_at(&phi_j);
-                        all.add(q, j, e);
+                        all.add(q, j, e, beyond);
                         if same_class {
-                            of_class.add(q, j, e);
+                            of_class.add(q, j, e, beyond);
                         }
-                        step.add(q, 0, e);
+                        step.add(q, 0, e, 0.0);
                     }
                 }
             }
@@ -653,8 +642,8 @@ impl Store {
                 log: k,
                 pass: pk,
                 trained_on: before.len(),
-                rms_contour_um: step.rms(CONTOUR, 0),
-                rms_torque_nm: step.rms(TORQUE, 0),
+                rms_contour_um: step.rms_all(CONTOUR),
+                rms_torque_nm: step.rms_all(TORQUE),
             });
         }
         (all, of_class, replay)
@@ -688,6 +677,7 @@ impl Store {
                 geom: GeomFeatures::at(geom, pass, row.s_mm[j]),
                 contour: contour[j].clone(),
                 torque: torque[j].clone(),
+                feed_hi_mm_s: set.feed_hi_mm_s.get(j).copied().unwrap_or(0.0),
             })
             .collect();
         Ok(PassPredictor {
@@ -698,6 +688,7 @@ impl Store {
             torque_features: self.settings.torque_features.clone(),
             augmented_points: self.settings.augmented_points,
             n_points: row.s_mm.len(),
+            beyond_per_mm_s: set.noise.map(|n| n.beyond_per_mm_s),
         })
     }
 
@@ -761,8 +752,8 @@ impl Store {
             strategy,
             pass,
             logs_used: set.used,
-            sigma_eta_um: set.sigma[CONTOUR],
-            sigma_eta_nm: set.sigma[TORQUE],
+            sigma_eta_um: set.noise[CONTOUR].pooled,
+            sigma_eta_nm: set.noise[TORQUE].pooled,
             replay: set.replay,
             models,
         })
@@ -777,6 +768,8 @@ struct PointModel {
     geom: GeomFeatures,
     contour: Posterior,
     torque: Posterior,
+    /// The highest feed of the rows that trained these models, mm/s.
+    feed_hi_mm_s: f64,
 }
 
 /// The learned [`Predictor`] of one pass.
@@ -789,6 +782,8 @@ pub struct PassPredictor {
     torque_features: Vec<Feature>,
     augmented_points: usize,
     n_points: usize,
+    /// κ per quantity: σ's growth per mm/s above a point's highest trained feed.
+    beyond_per_mm_s: [f64; 2],
 }
 
 impl PassPredictor {
@@ -844,15 +839,16 @@ impl Predictor for PassPredictor {
                 torque_nm: UNKNOWN,
             };
         };
-        let band = |post: &Posterior, features: &[Feature]| {
-            post.predict(
+        let band = |post: &Posterior, features: &[Feature], q: usize| {
+            let b = post.predict(
                 &phi(features, feed_mm_s, &p.geom),
                 features.iter().position(|f| *f == Feature::Feed),
-            )
+            );
+            widen(b, feed_mm_s, p.feed_hi_mm_s, self.beyond_per_mm_s[q])
         };
         PointPrediction {
-            contour_error_um: band(&p.contour, &self.contour_features),
-            torque_nm: band(&p.torque, &self.torque_features),
+            contour_error_um: band(&p.contour, &self.contour_features, CONTOUR),
+            torque_nm: band(&p.torque, &self.torque_features, TORQUE),
         }
     }
 }
