@@ -1,6 +1,7 @@
 //! What a campaign reports (`report.json`) and the demo's summary (`summary.json`).
 
 use super::protocol::{Mode, Strategy};
+use crate::learn::Band;
 use serde::Serialize;
 
 /// Counts of measured limit violations: constraint points (of the 101 s*_j) where the
@@ -217,9 +218,18 @@ pub struct SummaryRow {
     /// [`PredictionQuality::bound_coverage`] (share, 0..1); null when no pass had a model.
     pub min_bound_coverage: Option<f64>,
     pub mean_bound_coverage: Option<f64>,
+    /// The lowest [`PredictionQuality::bound_coverage`] over the optimized passes (the
+    /// passes whose feed the bound chose); null without one.
+    pub min_optimized_bound_coverage: Option<f64>,
     /// The mean over the optimized finishing passes of
     /// [`PredictionQuality::bound_half_width_contour_error_um`], µm; null without one.
     pub finishing_bound_half_width_um: Option<f64>,
+    /// [`SummaryRow::finishing_bound_half_width_um`] over the measured spread of the same
+    /// passes: the mean over them of 3 × [`PredictionQuality::prediction_rms_contour_error_um`]
+    /// (the 3σ spread of the measured points about the model's mean at the measured feed).
+    /// 1 is a bound exactly as wide as the errors it covers; issue 15 asks for at most 2.
+    /// Null without an optimized finishing pass.
+    pub finishing_bound_width_to_spread: Option<f64>,
     /// The cycle time of the campaign's last level, s.
     pub last_level_time_s: f64,
     /// The oracle's time of the same level (the sum over its passes of
@@ -276,12 +286,32 @@ impl SummaryRow {
             .filter_map(|p| p.prediction.map(|q| q.bound_coverage))
             .collect();
         let (min_bound_coverage, mean_bound_coverage) = min_mean(&coverage);
-        let widths: Vec<f64> = report
+        let optimized_coverage: Vec<f64> = report
+            .passes
+            .iter()
+            .filter(|p| p.mode == Mode::Optimized)
+            .filter_map(|p| p.prediction.map(|q| q.bound_coverage))
+            .collect();
+        let finishing: Vec<PredictionQuality> = report
             .passes
             .iter()
             .filter(|p| p.class == "finishing" && p.mode == Mode::Optimized)
-            .filter_map(|p| p.prediction.map(|q| q.bound_half_width_contour_error_um))
+            .filter_map(|p| p.prediction)
             .collect();
+        let width = min_mean(
+            &finishing
+                .iter()
+                .map(|q| q.bound_half_width_contour_error_um)
+                .collect::<Vec<_>>(),
+        )
+        .1;
+        let spread = min_mean(
+            &finishing
+                .iter()
+                .map(|q| Band::K_SIGMA * q.prediction_rms_contour_error_um)
+                .collect::<Vec<_>>(),
+        )
+        .1;
         SummaryRow {
             fallbacks: report
                 .passes
@@ -290,7 +320,11 @@ impl SummaryRow {
                 .count(),
             min_bound_coverage,
             mean_bound_coverage,
-            finishing_bound_half_width_um: min_mean(&widths).1,
+            min_optimized_bound_coverage: min_mean(&optimized_coverage).0,
+            finishing_bound_half_width_um: width,
+            finishing_bound_width_to_spread: width
+                .zip(spread)
+                .and_then(|(w, s)| (s > 0.0).then(|| w / s)),
             last_level_time_s: report.levels.last().map_or(0.0, |l| l.totals.cycle_time_s),
             oracle_last_level_time_s: None,
             last_level_vs_oracle: None,
@@ -490,9 +524,11 @@ mod tests {
         finishing.prediction = Some(PredictionQuality {
             bound_coverage: 0.98,
             bound_half_width_contour_error_um: 6.0,
+            prediction_rms_contour_error_um: 1.5,
             ..Default::default()
         });
         let mut rough = pass(1, 6.0, 20.0, 0);
+        rough.mode = Mode::Conservative { percent: 40.0 };
         rough.prediction = Some(PredictionQuality {
             bound_coverage: 1.0,
             bound_half_width_contour_error_um: 30.0,
@@ -517,8 +553,11 @@ mod tests {
         assert_eq!(row.fallbacks, 1);
         assert_eq!(row.min_bound_coverage, Some(0.98));
         assert!((row.mean_bound_coverage.unwrap() - 0.99).abs() < 1e-12);
-        // Only the optimized finishing pass counts for the finishing bound's width.
+        // Only the optimized finishing pass counts for the finishing bound's width, and
+        // only optimized passes for the optimized coverage.
         assert_eq!(row.finishing_bound_half_width_um, Some(6.0));
+        assert_eq!(row.finishing_bound_width_to_spread, Some(6.0 / 4.5));
+        assert_eq!(row.min_optimized_bound_coverage, Some(0.98));
         assert_eq!(row.last_level_vs_oracle, None);
         assert!(summary_table(std::slice::from_ref(&row)).contains("vs oracle"));
         let oracle = LastLevelOracle {
@@ -550,6 +589,13 @@ mod tests {
         let row = SummaryRow::of(&plain);
         assert_eq!(
             (row.min_bound_coverage, row.finishing_bound_half_width_um),
+            (None, None)
+        );
+        assert_eq!(
+            (
+                row.min_optimized_bound_coverage,
+                row.finishing_bound_width_to_spread
+            ),
             (None, None)
         );
     }

@@ -51,98 +51,136 @@ pub(super) const NOISE_FLOOR: [f64; 2] = [1.443, 0.002];
 /// (two logs' worth at the default five augmented rows per sample point).
 pub(super) const SHRINK_ROWS: f64 = 10.0;
 
-/// Replay residuals of one set of logs, per quantity and sample point.
-#[derive(Debug, Clone)]
+/// One replay residual: sample point j, residual e, feed v (mm/s) and δ, how far v lay above
+/// the highest feed the model had been trained on there (mm/s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Residual {
+    j: usize,
+    e: f64,
+    feed_mm_s: f64,
+    beyond_mm_s: f64,
+}
+
+/// Replay residuals of one set of logs, per quantity.
+#[derive(Debug, Clone, Default)]
 pub(super) struct Residuals {
-    /// Σe² and the count of the rows within the trained feeds (δ = 0).
-    inside_ss: [Vec<f64>; 2],
-    inside_n: [Vec<usize>; 2],
-    /// The rows above the trained feeds: (j, e, δ mm/s).
-    beyond: [Vec<(usize, f64, f64)>; 2],
+    rows: [Vec<Residual>; 2],
 }
 
 impl Residuals {
-    pub(super) fn new(n_points: usize) -> Self {
-        Residuals {
-            inside_ss: [vec![0.0; n_points], vec![0.0; n_points]],
-            inside_n: [vec![0; n_points], vec![0; n_points]],
-            beyond: [Vec::new(), Vec::new()],
+    pub(super) fn new() -> Self {
+        Residuals::default()
+    }
+
+    /// Records residual `e` of quantity `q` at point `j` and feed `feed_mm_s`, that feed
+    /// `beyond_mm_s` above the highest the model had been trained on there (0 when within).
+    pub(super) fn add(&mut self, q: usize, j: usize, e: f64, feed_mm_s: f64, beyond_mm_s: f64) {
+        if [e, feed_mm_s, beyond_mm_s].iter().all(|v| v.is_finite()) {
+            self.rows[q].push(Residual {
+                j,
+                e,
+                feed_mm_s,
+                beyond_mm_s: beyond_mm_s.max(0.0),
+            });
         }
     }
 
-    /// Records residual `e` of quantity `q` at point `j`, its feed `beyond_mm_s` above the
-    /// highest the model had been trained on there (0 when within).
-    pub(super) fn add(&mut self, q: usize, j: usize, e: f64, beyond_mm_s: f64) {
-        if !(e.is_finite() && beyond_mm_s.is_finite()) || j >= self.inside_n[q].len() {
-            return;
-        }
-        if beyond_mm_s > 0.0 {
-            self.beyond[q].push((j, e, beyond_mm_s));
-        } else {
-            self.inside_ss[q][j] += e * e;
-            self.inside_n[q][j] += 1;
-        }
-    }
-
-    fn is_empty(&self, q: usize) -> bool {
-        self.beyond[q].is_empty() && self.inside_n[q].iter().all(|&n| n == 0)
-    }
-
-    /// The RMS of every residual of quantity `q`, within and beyond the trained feeds.
+    /// The RMS of every residual of quantity `q`.
     pub(super) fn rms_all(&self, q: usize) -> Option<f64> {
-        let n = self.inside_n[q].iter().sum::<usize>() + self.beyond[q].len();
-        let ss = self.inside_ss[q].iter().sum::<f64>()
-            + self.beyond[q].iter().map(|&(_, e, _)| e * e).sum::<f64>();
-        (n > 0).then(|| (ss / n as f64).sqrt())
+        let r = &self.rows[q];
+        (!r.is_empty()).then(|| (r.iter().map(|r| r.e * r.e).sum::<f64>() / r.len() as f64).sqrt())
     }
 
-    /// The noise estimate of quantity `q` (module docs); none without residuals.
-    fn estimate(&self, q: usize) -> Option<Noise> {
-        if self.is_empty(q) {
+    /// The noise estimate of quantity `q` over `n_points` sample points (module docs); none
+    /// without residuals.
+    fn estimate(&self, q: usize, n_points: usize) -> Option<Noise> {
+        let rows = &self.rows[q];
+        if rows.is_empty() {
             return None;
         }
-        let floor = NOISE_FLOOR[q];
-        let n: usize = self.inside_n[q].iter().sum();
-        let ss: f64 = self.inside_ss[q].iter().sum();
-        // With no residual inside the trained feeds the pooled noise is all the residuals',
+        let inside: Vec<&Residual> = rows.iter().filter(|r| r.beyond_mm_s == 0.0).collect();
+        // With no residual inside the trained feeds, the noise is read off all of them,
         // extrapolation included: the conservative reading of what little is known.
-        let pooled = if n > 0 {
-            (ss / n as f64).sqrt()
+        let fit_rows: Vec<&Residual> = if inside.is_empty() {
+            rows.iter().collect()
         } else {
-            self.rms_all(q).unwrap_or(floor)
+            inside
+        };
+        let (base_sq, per_feed_sq) = fit_variance(&fit_rows);
+        let mut noise = Noise {
+            base_sq,
+            per_feed_sq,
+            scale: vec![1.0; n_points],
+            beyond_per_mm_s: 0.0,
+            floor: NOISE_FLOOR[q],
+        };
+        let (mut ss, mut n) = (vec![0.0; n_points], vec![0usize; n_points]);
+        for r in &fit_rows {
+            if let (Some(s), Some(c)) = (ss.get_mut(r.j), n.get_mut(r.j)) {
+                *s += r.e * r.e / noise.class_variance(r.feed_mm_s);
+                *c += 1;
+            }
         }
-        .max(floor);
-        let sigma: Vec<f64> = (0..self.inside_n[q].len())
-            .map(|j| {
-                let v = (self.inside_ss[q][j] + SHRINK_ROWS * pooled * pooled)
-                    / (self.inside_n[q][j] as f64 + SHRINK_ROWS);
-                v.sqrt().max(floor)
-            })
-            .collect();
+        for ((scale, s), c) in noise.scale.iter_mut().zip(&ss).zip(&n) {
+            *scale = ((s + SHRINK_ROWS) / (*c as f64 + SHRINK_ROWS)).sqrt();
+        }
         let (mut num, mut den) = (0.0, 0.0);
-        for &(j, e, d) in &self.beyond[q] {
-            let s = sigma.get(j).copied().unwrap_or(pooled);
-            num += d * d * (e * e - s * s);
-            den += d.powi(4);
+        for r in rows.iter().filter(|r| r.beyond_mm_s > 0.0) {
+            let s = noise.sigma_eta(r.j, r.feed_mm_s).0;
+            let d2 = r.beyond_mm_s * r.beyond_mm_s;
+            num += d2 * (r.e * r.e - s * s);
+            den += d2 * d2;
         }
-        let kappa2 = if den > 0.0 { (num / den).max(0.0) } else { 0.0 };
-        Some(Noise {
-            sigma,
-            pooled,
-            beyond_per_mm_s: kappa2.sqrt(),
-        })
+        noise.beyond_per_mm_s = if den > 0.0 {
+            (num / den).max(0.0).sqrt()
+        } else {
+            0.0
+        };
+        Some(noise)
+    }
+}
+
+/// Least squares of e² on (1, v²) with both coefficients ≥ 0: the class's noise variance
+/// a² + b² v² (unit², unit² per (mm/s)²).
+fn fit_variance(rows: &[&Residual]) -> (f64, f64) {
+    let n = rows.len() as f64;
+    let (mut sx, mut sxx, mut sy, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+    for r in rows {
+        let (x, y) = (r.feed_mm_s * r.feed_mm_s, r.e * r.e);
+        sx += x;
+        sxx += x * x;
+        sy += y;
+        sxy += x * y;
+    }
+    let det = n * sxx - sx * sx;
+    let mean = sy / n.max(1.0);
+    if !(det > 1e-12 * n * sxx.max(1e-300)) {
+        return (mean, 0.0);
+    }
+    let b = (n * sxy - sx * sy) / det;
+    let a = (sy - b * sx) / n;
+    if b <= 0.0 {
+        (mean, 0.0)
+    } else if a <= 0.0 {
+        (0.0, if sxx > 0.0 { sxy / sxx } else { 0.0 })
+    } else {
+        (a, b)
     }
 }
 
 /// The noise of one quantity's models on one pass.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct Noise {
-    /// σ_η per sample point j, in the quantity's unit.
-    pub sigma: Vec<f64>,
-    /// s_c, the pooled noise the points are shrunk towards.
-    pub pooled: f64,
+    /// a², the class's noise variance at zero feed (unit²).
+    pub base_sq: f64,
+    /// b², its growth with the squared feed (unit² per (mm/s)²).
+    pub per_feed_sq: f64,
+    /// ρ_j per sample point: its residuals' RMS over the class's, shrunk towards 1.
+    pub scale: Vec<f64>,
     /// κ, the growth of σ per mm/s of feed above the highest trained feed (unit per mm/s).
     pub beyond_per_mm_s: f64,
+    /// The measurement's own noise (`NOISE_FLOOR`), unit.
+    pub floor: f64,
 }
 
 impl Noise {
@@ -156,19 +194,52 @@ impl Noise {
         n_points: usize,
     ) -> Noise {
         of_class
-            .estimate(q)
-            .or_else(|| all.estimate(q))
+            .estimate(q, n_points)
+            .or_else(|| all.estimate(q, n_points))
             .unwrap_or(Noise {
-                sigma: vec![initial; n_points],
-                pooled: initial,
+                base_sq: initial * initial,
+                per_feed_sq: 0.0,
+                scale: vec![1.0; n_points],
                 beyond_per_mm_s: 0.0,
+                floor: NOISE_FLOOR[q],
             })
+    }
+
+    fn class_variance(&self, feed_mm_s: f64) -> f64 {
+        (self.base_sq + self.per_feed_sq * feed_mm_s * feed_mm_s).max(self.floor * self.floor)
+    }
+
+    /// σ_η of point `j` at `feed_mm_s` and its derivative per mm/s.
+    pub(super) fn sigma_eta(&self, j: usize, feed_mm_s: f64) -> (f64, f64) {
+        let rho = self.scale.get(j).copied().unwrap_or(1.0);
+        let var = self.base_sq + self.per_feed_sq * feed_mm_s * feed_mm_s;
+        let s = rho * var.sqrt();
+        if s <= self.floor || !s.is_finite() {
+            return (self.floor, 0.0);
+        }
+        (s, rho * self.per_feed_sq * feed_mm_s / var.sqrt())
+    }
+
+    /// The predictive band of point `j` at `feed_mm_s` from `unit`, the posterior's band
+    /// fitted with σ_η = 1: σ = σ_η(v) √(1 + φᵀM⁻¹φ), widened past `feed_hi_mm_s` (module
+    /// docs).
+    pub(super) fn band(&self, unit: Band, j: usize, feed_mm_s: f64, feed_hi_mm_s: f64) -> Band {
+        if !unit.sigma.is_finite() {
+            return unit;
+        }
+        let (s, ds) = self.sigma_eta(j, feed_mm_s);
+        let band = Band {
+            sigma: s * unit.sigma,
+            d_sigma_d_feed: ds * unit.sigma + s * unit.d_sigma_d_feed,
+            ..unit
+        };
+        widen(band, feed_mm_s, feed_hi_mm_s, self.beyond_per_mm_s)
     }
 }
 
-/// `band` (the posterior's, at feed `feed_mm_s`) with the extrapolation term
-/// κ max(0, v − v_hi) added to σ in quadrature, and its feed derivative.
-pub(super) fn widen(band: Band, feed_mm_s: f64, feed_hi_mm_s: f64, kappa: f64) -> Band {
+/// `band` with the extrapolation term κ max(0, v − v_hi) added to σ in quadrature, and its
+/// feed derivative.
+fn widen(band: Band, feed_mm_s: f64, feed_hi_mm_s: f64, kappa: f64) -> Band {
     let d = feed_mm_s - feed_hi_mm_s;
     if !(d > 0.0 && kappa > 0.0 && band.sigma.is_finite()) {
         return band;

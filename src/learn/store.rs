@@ -33,7 +33,7 @@
 //! for both strategies.
 
 use super::blr::{Posterior, Stats, scales};
-use super::noise::{CONTOUR, Noise, Residuals, TORQUE, widen};
+use super::noise::{CONTOUR, Noise, Residuals, TORQUE};
 use super::log::Log;
 use super::observe::{GeomFeatures, Geometry, LocateSettings, LogReport, Observation, TrainingRow};
 use super::{Band, LearnError, PointPrediction, Predictor};
@@ -573,8 +573,9 @@ impl Store {
         let used: Vec<usize> = (0..self.logs.len())
             .filter(|&i| self.trains(geom, strategy, self.logs[i].observation.pass, pass))
             .collect();
-        let sigma_pts = [noise[CONTOUR].sigma.clone(), noise[TORQUE].sigma.clone()];
-        let posts = self.fit_posts(&stats, &used, n_points, &sigma_pts);
+        // Fitted with σ_η = 1: the noise scales their bands at prediction (`Noise::band`).
+        let unit = [vec![1.0; n_points], vec![1.0; n_points]];
+        let posts = self.fit_posts(&stats, &used, n_points, &unit);
         let feed_hi_mm_s = feed_hi(&used, &feeds, n_points);
         Ok((
             ModelSet {
@@ -602,8 +603,8 @@ impl Store {
     ) -> (Residuals, Residuals, Vec<ReplayStep>) {
         let n_points = feeds.first().map_or(0, Vec::len);
         let pass_of = |i: usize| self.logs[i].observation.pass;
-        let mut all = Residuals::new(n_points);
-        let mut of_class = Residuals::new(n_points);
+        let mut all = Residuals::new();
+        let mut of_class = Residuals::new();
         let mut replay = Vec::new();
         for k in 0..self.logs.len() {
             let pk = pass_of(k);
@@ -620,7 +621,7 @@ impl Store {
             let posts = self.fit_posts(stats, &before, n_points, &unit);
             let hi = feed_hi(&before, feeds, n_points);
             let same_class = geom.analysis.passes.get(pk).map(|p| p.class) == Some(class);
-            let mut step = Residuals::new(1);
+            let mut step = Residuals::new();
             for (a, row) in self.logs[k].observation.rows.iter().enumerate() {
                 let (Some(row), Some(&j)) = (row, assign.get(a)) else {
                     continue;
@@ -630,11 +631,11 @@ impl Store {
                     if let Some(y) = target(row, q) {
                         let phi_j = phi(self.features(q), row.feed_mm_s, &row.geom);
                         let e = y - posts[q][j].mean_at(&phi_j);
-                        all.add(q, j, e, beyond);
+                        all.add(q, j, e, row.feed_mm_s, beyond);
                         if same_class {
-                            of_class.add(q, j, e, beyond);
+                            of_class.add(q, j, e, row.feed_mm_s, beyond);
                         }
-                        step.add(q, 0, e, 0.0);
+                        step.add(q, 0, e, row.feed_mm_s, 0.0);
                     }
                 }
             }
@@ -688,7 +689,7 @@ impl Store {
             torque_features: self.settings.torque_features.clone(),
             augmented_points: self.settings.augmented_points,
             n_points: row.s_mm.len(),
-            beyond_per_mm_s: set.noise.map(|n| n.beyond_per_mm_s),
+            noise: set.noise,
         })
     }
 
@@ -752,8 +753,8 @@ impl Store {
             strategy,
             pass,
             logs_used: set.used,
-            sigma_eta_um: set.noise[CONTOUR].pooled,
-            sigma_eta_nm: set.noise[TORQUE].pooled,
+            sigma_eta_um: set.noise[CONTOUR].base_sq.sqrt().max(set.noise[CONTOUR].floor),
+            sigma_eta_nm: set.noise[TORQUE].base_sq.sqrt().max(set.noise[TORQUE].floor),
             replay: set.replay,
             models,
         })
@@ -782,8 +783,8 @@ pub struct PassPredictor {
     torque_features: Vec<Feature>,
     augmented_points: usize,
     n_points: usize,
-    /// κ per quantity: σ's growth per mm/s above a point's highest trained feed.
-    beyond_per_mm_s: [f64; 2],
+    /// The noise of the contour-error and torque models (`noise`).
+    noise: [Noise; 2],
 }
 
 impl PassPredictor {
@@ -844,7 +845,7 @@ impl Predictor for PassPredictor {
                 &phi(features, feed_mm_s, &p.geom),
                 features.iter().position(|f| *f == Feature::Feed),
             );
-            widen(b, feed_mm_s, p.feed_hi_mm_s, self.beyond_per_mm_s[q])
+            self.noise[q].band(b, p.j, feed_mm_s, p.feed_hi_mm_s)
         };
         PointPrediction {
             contour_error_um: band(&p.contour, &self.contour_features, CONTOUR),
