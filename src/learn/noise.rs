@@ -55,6 +55,8 @@ pub(super) const SHRINK_ROWS: f64 = 10.0;
 /// the highest feed the model had been trained on there (mm/s).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Residual {
+    /// The replayed log (an index into the store's logs).
+    log: usize,
     j: usize,
     e: f64,
     feed_mm_s: f64,
@@ -74,9 +76,10 @@ impl Residuals {
 
     /// Records residual `e` of quantity `q` at point `j` and feed `feed_mm_s`, that feed
     /// `beyond_mm_s` above the highest the model had been trained on there (0 when within).
-    pub(super) fn add(&mut self, q: usize, j: usize, e: f64, feed_mm_s: f64, beyond_mm_s: f64) {
+    pub(super) fn add(&mut self, q: usize, (log, j): (usize, usize), e: f64, feed_mm_s: f64, beyond_mm_s: f64) {
         if [e, feed_mm_s, beyond_mm_s].iter().all(|v| v.is_finite()) {
             self.rows[q].push(Residual {
+                log,
                 j,
                 e,
                 feed_mm_s,
@@ -114,16 +117,26 @@ impl Residuals {
             beyond_per_mm_s: 0.0,
             floor: NOISE_FLOOR[q],
         };
-        let (mut ss, mut n) = (vec![0.0; n_points], vec![0usize; n_points]);
+        // Eq. 10 read per log: the worst replayed log's mean square about the class's
+        // variance curve. Passes differ as wholes (a new level meets new stock, the first
+        // pass of a class at a new feed), so the worst pass so far, not the worst point,
+        // sets the margin.
+        let mut per_log: Vec<(usize, f64, usize)> = Vec::new();
         for r in &fit_rows {
-            if let (Some(s), Some(c)) = (ss.get_mut(r.j), n.get_mut(r.j)) {
-                *s += r.e * r.e / noise.class_variance(r.feed_mm_s);
-                *c += 1;
+            let z2 = r.e * r.e / noise.class_variance(r.feed_mm_s);
+            match per_log.iter_mut().find(|l| l.0 == r.log) {
+                Some(l) => {
+                    l.1 += z2;
+                    l.2 += 1;
+                }
+                None => per_log.push((r.log, z2, 1)),
             }
         }
-        for ((scale, s), c) in noise.scale.iter_mut().zip(&ss).zip(&n) {
-            *scale = ((s + SHRINK_ROWS) / (*c as f64 + SHRINK_ROWS)).sqrt();
-        }
+        let worst = per_log
+            .iter()
+            .map(|&(_, ss, n)| ss / n as f64)
+            .fold(1.0f64, f64::max);
+        noise.scale = vec![worst.sqrt(); n_points];
         let (mut num, mut den) = (0.0, 0.0);
         for r in rows.iter().filter(|r| r.beyond_mm_s > 0.0) {
             let s = noise.sigma_eta(r.j, r.feed_mm_s).0;

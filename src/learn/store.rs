@@ -631,11 +631,11 @@ impl Store {
                     if let Some(y) = target(row, q) {
                         let phi_j = phi(self.features(q), row.feed_mm_s, &row.geom);
                         let e = y - posts[q][j].mean_at(&phi_j);
-                        all.add(q, j, e, row.feed_mm_s, beyond);
+                        all.add(q, (k, j), e, row.feed_mm_s, beyond);
                         if same_class {
-                            of_class.add(q, j, e, row.feed_mm_s, beyond);
+                            of_class.add(q, (k, j), e, row.feed_mm_s, beyond);
                         }
-                        step.add(q, 0, e, row.feed_mm_s, 0.0);
+                        step.add(q, (k, 0), e, row.feed_mm_s, 0.0);
                     }
                 }
             }
