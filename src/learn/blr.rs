@@ -24,10 +24,12 @@
 //!
 //! ```text
 //! mean = φᵀμ,   σ² = φᵀΣφ + σ_η² = σ_η² (φᵀM⁻¹φ + 1)
-//! d mean/dv = μ_v / c_v,   dσ/dv = σ_η² (M⁻¹φ)_v / (c_v σ)
+//! d mean/dv = μᵀφ',   dσ/dv = σ_η² (M⁻¹φ)ᵀφ' / σ
 //! ```
 //!
-//! where v is the feed feature (φ is linear in v).
+//! where φ' = dφ/dv is the scaled derivative of the features with respect to the feed v
+//! (each feature is linear in v: the feed itself, 1; the feed times a geometric factor,
+//! that factor; the geometry alone, 0).
 
 use super::Band;
 use nalgebra::{DMatrix, DVector};
@@ -179,11 +181,11 @@ impl Posterior {
             .sum()
     }
 
-    /// Mean, σ and their derivatives with respect to the feature at `feed_index` (the feed:
-    /// φ is linear in it with slope 1 in raw units).
-    pub fn predict(&self, phi_raw: &[f64], feed_index: Option<usize>) -> Band {
+    /// Mean, σ and their derivatives with respect to the feed, `d_phi_raw` being dφ/dv of
+    /// the raw features (empty: no feature depends on the feed).
+    pub fn predict(&self, phi_raw: &[f64], d_phi_raw: &[f64]) -> Band {
         let p = self.scales.len();
-        if phi_raw.len() != p {
+        if phi_raw.len() != p || !(d_phi_raw.is_empty() || d_phi_raw.len() == p) {
             return Band {
                 mean: f64::NAN,
                 sigma: f64::INFINITY,
@@ -196,13 +198,16 @@ impl Posterior {
         let q = phi.dot(&z).max(0.0);
         let s2 = self.sigma_eta * self.sigma_eta;
         let sigma = (s2 * (q + 1.0)).sqrt();
-        let (d_mean, d_sigma) = match feed_index {
-            Some(i) if i < p => {
-                let c = self.scales[i];
-                (self.mean[i] / c, s2 * z[i] / (c * sigma))
-            }
-            _ => (0.0, 0.0),
-        };
+        let (mut d_mean, mut d_z) = (0.0, 0.0);
+        for ((d, c), (m, zi)) in d_phi_raw
+            .iter()
+            .zip(&self.scales)
+            .zip(self.mean.iter().zip(z.iter()))
+        {
+            d_mean += d / c * m;
+            d_z += d / c * zi;
+        }
+        let d_sigma = s2 * d_z / sigma;
         Band {
             mean,
             sigma,
@@ -221,7 +226,7 @@ mod tests {
         let sc = scales(&[], 3);
         assert_eq!(sc, vec![1.0; 3]);
         let post = Posterior::prior(&sc, 4.0, 0.5);
-        let b = post.predict(&[1.0, 2.0, 0.0], Some(0));
+        let b = post.predict(&[1.0, 2.0, 0.0], &[1.0, 0.0, 0.0]);
         assert_eq!(b.mean, 0.0);
         // σ² = σ_η² (r |φ|² + 1) = 0.25 (4·5 + 1).
         assert!((b.sigma * b.sigma - 0.25 * 21.0).abs() < 1e-12, "{b:?}");
@@ -238,12 +243,12 @@ mod tests {
             let sc = scales(std::slice::from_ref(&st), 3);
             let post = Posterior::fit(&st, &sc, 100.0, 0.1);
             for phi in [[1.0, 1.0, 0.0], [0.0, 0.0, 5.0], [1.0, -1.0, 1.0]] {
-                let b = post.predict(&phi, Some(0));
+                let b = post.predict(&phi, &[1.0, 0.0, 0.0]);
                 assert!(b.mean.is_finite() && b.sigma.is_finite() && b.sigma > 0.0);
                 assert!(b.d_mean_d_feed.is_finite() && b.d_sigma_d_feed.is_finite());
             }
             // Along the unseen direction the prior variance is back.
-            let far = post.predict(&[0.0, 0.0, 1.0], None);
+            let far = post.predict(&[0.0, 0.0, 1.0], &[]);
             assert!((far.sigma * far.sigma - 0.01 * (100.0 + 1.0)).abs() < 1e-9);
         }
         let mut st = Stats::new(2);
@@ -251,7 +256,7 @@ mod tests {
         st.add(&[f64::NAN, 1.0], 1.0);
         assert_eq!(st.n, 1);
         let post = Posterior::fit(&st, &scales(std::slice::from_ref(&st), 2), 10.0, 1.0);
-        assert_eq!(post.predict(&[1.0, 1.0], Some(0)).mean, 0.0);
+        assert_eq!(post.predict(&[1.0, 1.0], &[1.0, 0.0]).mean, 0.0);
     }
 
     #[test]
@@ -268,7 +273,7 @@ mod tests {
         let sc = scales(std::slice::from_ref(&st), 3);
         let post = Posterior::fit(&st, &sc, 10.0, 0.2);
         for v in [0.5, 5.0, 15.0, 40.0] {
-            let f = |v: f64| post.predict(&[v, 0.3, 1.0], Some(0));
+            let f = |v: f64| post.predict(&[v, 0.3 * v, 1.0], &[1.0, 0.3, 0.0]);
             let h = 1e-5;
             let b = f(v);
             let dm = (f(v + h).mean - f(v - h).mean) / (2.0 * h);

@@ -47,6 +47,11 @@ pub(super) const TORQUE: usize = 1;
 /// noise (0.01 A) through K_t = 0.2 N·m/A.
 pub(super) const NOISE_FLOOR: [f64; 2] = [1.443, 0.002];
 
+/// Feeds up to this factor above a point's highest trained feed count as trained: the
+/// window means of one nominal feed differ by a few per mille from pass to pass, and an
+/// extrapolation price fitted to such hair-breadth excesses would be all noise.
+pub(super) const TRUSTED_FEED_FACTOR: f64 = 1.05;
+
 /// n₀: how many residual rows the class's pooled noise counts for in a point's estimate
 /// (two logs' worth at the default five augmented rows per sample point).
 pub(super) const SHRINK_ROWS: f64 = 10.0;
@@ -250,10 +255,16 @@ impl Noise {
     }
 }
 
+/// δ: how far `feed_mm_s` lies above the trusted feeds of a point whose highest trained feed
+/// is `feed_hi_mm_s` (0 within), mm/s.
+pub(super) fn beyond_mm_s(feed_mm_s: f64, feed_hi_mm_s: f64) -> f64 {
+    (feed_mm_s - TRUSTED_FEED_FACTOR * feed_hi_mm_s).max(0.0)
+}
+
 /// `band` with the extrapolation term κ max(0, v − v_hi) added to σ in quadrature, and its
 /// feed derivative.
 fn widen(band: Band, feed_mm_s: f64, feed_hi_mm_s: f64, kappa: f64) -> Band {
-    let d = feed_mm_s - feed_hi_mm_s;
+    let d = beyond_mm_s(feed_mm_s, feed_hi_mm_s);
     if !(d > 0.0 && kappa > 0.0 && band.sigma.is_finite()) {
         return band;
     }

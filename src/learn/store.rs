@@ -33,7 +33,7 @@
 //! for both strategies.
 
 use super::blr::{Posterior, Stats, scales};
-use super::noise::{CONTOUR, Noise, Residuals, TORQUE};
+use super::noise::{CONTOUR, Noise, Residuals, TORQUE, beyond_mm_s};
 use super::log::Log;
 use super::observe::{GeomFeatures, Geometry, LocateSettings, LogReport, Observation, TrainingRow};
 use super::{Band, LearnError, PointPrediction, Predictor};
@@ -56,8 +56,14 @@ pub enum Feature {
     Curvature,
     /// Radial depth of cut α, mm.
     RadialDepth,
-    /// Engagement angle, rad.
+    /// Engagement angle φ_e, rad.
     Engagement,
+    /// The feed times 1 − cos φ_e, mm/s: the removal rate per unit of tool radius and of
+    /// axial depth (a straight edge engages φ_e = acos(1 − a/r) at radial depth a, so
+    /// r (1 − cos φ_e) is the width of cut the tool meets). The cutting force, and with it
+    /// the torque and the deflection, grows with it; the engagement angle sees the load
+    /// where the radial depth cannot (the roots of gear teeth, paper Sec. 5).
+    FeedLoad,
     /// A constant 1.
     Intercept,
 }
@@ -71,7 +77,17 @@ impl Feature {
             Feature::Curvature => g.curvature_per_mm,
             Feature::RadialDepth => g.radial_depth_mm,
             Feature::Engagement => g.engagement_rad,
+            Feature::FeedLoad => feed_mm_s * (1.0 - g.engagement_rad.cos()),
             Feature::Intercept => 1.0,
+        }
+    }
+
+    /// d(value)/d(feed): every feature is linear in the feed.
+    fn d_value_d_feed(self, g: &GeomFeatures) -> f64 {
+        match self {
+            Feature::Feed => 1.0,
+            Feature::FeedLoad => 1.0 - g.engagement_rad.cos(),
+            _ => 0.0,
         }
     }
 }
@@ -115,9 +131,10 @@ impl std::str::FromStr for Strategy {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LearnSettings {
-    /// Contour-error features. Default [feed, dx_ds, dy_ds, curvature, radial_depth] (Eq. 17).
+    /// Contour-error features. Default [feed, dx_ds, dy_ds, curvature, radial_depth]
+    /// (Eq. 17) and feed_load.
     pub contour_features: Vec<Feature>,
-    /// Torque features. Default [feed, curvature, radial_depth] (Eq. 18).
+    /// Torque features. Default [feed, curvature, radial_depth] (Eq. 18) and feed_load.
     pub torque_features: Vec<Feature>,
     /// σ_β² / σ_η², the prior-to-noise variance ratio (the inverse of the ridge factor, for
     /// features scaled to unit RMS). Default 100.
@@ -135,8 +152,8 @@ impl Default for LearnSettings {
     fn default() -> Self {
         use Feature::*;
         LearnSettings {
-            contour_features: vec![Feed, DxDs, DyDs, Curvature, RadialDepth],
-            torque_features: vec![Feed, Curvature, RadialDepth],
+            contour_features: vec![Feed, DxDs, DyDs, Curvature, RadialDepth, FeedLoad],
+            torque_features: vec![Feed, Curvature, RadialDepth, FeedLoad],
             prior_to_noise_ratio: 100.0,
             initial_noise_um: 1.0,
             initial_noise_nm: 0.002,
@@ -626,7 +643,7 @@ impl Store {
                 let (Some(row), Some(&j)) = (row, assign.get(a)) else {
                     continue;
                 };
-                let beyond = (row.feed_mm_s - hi.get(j).copied().unwrap_or(0.0)).max(0.0);
+                let beyond = beyond_mm_s(row.feed_mm_s, hi.get(j).copied().unwrap_or(0.0));
                 for q in [CONTOUR, TORQUE] {
                     if let Some(y) = target(row, q) {
                         let phi_j = phi(self.features(q), row.feed_mm_s, &row.geom);
@@ -841,10 +858,8 @@ impl Predictor for PassPredictor {
             };
         };
         let band = |post: &Posterior, features: &[Feature], q: usize| {
-            let b = post.predict(
-                &phi(features, feed_mm_s, &p.geom),
-                features.iter().position(|f| *f == Feature::Feed),
-            );
+            let d_phi: Vec<f64> = features.iter().map(|f| f.d_value_d_feed(&p.geom)).collect();
+            let b = post.predict(&phi(features, feed_mm_s, &p.geom), &d_phi);
             self.noise[q].band(b, p.j, feed_mm_s, p.feed_hi_mm_s)
         };
         PointPrediction {
