@@ -62,6 +62,8 @@ pub(super) const SHRINK_ROWS: f64 = 10.0;
 struct Residual {
     /// The replayed log (an index into the store's logs).
     log: usize,
+    /// How many logs the model that predicted it was trained on.
+    trained_on: usize,
     j: usize,
     e: f64,
     feed_mm_s: f64,
@@ -81,10 +83,17 @@ impl Residuals {
 
     /// Records residual `e` of quantity `q` at point `j` and feed `feed_mm_s`, that feed
     /// `beyond_mm_s` above the highest the model had been trained on there (0 when within).
-    pub(super) fn add(&mut self, q: usize, (log, j): (usize, usize), e: f64, feed_mm_s: f64, beyond_mm_s: f64) {
+    pub(super) fn add(
+        &mut self,
+        q: usize,
+        (log, trained_on, j): (usize, usize, usize),
+        e: f64,
+        (feed_mm_s, beyond_mm_s): (f64, f64),
+    ) {
         if [e, feed_mm_s, beyond_mm_s].iter().all(|v| v.is_finite()) {
             self.rows[q].push(Residual {
                 log,
+                trained_on,
                 j,
                 e,
                 feed_mm_s,
@@ -101,8 +110,12 @@ impl Residuals {
 
     /// The noise estimate of quantity `q` over `n_points` sample points (module docs); none
     /// without residuals.
-    fn estimate(&self, q: usize, n_points: usize) -> Option<Noise> {
-        let rows = &self.rows[q];
+    fn estimate(&self, q: usize, n_points: usize, min_trained_on: usize) -> Option<Noise> {
+        let rows: Vec<Residual> = self.rows[q]
+            .iter()
+            .filter(|r| r.trained_on >= min_trained_on)
+            .copied()
+            .collect();
         if rows.is_empty() {
             return None;
         }
@@ -206,14 +219,16 @@ impl Noise {
     /// table's, else the settings' initial σ_η without an extrapolation price.
     pub(super) fn of(
         q: usize,
-        of_class: &Residuals,
-        all: &Residuals,
+        (of_class, all): (&Residuals, &Residuals),
         initial: f64,
-        n_points: usize,
+        (n_points, trained_on): (usize, usize),
     ) -> Noise {
+        let like = trained_on.div_ceil(2);
         of_class
-            .estimate(q, n_points)
-            .or_else(|| all.estimate(q, n_points))
+            .estimate(q, n_points, like)
+            .or_else(|| of_class.estimate(q, n_points, 0))
+            .or_else(|| all.estimate(q, n_points, like))
+            .or_else(|| all.estimate(q, n_points, 0))
             .unwrap_or(Noise {
                 base_sq: initial * initial,
                 per_feed_sq: 0.0,

@@ -585,11 +585,17 @@ impl Store {
         // data, shrunk towards the class's pooled noise and floored at what the measurement
         // itself sets; past the highest feed a point has run, σ grows at the rate the
         // replay's extrapolated residuals showed.
-        let noise = [CONTOUR, TORQUE]
-            .map(|q| Noise::of(q, &of_class, &all, initial[q], n_points));
         let used: Vec<usize> = (0..self.logs.len())
             .filter(|&i| self.trains(geom, strategy, self.logs[i].observation.pass, pass))
             .collect();
+        let noise = [CONTOUR, TORQUE].map(|q| {
+            Noise::of(
+                q,
+                (&of_class, &all),
+                initial[q],
+                (n_points, used.len()),
+            )
+        });
         // Fitted with σ_η = 1: the noise scales their bands at prediction (`Noise::band`).
         let unit = [vec![1.0; n_points], vec![1.0; n_points]];
         let posts = self.fit_posts(&stats, &used, n_points, &unit);
@@ -648,11 +654,12 @@ impl Store {
                     if let Some(y) = target(row, q) {
                         let phi_j = phi(self.features(q), row.feed_mm_s, &row.geom);
                         let e = y - posts[q][j].mean_at(&phi_j);
-                        all.add(q, (k, j), e, row.feed_mm_s, beyond);
+                        let at = (k, before.len(), j);
+                        all.add(q, at, e, (row.feed_mm_s, beyond));
                         if same_class {
-                            of_class.add(q, (k, j), e, row.feed_mm_s, beyond);
+                            of_class.add(q, at, e, (row.feed_mm_s, beyond));
                         }
-                        step.add(q, (k, 0), e, row.feed_mm_s, 0.0);
+                        step.add(q, at, e, (row.feed_mm_s, 0.0));
                     }
                 }
             }
