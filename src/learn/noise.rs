@@ -52,6 +52,10 @@ pub(super) const NOISE_FLOOR: [f64; 2] = [1.443, 0.002];
 /// extrapolation price fitted to such hair-breadth excesses would be all noise.
 pub(super) const TRUSTED_FEED_FACTOR: f64 = 1.05;
 
+/// Replay steps whose model was trained on fewer logs say nothing of the models a campaign
+/// predicts with: a model of one log cannot tell the feed from the geometry.
+pub(super) const MIN_TRAINED_ON: usize = 2;
+
 /// n₀: how many residual rows the class's pooled noise counts for in a point's estimate
 /// (two logs' worth at the default five augmented rows per sample point).
 pub(super) const SHRINK_ROWS: f64 = 10.0;
@@ -139,20 +143,22 @@ impl Residuals {
         // variance curve. Passes differ as wholes (a new level meets new stock, the first
         // pass of a class at a new feed), so the worst pass so far, not the worst point,
         // sets the margin.
-        let mut per_log: Vec<(usize, f64, usize)> = Vec::new();
+        // As a ratio of sums (Σe² / ΣV(v) per log), so that rows where the curve is small
+        // (slow corners) do not weigh more than the rest.
+        let mut per_log: Vec<(usize, f64, f64)> = Vec::new();
         for r in &fit_rows {
-            let z2 = r.e * r.e / noise.class_variance(r.feed_mm_s);
+            let (e2, v) = (r.e * r.e, noise.class_variance(r.feed_mm_s));
             match per_log.iter_mut().find(|l| l.0 == r.log) {
                 Some(l) => {
-                    l.1 += z2;
-                    l.2 += 1;
+                    l.1 += e2;
+                    l.2 += v;
                 }
-                None => per_log.push((r.log, z2, 1)),
+                None => per_log.push((r.log, e2, v)),
             }
         }
         let worst = per_log
             .iter()
-            .map(|&(_, ss, n)| ss / n as f64)
+            .map(|&(_, e2, v)| e2 / v)
             .fold(1.0f64, f64::max);
         noise.scale = vec![worst.sqrt(); n_points];
         let (mut num, mut den) = (0.0, 0.0);
@@ -223,7 +229,7 @@ impl Noise {
         initial: f64,
         (n_points, trained_on): (usize, usize),
     ) -> Noise {
-        let like = trained_on.div_ceil(2);
+        let like = trained_on.min(MIN_TRAINED_ON);
         of_class
             .estimate(q, n_points, like)
             .or_else(|| of_class.estimate(q, n_points, 0))
