@@ -153,7 +153,7 @@ impl Default for LearnSettings {
         use Feature::*;
         LearnSettings {
             contour_features: vec![Feed, DxDs, DyDs, Curvature, RadialDepth, FeedLoad],
-            torque_features: vec![Feed, Curvature, RadialDepth, FeedLoad],
+            torque_features: vec![Feed, Curvature, FeedLoad],
             prior_to_noise_ratio: 100.0,
             initial_noise_um: 1.0,
             initial_noise_nm: 0.002,
