@@ -78,8 +78,8 @@ pub trait Predictor {
 }
 
 mod blr;
-mod noise;
 pub mod log;
+mod noise;
 pub mod observe;
 pub mod store;
 

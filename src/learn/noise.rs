@@ -1,40 +1,50 @@
-//! The noise of the models (paper Eq. 9–10), per sample point, and the price of extrapolating
-//! in feed.
+//! The noise of the models (paper Eq. 9–10): per pass class, growing with the feed, and the
+//! price of extrapolating in feed.
 //!
 //! # What the replay measures
 //!
 //! [`super::store`] replays the logs in order: each log is predicted by the models trained on
 //! the logs before it, and every training row leaves a residual e = y − φᵀμ at its sample
-//! point j. Each residual is sorted by how far its feed v lay above the highest feed
-//! v_hi,j of the rows that trained model j: δ = max(0, v − v_hi,j), mm/s. Residuals with
-//! δ = 0 are the model's error where it had data (noise, and what the features cannot
-//! see); the others add the error of a straight line in feed carried past its data.
+//! point j and feed v. Each residual is sorted by how far v lay above the feeds model j had
+//! been trained on: δ = max(0, v − f v_hi,j), mm/s, with v_hi,j the highest feed of its
+//! training rows and f = [`TRUSTED_FEED_FACTOR`]. Residuals with δ = 0 are the model's error
+//! where it had data (noise, and what the features cannot see); the others add the error of
+//! a straight line in feed carried past its data.
 //!
 //! # The estimate
 //!
 //! Per quantity, over the residuals of the predicted pass's class (of all the table's while
-//! the class has none):
+//! the class has none), leaving out the replay steps whose model had been trained on fewer
+//! than [`MIN_TRAINED_ON`] logs:
 //!
 //! ```text
-//! s_c²  = Σ_j Σ e² / Σ_j n_j                     (δ = 0: the class's pooled noise)
-//! σ_j²  = max(floor², (Σ_j e² + n₀ s_c²) / (n_j + n₀))   (each point's own, shrunk towards s_c)
-//! κ²    = Σ δ² (e² − σ_j²) / Σ δ⁴, κ ≥ 0         (δ > 0: growth per mm/s past the data)
+//! V(v)  = a² + b² v²                    least squares of e² on (1, v²), a², b² ≥ 0 (δ = 0)
+//! c²    = max(1, max_k Σ_k e² / Σ_k V(v))    the worst replayed log k against the curve
+//! σ_η(v) = max(floor, c √V(v))
+//! κ²    = Σ δ² (e² − σ_η(v)²) / Σ δ⁴, κ ≥ 0      (δ > 0: growth per mm/s past the data)
 //! ```
 //!
-//! with n₀ = [`SHRINK_ROWS`] and the floor [`NOISE_FLOOR`] (the encoder's quantization, the
-//! drive's current noise). The predictive σ at feed v is then
+//! with the floor [`NOISE_FLOOR`] (the encoder's quantization, the drive's current noise).
+//! The predictive σ at point j and feed v is then
 //!
 //! ```text
-//! σ(v)² = σ_j² (1 + φᵀM⁻¹φ) + κ² max(0, v − v_hi,j)²
+//! σ(v)² = σ_η(v)² (1 + φᵀM⁻¹φ) + κ² max(0, v − f v_hi,j)²
 //! ```
 //!
-//! so the bound is narrow where the point has been measured and widens, at the rate the
-//! replay showed, as the optimizer asks for feeds that point has never run: the trust
-//! region in feed is priced, not imposed. Eq. 10's largest per-point RMS, which the paper
-//! uses, carried every point's bound at the noisiest point's width (on the sample finishing
-//! passes 3–4.5 µm against a typical 1.3 µm); per-point σ without the extrapolation term
-//! covered only 92–98 % of the measured points, as the models were asked about feeds never
-//! logged.
+//! Why each part (measured on the demo's campaigns, seed 1, nomad3):
+//!
+//! - **The feed.** The errors grow with the feed (roughing contour error 1.3 µm RMS at 40 %
+//!   of F_max, 3–5 µm at 100 %; torque 0.002 → 0.009 N·m), so one σ_η for all feeds is
+//!   either too wide at the conservative feed or too narrow at the optimized one.
+//! - **The worst log, not the worst point.** Eq. 10's largest per-point RMS carried every
+//!   point's bound at its noisiest point's width (on the finishing passes σ_η 3–4.5 µm
+//!   against a measured 1–2 µm). Per-point σ_η (each point its own RMS, shrunk towards the
+//!   class's) halved the width but covered only 71–99 % of the measured points: passes
+//!   differ as wholes (the first pass of a class at a new level, the first at a high feed
+//!   run 2–3× the error of the next), which a pooled or per-point average hides and the
+//!   worst pass so far keeps.
+//! - **Extrapolation.** Past the feeds a point has run σ grows at the rate the replay's
+//!   extrapolated residuals showed: a trust region in feed, priced rather than imposed.
 
 use super::Band;
 
@@ -56,19 +66,14 @@ pub(super) const TRUSTED_FEED_FACTOR: f64 = 1.05;
 /// predicts with: a model of one log cannot tell the feed from the geometry.
 pub(super) const MIN_TRAINED_ON: usize = 2;
 
-/// n₀: how many residual rows the class's pooled noise counts for in a point's estimate
-/// (two logs' worth at the default five augmented rows per sample point).
-pub(super) const SHRINK_ROWS: f64 = 10.0;
-
-/// One replay residual: sample point j, residual e, feed v (mm/s) and δ, how far v lay above
-/// the highest feed the model had been trained on there (mm/s).
+/// One replay residual e at feed v (mm/s), with δ, how far v lay above the trusted feeds of
+/// its model (mm/s).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Residual {
     /// The replayed log (an index into the store's logs).
     log: usize,
     /// How many logs the model that predicted it was trained on.
     trained_on: usize,
-    j: usize,
     e: f64,
     feed_mm_s: f64,
     beyond_mm_s: f64,
@@ -85,12 +90,12 @@ impl Residuals {
         Residuals::default()
     }
 
-    /// Records residual `e` of quantity `q` at point `j` and feed `feed_mm_s`, that feed
-    /// `beyond_mm_s` above the highest the model had been trained on there (0 when within).
+    /// Records residual `e` of quantity `q` in log `log`, predicted by a model trained on
+    /// `trained_on` logs, at feed `feed_mm_s`, `beyond_mm_s` above its trusted feeds.
     pub(super) fn add(
         &mut self,
         q: usize,
-        (log, trained_on, j): (usize, usize, usize),
+        (log, trained_on): (usize, usize),
         e: f64,
         (feed_mm_s, beyond_mm_s): (f64, f64),
     ) {
@@ -98,7 +103,6 @@ impl Residuals {
             self.rows[q].push(Residual {
                 log,
                 trained_on,
-                j,
                 e,
                 feed_mm_s,
                 beyond_mm_s: beyond_mm_s.max(0.0),
@@ -112,9 +116,9 @@ impl Residuals {
         (!r.is_empty()).then(|| (r.iter().map(|r| r.e * r.e).sum::<f64>() / r.len() as f64).sqrt())
     }
 
-    /// The noise estimate of quantity `q` over `n_points` sample points (module docs); none
-    /// without residuals.
-    fn estimate(&self, q: usize, n_points: usize, min_trained_on: usize) -> Option<Noise> {
+    /// The noise estimate of quantity `q` from the replay steps trained on at least
+    /// `min_trained_on` logs (module docs); none without residuals.
+    fn estimate(&self, q: usize, min_trained_on: usize) -> Option<Noise> {
         let rows: Vec<Residual> = self.rows[q]
             .iter()
             .filter(|r| r.trained_on >= min_trained_on)
@@ -135,15 +139,12 @@ impl Residuals {
         let mut noise = Noise {
             base_sq,
             per_feed_sq,
-            scale: vec![1.0; n_points],
+            worst_log: 1.0,
             beyond_per_mm_s: 0.0,
             floor: NOISE_FLOOR[q],
         };
         // Eq. 10 read per log: the worst replayed log's mean square about the class's
-        // variance curve. Passes differ as wholes (a new level meets new stock, the first
-        // pass of a class at a new feed), so the worst pass so far, not the worst point,
-        // sets the margin.
-        // As a ratio of sums (Σe² / ΣV(v) per log), so that rows where the curve is small
+        // variance curve, as a ratio of sums (Σe² / ΣV(v) per log), so that rows where the curve is small
         // (slow corners) do not weigh more than the rest.
         let mut per_log: Vec<(usize, f64, f64)> = Vec::new();
         for r in &fit_rows {
@@ -160,10 +161,10 @@ impl Residuals {
             .iter()
             .map(|&(_, e2, v)| e2 / v)
             .fold(1.0f64, f64::max);
-        noise.scale = vec![worst.sqrt(); n_points];
+        noise.worst_log = worst.sqrt();
         let (mut num, mut den) = (0.0, 0.0);
         for r in rows.iter().filter(|r| r.beyond_mm_s > 0.0) {
-            let s = noise.sigma_eta(r.j, r.feed_mm_s).0;
+            let s = noise.sigma_eta(r.feed_mm_s).0;
             let d2 = r.beyond_mm_s * r.beyond_mm_s;
             num += d2 * (r.e * r.e - s * s);
             den += d2 * d2;
@@ -191,7 +192,8 @@ fn fit_variance(rows: &[&Residual]) -> (f64, f64) {
     }
     let det = n * sxx - sx * sx;
     let mean = sy / n.max(1.0);
-    if !(det > 1e-12 * n * sxx.max(1e-300)) {
+    // A degenerate spread of feeds (or NaN) leaves the curve flat.
+    if det.is_nan() || det <= 1e-12 * n * sxx.max(1e-300) {
         return (mean, 0.0);
     }
     let b = (n * sxy - sx * sy) / det;
@@ -212,8 +214,8 @@ pub(super) struct Noise {
     pub base_sq: f64,
     /// b², its growth with the squared feed (unit² per (mm/s)²).
     pub per_feed_sq: f64,
-    /// ρ_j per sample point: its residuals' RMS over the class's, shrunk towards 1.
-    pub scale: Vec<f64>,
+    /// c ≥ 1, the worst replayed log's RMS over the curve's.
+    pub worst_log: f64,
     /// κ, the growth of σ per mm/s of feed above the highest trained feed (unit per mm/s).
     pub beyond_per_mm_s: f64,
     /// The measurement's own noise (`NOISE_FLOOR`), unit.
@@ -223,22 +225,18 @@ pub(super) struct Noise {
 impl Noise {
     /// The noise of quantity `q` from the residuals of the pass's class, else of all the
     /// table's, else the settings' initial σ_η without an extrapolation price.
-    pub(super) fn of(
-        q: usize,
-        (of_class, all): (&Residuals, &Residuals),
-        initial: f64,
-        (n_points, trained_on): (usize, usize),
-    ) -> Noise {
-        let like = trained_on.min(MIN_TRAINED_ON);
+    /// Replay steps of models trained on fewer than [`MIN_TRAINED_ON`] logs count only where
+    /// there are no others.
+    pub(super) fn of(q: usize, (of_class, all): (&Residuals, &Residuals), initial: f64) -> Noise {
         of_class
-            .estimate(q, n_points, like)
-            .or_else(|| of_class.estimate(q, n_points, 0))
-            .or_else(|| all.estimate(q, n_points, like))
-            .or_else(|| all.estimate(q, n_points, 0))
+            .estimate(q, MIN_TRAINED_ON)
+            .or_else(|| of_class.estimate(q, 0))
+            .or_else(|| all.estimate(q, MIN_TRAINED_ON))
+            .or_else(|| all.estimate(q, 0))
             .unwrap_or(Noise {
                 base_sq: initial * initial,
                 per_feed_sq: 0.0,
-                scale: vec![1.0; n_points],
+                worst_log: 1.0,
                 beyond_per_mm_s: 0.0,
                 floor: NOISE_FLOOR[q],
             })
@@ -248,9 +246,9 @@ impl Noise {
         (self.base_sq + self.per_feed_sq * feed_mm_s * feed_mm_s).max(self.floor * self.floor)
     }
 
-    /// σ_η of point `j` at `feed_mm_s` and its derivative per mm/s.
-    pub(super) fn sigma_eta(&self, j: usize, feed_mm_s: f64) -> (f64, f64) {
-        let rho = self.scale.get(j).copied().unwrap_or(1.0);
+    /// σ_η at `feed_mm_s` and its derivative per mm/s.
+    pub(super) fn sigma_eta(&self, feed_mm_s: f64) -> (f64, f64) {
+        let rho = self.worst_log;
         let var = self.base_sq + self.per_feed_sq * feed_mm_s * feed_mm_s;
         let s = rho * var.sqrt();
         if s <= self.floor || !s.is_finite() {
@@ -259,14 +257,14 @@ impl Noise {
         (s, rho * self.per_feed_sq * feed_mm_s / var.sqrt())
     }
 
-    /// The predictive band of point `j` at `feed_mm_s` from `unit`, the posterior's band
-    /// fitted with σ_η = 1: σ = σ_η(v) √(1 + φᵀM⁻¹φ), widened past `feed_hi_mm_s` (module
-    /// docs).
-    pub(super) fn band(&self, unit: Band, j: usize, feed_mm_s: f64, feed_hi_mm_s: f64) -> Band {
+    /// The predictive band at `feed_mm_s` from `unit`, the posterior's band fitted with
+    /// σ_η = 1: σ = σ_η(v) √(1 + φᵀM⁻¹φ), widened past the trusted feeds of a point whose
+    /// highest trained feed is `feed_hi_mm_s` (module docs).
+    pub(super) fn band(&self, unit: Band, feed_mm_s: f64, feed_hi_mm_s: f64) -> Band {
         if !unit.sigma.is_finite() {
             return unit;
         }
-        let (s, ds) = self.sigma_eta(j, feed_mm_s);
+        let (s, ds) = self.sigma_eta(feed_mm_s);
         let band = Band {
             sigma: s * unit.sigma,
             d_sigma_d_feed: ds * unit.sigma + s * unit.d_sigma_d_feed,
@@ -302,74 +300,119 @@ fn widen(band: Band, feed_mm_s: f64, feed_hi_mm_s: f64, kappa: f64) -> Band {
 mod tests {
     use super::*;
 
-    #[test]
-    fn points_keep_their_own_noise_shrunk_towards_the_class() {
-        let mut r = Residuals::new(3);
-        // Point 0 quiet (2 µm), point 1 loud (6 µm), 40 rows each; point 2 has none.
+    /// Residuals of log `log` (trained on `trained_on` logs) whose square follows
+    /// `scale² (a² + b² v²)` exactly, at feeds 2..=20 mm/s, alternating in sign.
+    fn curve(r: &mut Residuals, (log, trained_on): (usize, usize), scale: f64, a2: f64, b2: f64) {
         for k in 0..40 {
-            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
-            r.add(CONTOUR, 0, 2.0 * sign, 0.0);
-            r.add(CONTOUR, 1, 6.0 * sign, 0.0);
+            let v = 2.0 + 18.0 * k as f64 / 39.0;
+            let e = scale * (a2 + b2 * v * v).sqrt() * if k % 2 == 0 { 1.0 } else { -1.0 };
+            r.add(CONTOUR, (log, trained_on), e, (v, 0.0));
         }
-        let n = r.estimate(CONTOUR).unwrap();
-        let pooled = ((4.0 + 36.0) / 2.0f64).sqrt();
-        assert!((n.pooled - pooled).abs() < 1e-12);
-        let own = |s: f64| ((40.0 * s * s + SHRINK_ROWS * pooled * pooled) / 50.0).sqrt();
-        assert!((n.sigma[0] - own(2.0)).abs() < 1e-12);
-        assert!((n.sigma[1] - own(6.0)).abs() < 1e-12);
-        assert!((n.sigma[2] - pooled).abs() < 1e-12);
-        assert!(n.sigma[0] < n.pooled && n.pooled < n.sigma[1]);
-        assert_eq!(n.beyond_per_mm_s, 0.0);
-        assert!(r.estimate(TORQUE).is_none());
     }
 
     #[test]
-    fn the_floor_holds_and_extrapolation_is_priced_from_its_residuals() {
-        let mut r = Residuals::new(1);
-        for _ in 0..20 {
-            r.add(CONTOUR, 0, 0.1, 0.0);
+    fn the_noise_grows_with_the_feed_as_the_residuals_do() {
+        let mut r = Residuals::new();
+        curve(&mut r, (3, 3), 1.0, 4.0, 0.09);
+        let n = Noise::of(CONTOUR, (&r, &Residuals::new()), 1.0);
+        assert!(
+            (n.base_sq - 4.0).abs() < 1e-9 && (n.per_feed_sq - 0.09).abs() < 1e-9,
+            "{n:?}"
+        );
+        assert!((n.worst_log - 1.0).abs() < 1e-9);
+        let (s, ds) = n.sigma_eta(10.0);
+        assert!((s - 13.0f64.sqrt()).abs() < 1e-9);
+        assert!((ds - 0.9 / 13.0f64.sqrt()).abs() < 1e-9);
+        // The floor: a quiet class never goes below the encoder's quantization.
+        let mut quiet = Residuals::new();
+        curve(&mut quiet, (3, 3), 0.01, 1.0, 0.0);
+        let n = Noise::of(CONTOUR, (&quiet, &r), 1.0);
+        assert_eq!(n.sigma_eta(5.0), (NOISE_FLOOR[CONTOUR], 0.0));
+        // No residuals at all: the settings' initial σ_η.
+        let none = Residuals::new();
+        let n = Noise::of(TORQUE, (&none, &none), 0.004);
+        assert_eq!(n.sigma_eta(3.0).0, 0.004);
+    }
+
+    #[test]
+    fn the_worst_log_sets_the_margin_and_one_log_models_count_last() {
+        let mut r = Residuals::new();
+        curve(&mut r, (4, 4), 1.0, 4.0, 0.0);
+        curve(&mut r, (5, 5), 2.0, 4.0, 0.0);
+        let n = Noise::of(CONTOUR, (&r, &Residuals::new()), 1.0);
+        // V = (4 + 16) / 2 = 10; the second log's mean square is 16: c = √1.6.
+        assert!((n.base_sq - 10.0).abs() < 1e-9);
+        assert!((n.worst_log - 1.6f64.sqrt()).abs() < 1e-9, "{n:?}");
+        assert!((n.sigma_eta(7.0).0 - 4.0).abs() < 1e-9);
+        // A replay step by a model of one log is left out while there are others.
+        curve(&mut r, (1, 1), 10.0, 4.0, 0.0);
+        assert_eq!(Noise::of(CONTOUR, (&r, &Residuals::new()), 1.0), n);
+        let mut only = Residuals::new();
+        curve(&mut only, (1, 1), 10.0, 4.0, 0.0);
+        assert!((Noise::of(CONTOUR, (&only, &r), 1.0).base_sq - 400.0).abs() < 1e-6);
+        // Non-finite residuals are ignored.
+        r.add(CONTOUR, (6, 6), f64::NAN, (3.0, 0.0));
+        assert_eq!(Noise::of(CONTOUR, (&r, &Residuals::new()), 1.0), n);
+    }
+
+    #[test]
+    fn extrapolation_is_priced_from_its_residuals() {
+        let mut r = Residuals::new();
+        curve(&mut r, (3, 3), 1.0, 1.0, 0.0);
+        // Past the data the error grows 0.5 µm per mm/s on top of the noise.
+        for d in [2.0f64, 4.0, 8.0] {
+            r.add(CONTOUR, (4, 4), (1.0 + 0.25 * d * d).sqrt(), (10.0, d));
         }
-        // Past the data the error grows 0.5 µm per mm/s (exactly, for the test).
-        for d in [2.0, 4.0, 8.0] {
-            r.add(CONTOUR, 0, 0.5 * d, d);
-        }
-        let n = r.estimate(CONTOUR).unwrap();
-        assert_eq!(n.sigma[0], NOISE_FLOOR[CONTOUR]);
+        let n = Noise::of(CONTOUR, (&r, &Residuals::new()), 1.0);
         let s2 = NOISE_FLOOR[CONTOUR].powi(2);
-        let want = ((4.0 * (1.0 - s2) + 16.0 * (4.0 - s2) + 64.0 * (16.0 - s2))
+        let want = ((4.0 * (2.0 - s2) + 16.0 * (5.0 - s2) + 64.0 * (17.0 - s2))
             / (16.0 + 256.0 + 4096.0))
             .sqrt();
         assert!((n.beyond_per_mm_s - want).abs() < 1e-12, "{n:?}");
-        // Non-finite residuals are ignored.
-        r.add(CONTOUR, 0, f64::NAN, 0.0);
-        assert_eq!(r.estimate(CONTOUR).unwrap(), n);
+        assert!((n.beyond_per_mm_s - 0.5).abs() < 0.1);
+        assert_eq!(beyond_mm_s(10.0, 10.0), 0.0);
+        assert!((beyond_mm_s(12.0, 10.0) - (12.0 - 10.0 * TRUSTED_FEED_FACTOR)).abs() < 1e-12);
     }
 
     #[test]
-    fn widening_starts_at_the_highest_trained_feed_with_its_derivative() {
-        let band = Band {
-            mean: 5.0,
-            sigma: 2.0,
-            d_mean_d_feed: 0.3,
-            d_sigma_d_feed: 0.01,
+    fn the_band_scales_the_unit_posterior_and_widens_with_its_derivative() {
+        let noise = Noise {
+            base_sq: 1.0,
+            per_feed_sq: 0.04,
+            worst_log: 1.5,
+            beyond_per_mm_s: 0.5,
+            floor: 0.1,
         };
-        assert_eq!(widen(band, 9.0, 10.0, 0.5), band);
-        assert_eq!(widen(band, 12.0, 10.0, 0.0), band);
-        let w = |v: f64| widen(band_at(band, v), v, 10.0, 0.5);
-        let b = w(14.0);
-        assert!((b.sigma - 2.04f64.hypot(2.0)).abs() < 1e-12, "{b:?}");
-        assert_eq!(b.mean, band.mean + 0.3 * 4.0);
-        let h = 1e-6;
-        let ds = (w(14.0 + h).sigma - w(14.0 - h).sigma) / (2.0 * h);
-        assert!((ds - b.d_sigma_d_feed).abs() < 1e-6, "{ds} {b:?}");
-    }
-
-    /// `band` moved to feed `v` along its own derivatives (from v = 10).
-    fn band_at(band: Band, v: f64) -> Band {
-        Band {
-            mean: band.mean + band.d_mean_d_feed * (v - 10.0),
-            sigma: band.sigma + band.d_sigma_d_feed * (v - 10.0),
-            ..band
+        // A unit band whose mean and σ move with the feed as a posterior's would.
+        let unit = |v: f64| Band {
+            mean: 5.0 + 0.3 * v,
+            sigma: (1.0 + 0.01 * v * v).sqrt(),
+            d_mean_d_feed: 0.3,
+            d_sigma_d_feed: 0.01 * v / (1.0 + 0.01 * v * v).sqrt(),
+        };
+        let band = |v: f64| noise.band(unit(v), v, 10.0);
+        // Within the trusted feeds: σ_η(v) times the unit σ, nothing added.
+        let b = band(9.0);
+        let s_eta = 1.5 * (1.0f64 + 0.04 * 81.0).sqrt();
+        assert!((b.sigma - s_eta * unit(9.0).sigma).abs() < 1e-12);
+        assert_eq!(b.mean, unit(9.0).mean);
+        for v in [6.0, 9.0, 10.4, 13.0, 20.0] {
+            let h = 1e-6;
+            let ds = (band(v + h).sigma - band(v - h).sigma) / (2.0 * h);
+            assert!(
+                (ds - band(v).d_sigma_d_feed).abs() < 1e-6,
+                "{v}: {ds} {:?}",
+                band(v)
+            );
         }
+        let far = band(20.0);
+        let inner = 1.5 * (1.0f64 + 0.04 * 400.0).sqrt() * unit(20.0).sigma;
+        assert!((far.sigma - inner.hypot(0.5 * (20.0 - 10.0 * TRUSTED_FEED_FACTOR))).abs() < 1e-9);
+        // An unknown point stays unknown.
+        let inf = Band {
+            sigma: f64::INFINITY,
+            ..Band::default()
+        };
+        assert_eq!(noise.band(inf, 5.0, 1.0).sigma, f64::INFINITY);
     }
 }

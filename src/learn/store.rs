@@ -33,8 +33,8 @@
 //! for both strategies.
 
 use super::blr::{Posterior, Stats, scales};
-use super::noise::{CONTOUR, Noise, Residuals, TORQUE, beyond_mm_s};
 use super::log::Log;
+use super::noise::{CONTOUR, Noise, Residuals, TORQUE, beyond_mm_s};
 use super::observe::{GeomFeatures, Geometry, LocateSettings, LogReport, Observation, TrainingRow};
 use super::{Band, LearnError, PointPrediction, Predictor};
 use crate::geom::passes::PassClass;
@@ -265,7 +265,6 @@ pub struct Store {
     pub settings: LearnSettings,
     pub logs: Vec<LogRecord>,
 }
-
 
 fn target(row: &TrainingRow, q: usize) -> Option<f64> {
     if q == CONTOUR {
@@ -588,14 +587,7 @@ impl Store {
         let used: Vec<usize> = (0..self.logs.len())
             .filter(|&i| self.trains(geom, strategy, self.logs[i].observation.pass, pass))
             .collect();
-        let noise = [CONTOUR, TORQUE].map(|q| {
-            Noise::of(
-                q,
-                (&of_class, &all),
-                initial[q],
-                (n_points, used.len()),
-            )
-        });
+        let noise = [CONTOUR, TORQUE].map(|q| Noise::of(q, (&of_class, &all), initial[q]));
         // Fitted with σ_η = 1: the noise scales their bands at prediction (`Noise::band`).
         let unit = [vec![1.0; n_points], vec![1.0; n_points]];
         let posts = self.fit_posts(&stats, &used, n_points, &unit);
@@ -654,7 +646,7 @@ impl Store {
                     if let Some(y) = target(row, q) {
                         let phi_j = phi(self.features(q), row.feed_mm_s, &row.geom);
                         let e = y - posts[q][j].mean_at(&phi_j);
-                        let at = (k, before.len(), j);
+                        let at = (k, before.len());
                         all.add(q, at, e, (row.feed_mm_s, beyond));
                         if same_class {
                             of_class.add(q, at, e, (row.feed_mm_s, beyond));
@@ -777,8 +769,14 @@ impl Store {
             strategy,
             pass,
             logs_used: set.used,
-            sigma_eta_um: set.noise[CONTOUR].base_sq.sqrt().max(set.noise[CONTOUR].floor),
-            sigma_eta_nm: set.noise[TORQUE].base_sq.sqrt().max(set.noise[TORQUE].floor),
+            sigma_eta_um: set.noise[CONTOUR]
+                .base_sq
+                .sqrt()
+                .max(set.noise[CONTOUR].floor),
+            sigma_eta_nm: set.noise[TORQUE]
+                .base_sq
+                .sqrt()
+                .max(set.noise[TORQUE].floor),
             replay: set.replay,
             models,
         })
@@ -867,7 +865,7 @@ impl Predictor for PassPredictor {
         let band = |post: &Posterior, features: &[Feature], q: usize| {
             let d_phi: Vec<f64> = features.iter().map(|f| f.d_value_d_feed(&p.geom)).collect();
             let b = post.predict(&phi(features, feed_mm_s, &p.geom), &d_phi);
-            self.noise[q].band(b, p.j, feed_mm_s, p.feed_hi_mm_s)
+            self.noise[q].band(b, feed_mm_s, p.feed_hi_mm_s)
         };
         PointPrediction {
             contour_error_um: band(&p.contour, &self.contour_features, CONTOUR),
