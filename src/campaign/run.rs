@@ -1011,7 +1011,15 @@ fn model_chart(
         let Some(value) = value else { continue };
         let lower = band.mean - 3.0 * band.sigma;
         x.push(s[j]);
-        mean.push((s[j], band.mean));
+        // A contour error is a distance: a linear model's mean below 0 is drawn at 0, as
+        // its band is.
+        mean.push((
+            s[j],
+            match quantity {
+                Quantity::ContourError => band.mean.max(0.0),
+                Quantity::Torque => band.mean,
+            },
+        ));
         lo.push(match quantity {
             Quantity::ContourError => lower.max(0.0),
             Quantity::Torque => lower,

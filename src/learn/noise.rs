@@ -233,12 +233,13 @@ impl Noise {
             .or_else(|| of_class.estimate(q, 0))
             .or_else(|| all.estimate(q, MIN_TRAINED_ON))
             .or_else(|| all.estimate(q, 0))
+            // The settings' value stands as given: it is the user's prior, not an estimate.
             .unwrap_or(Noise {
                 base_sq: initial * initial,
                 per_feed_sq: 0.0,
                 worst_log: 1.0,
                 beyond_per_mm_s: 0.0,
-                floor: NOISE_FLOOR[q],
+                floor: 0.0,
             })
     }
 

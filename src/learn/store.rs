@@ -23,14 +23,16 @@
 //!
 //! σ_η starts at [`LearnSettings::initial_noise_um`] / [`LearnSettings::initial_noise_nm`].
 //! The logs are replayed in the order they were added: each log is predicted by the
-//! strategy's model trained on the logs before it (when there are any), and the residuals are
-//! recorded per sample point. σ_η is the largest, over the sample points, of the RMS of these
-//! out-of-sample prediction errors — the paper's "prediction errors of past machining
-//! tasks" — taken over the logs of the predicted pass's class (roughing, semi-finishing,
-//! finishing) once that class has any, over all the table's logs before, and never below the
-//! measurement's own noise. With a fixed prior-to-noise ratio the posterior mean does not depend on σ_η, so the
-//! replay is exact and needs no iteration. The residuals are pooled over the matching table
-//! for both strategies.
+//! strategy's model trained on the logs before it (when there are any), and every residual
+//! is recorded with its log, its feed and how far that feed lay above the feeds its model
+//! had been trained on — the paper's "prediction errors of past machining tasks". From the
+//! residuals of the predicted pass's class (roughing, semi-finishing, finishing; of all the
+//! table's while the class has none) `noise` estimates σ_η as a curve in the feed scaled by
+//! the worst replayed log, never below the measurement's own noise, and the price of
+//! extrapolating in feed (see its docs). The models are fitted with σ_η = 1: with a fixed
+//! prior-to-noise ratio the posterior mean does not depend on σ_η, so the replay is exact
+//! and needs no iteration, and the noise scales the predictive band. The residuals are
+//! pooled over the matching table for both strategies.
 
 use super::blr::{Posterior, Stats, scales};
 use super::log::Log;
@@ -309,6 +311,8 @@ pub struct FitReport {
     pub pass: usize,
     /// Indices into [`Store::logs`] of the logs the models were trained on.
     pub logs_used: Vec<usize>,
+    /// σ_η of the pass's class at zero feed (√a², floored), µm and N·m; at feed v it is
+    /// √(a² + b²v²) times the worst log's margin (`noise`).
     pub sigma_eta_um: f64,
     pub sigma_eta_nm: f64,
     pub replay: Vec<ReplayStep>,
@@ -579,11 +583,10 @@ impl Store {
             self.settings.initial_noise_um,
             self.settings.initial_noise_nm,
         ];
-        // Eq. 10 per class and point, with the price of extrapolating in feed (see
-        // `noise`): σ_η of each point from the class's own residuals where the model had
-        // data, shrunk towards the class's pooled noise and floored at what the measurement
-        // itself sets; past the highest feed a point has run, σ grows at the rate the
-        // replay's extrapolated residuals showed.
+        // Eq. 10 per class (see `noise`): σ_η as a curve in the feed from the class's own
+        // residuals where the models had data, scaled by the worst replayed log and floored
+        // at what the measurement itself sets; past the trusted feeds of a point, σ grows at
+        // the rate the replay's extrapolated residuals showed.
         let used: Vec<usize> = (0..self.logs.len())
             .filter(|&i| self.trains(geom, strategy, self.logs[i].observation.pass, pass))
             .collect();

@@ -297,7 +297,8 @@ fn learn_noise_adaptation_follows_eq_9_10() {
     let lc = *table.s_star_mm.last().unwrap();
     // Targets that are a function of the sample point j only: 0 on the first log, c_j on the
     // second. The model of the first log predicts exactly 0 (Φᵀy = 0), so the replay's
-    // residuals on the second are c_j and σ_η = max_j c_j.
+    // residuals on the second are c_j; all at one feed, the noise curve is flat at their
+    // mean square, and the one replayed log is its own worst.
     let obs = |pass: usize, c: &dyn Fn(usize) -> f64| Observation {
         pass,
         rows: (0..501)
@@ -325,8 +326,21 @@ fn learn_noise_adaptation_follows_eq_9_10() {
     store.add(obs(1, &|j| 0.1 * j as f64), "ramp");
     let r = store.fit_report(&geom, 0, Strategy::PassToPass).unwrap();
     assert_eq!(r.replay.len(), 1);
-    assert!((r.sigma_eta_um - 10.0).abs() < 1e-9, "{}", r.sigma_eta_um);
-    assert!((r.sigma_eta_nm - 0.01).abs() < 1e-12, "{}", r.sigma_eta_nm);
+    let rms = ((0..501)
+        .map(|k| (0.1 * ((k as f64) / 5.0).round()).powi(2))
+        .sum::<f64>()
+        / 501.0)
+        .sqrt();
+    assert!(
+        (r.sigma_eta_um - rms).abs() < 1e-9,
+        "{} {rms}",
+        r.sigma_eta_um
+    );
+    assert!(
+        (r.sigma_eta_nm - rms / 1000.0).abs() < 1e-12,
+        "{}",
+        r.sigma_eta_nm
+    );
     // Level to level: pass 1 has no earlier-level twin among the logs, nothing to replay.
     let r = store.fit_report(&geom, 1, Strategy::LevelToLevel).unwrap();
     assert!(r.replay.is_empty());
@@ -342,7 +356,7 @@ fn learn_noise_adaptation_follows_eq_9_10() {
     );
     // Predictions widen with σ_η: the prior-to-noise ratio ties the prior to it.
     let p = store.predictor(&geom, 0).unwrap();
-    assert!(p.predict(0, 6.0).contour_error_um.sigma >= 10.0);
+    assert!(p.predict(0, 6.0).contour_error_um.sigma >= rms);
 }
 
 #[test]
