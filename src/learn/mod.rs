@@ -79,6 +79,7 @@ pub trait Predictor {
 
 mod blr;
 pub mod log;
+mod noise;
 pub mod observe;
 pub mod store;
 
