@@ -348,6 +348,9 @@ pub(super) fn observe(
 
 /// Prediction quality of `predictor` against the measured points, each at its measured feed.
 fn quality(predictor: &PassPredictor, obs: &learn::Observation) -> Option<PredictionQuality> {
+    // The bound as a model of the rows at the points, without the cells' excess the
+    // optimizer adds (see `PassPredictor`).
+    let predictor = &predictor.at_points();
     let measured = predictor.measured_points(obs);
     let rms = learn::prediction_rms(predictor, &measured);
     let (mut covered, mut total) = (0usize, 0usize);

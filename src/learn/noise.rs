@@ -25,6 +25,12 @@
 //! ```
 //!
 //! with the floor [`NOISE_FLOOR`] (the encoder's quantization, the drive's current noise).
+//! The curve is fitted to the residuals with δ = 0 when there are at least [`MIN_LOG_ROWS`]
+//! of them, else to all (extrapolation included), and only a log that leaves at least
+//! [`MIN_LOG_ROWS`] residuals in the fit sets c: after a level at 40–45 % only the slow
+//! ends of an optimized pass lie inside its trained feeds, and a curve or a margin read off
+//! their two or three residuals had made the airfoil's roughing torque σ 5× the measured
+//! spread (seed 1, nomad3: σ_T 0.0102 N·m at every feed on passes 12 and 13 from c = 5.7).
 //! The predictive σ at point j and feed v is then
 //!
 //! ```text
@@ -65,6 +71,13 @@ pub(super) const TRUSTED_FEED_FACTOR: f64 = 1.05;
 /// Replay steps whose model was trained on fewer logs say nothing of the models a campaign
 /// predicts with: a model of one log cannot tell the feed from the geometry.
 pub(super) const MIN_TRAINED_ON: usize = 2;
+
+/// Residuals a log must leave in the fit for its mean square to set the worst-log margin,
+/// and that a fit inside the trusted feeds needs: a tenth of a pass's 501 rows. The mean
+/// square of n residuals scatters by √(2/n) of itself; of the two a log leaves at the slow
+/// ends of a pass run past its trained feeds it is noise, and a curve through two points is
+/// none.
+pub(super) const MIN_LOG_ROWS: usize = 50;
 
 /// One replay residual e at feed v (mm/s), with δ, how far v lay above the trusted feeds of
 /// its model (mm/s).
@@ -128,9 +141,9 @@ impl Residuals {
             return None;
         }
         let inside: Vec<&Residual> = rows.iter().filter(|r| r.beyond_mm_s == 0.0).collect();
-        // With no residual inside the trained feeds, the noise is read off all of them,
+        // With too few residuals inside the trained feeds, the noise is read off all of them,
         // extrapolation included: the conservative reading of what little is known.
-        let fit_rows: Vec<&Residual> = if inside.is_empty() {
+        let fit_rows: Vec<&Residual> = if inside.len() < MIN_LOG_ROWS {
             rows.iter().collect()
         } else {
             inside
@@ -146,20 +159,22 @@ impl Residuals {
         // Eq. 10 read per log: the worst replayed log's mean square about the class's
         // variance curve, as a ratio of sums (Σe² / ΣV(v) per log), so that rows where the curve is small
         // (slow corners) do not weigh more than the rest.
-        let mut per_log: Vec<(usize, f64, f64)> = Vec::new();
+        let mut per_log: Vec<(usize, f64, f64, usize)> = Vec::new();
         for r in &fit_rows {
             let (e2, v) = (r.e * r.e, noise.class_variance(r.feed_mm_s));
             match per_log.iter_mut().find(|l| l.0 == r.log) {
                 Some(l) => {
                     l.1 += e2;
                     l.2 += v;
+                    l.3 += 1;
                 }
-                None => per_log.push((r.log, e2, v)),
+                None => per_log.push((r.log, e2, v, 1)),
             }
         }
         let worst = per_log
             .iter()
-            .map(|&(_, e2, v)| e2 / v)
+            .filter(|l| l.3 >= MIN_LOG_ROWS)
+            .map(|&(_, e2, v, _)| e2 / v)
             .fold(1.0f64, f64::max);
         noise.worst_log = worst.sqrt();
         let (mut num, mut den) = (0.0, 0.0);
@@ -302,10 +317,12 @@ mod tests {
     use super::*;
 
     /// Residuals of log `log` (trained on `trained_on` logs) whose square follows
-    /// `scale² (a² + b² v²)` exactly, at feeds 2..=20 mm/s, alternating in sign.
+    /// `scale² (a² + b² v²)` exactly, at `MIN_LOG_ROWS` + 10 feeds over 2..=20 mm/s,
+    /// alternating in sign.
     fn curve(r: &mut Residuals, (log, trained_on): (usize, usize), scale: f64, a2: f64, b2: f64) {
-        for k in 0..40 {
-            let v = 2.0 + 18.0 * k as f64 / 39.0;
+        let n = MIN_LOG_ROWS + 10;
+        for k in 0..n {
+            let v = 2.0 + 18.0 * k as f64 / (n - 1) as f64;
             let e = scale * (a2 + b2 * v * v).sqrt() * if k % 2 == 0 { 1.0 } else { -1.0 };
             r.add(CONTOUR, (log, trained_on), e, (v, 0.0));
         }
@@ -354,6 +371,47 @@ mod tests {
         // Non-finite residuals are ignored.
         r.add(CONTOUR, (6, 6), f64::NAN, (3.0, 0.0));
         assert_eq!(Noise::of(CONTOUR, (&r, &Residuals::new()), 1.0), n);
+    }
+
+    #[test]
+    fn a_few_residuals_set_neither_the_margin_nor_the_curve() {
+        let mut r = Residuals::new();
+        curve(&mut r, (4, 4), 1.0, 4.0, 0.0);
+        let n = Noise::of(CONTOUR, (&r, &Residuals::new()), 1.0);
+        // Two rows of a log 10 times the curve's RMS (the slow ends of a pass run past its
+        // trained feeds): the worst-log margin stays at 1, the curve moves by their share.
+        for v in [2.0, 3.0] {
+            r.add(CONTOUR, (5, 5), 20.0, (v, 0.0));
+        }
+        let few = Noise::of(CONTOUR, (&r, &Residuals::new()), 1.0);
+        assert_eq!(few.worst_log, 1.0, "{few:?}");
+        assert!((few.base_sq - n.base_sq).abs() < 0.2 * 400.0, "{few:?}");
+        // As many rows as a log must leave make it count: the curve is then flat at the
+        // mean square (its slope would be negative), and the log's margin √(400 / mean).
+        for k in 0..MIN_LOG_ROWS {
+            r.add(CONTOUR, (5, 5), 20.0, (2.0 + 0.1 * k as f64, 0.0));
+        }
+        let many = Noise::of(CONTOUR, (&r, &Residuals::new()), 1.0);
+        let rows = (MIN_LOG_ROWS + 10, MIN_LOG_ROWS + 2);
+        let mean = (4.0 * rows.0 as f64 + 400.0 * rows.1 as f64) / (rows.0 + rows.1) as f64;
+        assert!(
+            (many.worst_log - (400.0 / mean).sqrt()).abs() < 1e-9,
+            "{many:?}"
+        );
+        // Inside the trusted feeds only two rows, the rest past them: the curve is read off
+        // all of them (the conservative reading), not drawn through two points.
+        let mut beyond = Residuals::new();
+        beyond.add(TORQUE, (2, 2), 0.001, (3.0, 0.0));
+        beyond.add(TORQUE, (2, 2), 0.004, (3.7, 0.0));
+        for k in 0..100 {
+            let v = 6.0 + 0.01 * k as f64;
+            let e = if k % 2 == 0 { 0.003 } else { -0.003 };
+            beyond.add(TORQUE, (3, 3), e, (v, 0.5));
+        }
+        let t = Noise::of(TORQUE, (&beyond, &Residuals::new()), 0.002);
+        let s6 = t.sigma_eta(6.0).0;
+        assert!((0.0025..0.0035).contains(&s6), "{t:?}: σ at 6 mm/s {s6}");
+        assert!(t.sigma_eta(20.0).0 < 2.0 * s6, "{t:?}");
     }
 
     #[test]

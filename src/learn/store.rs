@@ -325,6 +325,8 @@ struct ModelSet {
     noise: [Noise; 2],
     /// Per sample point, the highest feed of the rows that trained its models, mm/s.
     feed_hi_mm_s: Vec<f64>,
+    /// Per quantity and sample point, the cell's excess over the point (`cell_excess`).
+    excess: [Vec<f64>; 2],
     used: Vec<usize>,
     replay: Vec<ReplayStep>,
 }
@@ -517,6 +519,43 @@ impl Store {
             .collect()
     }
 
+    /// Per quantity and sample point j, the largest excess over the logs `used` of the
+    /// point's cell maximum (the highest target of the rows Eq. 12 gives model j) over the
+    /// row at s*_j itself, unit; 0 where a log lacks either. See [`PassPredictor`].
+    fn cell_excess(&self, used: &[usize], assign: &[usize], n_points: usize) -> [Vec<f64>; 2] {
+        let mut out = [
+            vec![(0.0f64, 0usize); n_points],
+            vec![(0.0f64, 0usize); n_points],
+        ];
+        for i in used {
+            let rows = &self.logs[*i].observation.rows;
+            for q in [CONTOUR, TORQUE] {
+                let mut top = vec![f64::NEG_INFINITY; n_points];
+                for (row, &j) in rows.iter().zip(assign) {
+                    if let (Some(y), Some(t)) =
+                        (row.as_ref().and_then(|r| target(r, q)), top.get_mut(j))
+                    {
+                        *t = t.max(y);
+                    }
+                }
+                for (j, (x, t)) in out[q].iter_mut().zip(&top).enumerate() {
+                    let own = own_row(j, rows.len(), n_points)
+                        .and_then(|k| rows.get(k).copied().flatten())
+                        .and_then(|r| target(&r, q));
+                    if let Some(own) = own.filter(|_| t.is_finite()) {
+                        x.0 += t - own;
+                        x.1 += 1;
+                    }
+                }
+            }
+        }
+        out.map(|v| {
+            v.iter()
+                .map(|&(s, n)| if n > 0 { s / n as f64 } else { 0.0 })
+                .collect()
+        })
+    }
+
     /// Whether log pass `from` may train the models of pass `to` under `strategy`.
     fn trains(&self, geom: &Geometry, strategy: Strategy, from: usize, to: usize) -> bool {
         let table = |p| geom.table_of(p).map(|t| t.0);
@@ -595,11 +634,13 @@ impl Store {
         let unit = [vec![1.0; n_points], vec![1.0; n_points]];
         let posts = self.fit_posts(&stats, &used, n_points, &unit);
         let feed_hi_mm_s = feed_hi(&used, &feeds, n_points);
+        let excess = self.cell_excess(&used, &assign, n_points);
         Ok((
             ModelSet {
                 posts,
                 noise,
                 feed_hi_mm_s,
+                excess,
                 used,
                 replay,
             },
@@ -698,6 +739,7 @@ impl Store {
                 contour: contour[j].clone(),
                 torque: torque[j].clone(),
                 feed_hi_mm_s: set.feed_hi_mm_s.get(j).copied().unwrap_or(0.0),
+                excess: [CONTOUR, TORQUE].map(|q| set.excess[q].get(j).copied().unwrap_or(0.0)),
             })
             .collect();
         Ok(PassPredictor {
@@ -713,14 +755,17 @@ impl Store {
     }
 
     /// How well the current models predict an observation not (yet) in the store: the RMS
-    /// error of the predicted mean at the pass's sample points, each at its measured feed.
+    /// error of the predicted mean at the pass's sample points, each at its measured feed
+    /// (the points' own predictions, [`PassPredictor::at_points`]).
     pub fn prediction_error(
         &self,
         geom: &Geometry,
         observation: &Observation,
         strategy: Strategy,
     ) -> Result<PredictionRms, LearnError> {
-        let p = self.predictor_with(geom, observation.pass, strategy)?;
+        let p = self
+            .predictor_with(geom, observation.pass, strategy)?
+            .at_points();
         Ok(prediction_rms(&p, &p.measured_points(observation)))
     }
 
@@ -796,9 +841,20 @@ struct PointModel {
     torque: Posterior,
     /// The highest feed of the rows that trained these models, mm/s.
     feed_hi_mm_s: f64,
+    /// Per quantity, how far the point's cell maximum has lain above the point (unit).
+    excess: [f64; 2],
 }
 
 /// The learned [`Predictor`] of one pass.
+///
+/// A model's band is of the training row at its point s*_j (the window of the augmented
+/// point there); the campaign counts a violation where any sample of the point's cell (the
+/// stretch nearer to s*_j than to its neighbours, five windows) exceeds the limit, and an
+/// error that peaks between two points (an airfoil's trailing edge) is seen by neither.
+/// So [`Predictor::predict`] adds to each mean the cell's excess: the mean over the logs
+/// that trained the models of how far the highest row of the point's cell lay above the
+/// row at the point. [`PassPredictor::at_points`] is the same predictor without it, the
+/// model of the rows at the points that its coverage and width are measured against.
 #[derive(Debug, Clone)]
 pub struct PassPredictor {
     pub pass: usize,
@@ -818,18 +874,28 @@ impl PassPredictor {
         self.points.iter().map(|p| p.j).collect()
     }
 
+    /// The predictor of the points themselves: the same models without the cells' excess,
+    /// whose bands are of the row at s*_j, as [`PassPredictor::measured_points`] reads it
+    /// (for the bound's coverage and width against those rows).
+    pub fn at_points(&self) -> PassPredictor {
+        let mut p = self.clone();
+        for m in &mut p.points {
+            m.excess = [0.0; 2];
+        }
+        p
+    }
+
     /// The measured values of an observation of this pass at each constraint point (the
     /// augmented row that sits on s*_j).
     pub fn measured_points(&self, obs: &Observation) -> Vec<Option<PointMeasurement>> {
         let na = obs.rows.len();
-        let n = self.n_points.max(2);
         self.points
             .iter()
             .map(|p| {
-                if na != self.augmented_points || na < 2 {
+                if na != self.augmented_points {
                     return None;
                 }
-                let k = (p.j * (na - 1) + (n - 1) / 2) / (n - 1);
+                let k = own_row(p.j, na, self.n_points)?;
                 obs.rows
                     .get(k)
                     .copied()
@@ -842,6 +908,13 @@ impl PassPredictor {
             })
             .collect()
     }
+}
+
+/// The augmented row (of `na`) that sits on sample point j (of `n_points`): the nearest in
+/// s*, none with fewer than two rows.
+fn own_row(j: usize, na: usize, n_points: usize) -> Option<usize> {
+    let n = n_points.max(2);
+    (na >= 2).then(|| (j * (na - 1) + (n - 1) / 2) / (n - 1))
 }
 
 /// The prediction of an unknown point: no information, so an unbounded band.
@@ -868,7 +941,11 @@ impl Predictor for PassPredictor {
         let band = |post: &Posterior, features: &[Feature], q: usize| {
             let d_phi: Vec<f64> = features.iter().map(|f| f.d_value_d_feed(&p.geom)).collect();
             let b = post.predict(&phi(features, feed_mm_s, &p.geom), &d_phi);
-            self.noise[q].band(b, feed_mm_s, p.feed_hi_mm_s)
+            let band = self.noise[q].band(b, feed_mm_s, p.feed_hi_mm_s);
+            Band {
+                mean: band.mean + p.excess[q],
+                ..band
+            }
         };
         PointPrediction {
             contour_error_um: band(&p.contour, &self.contour_features, CONTOUR),

@@ -241,7 +241,7 @@ fn learn_known_linear_truth_converges_and_bounds_cover_it() {
         let mut se = 0.0;
         let mut n = 0;
         for pass in 12..18 {
-            let p = store.predictor(&geom, pass).unwrap();
+            let p = store.predictor(&geom, pass).unwrap().at_points();
             for (i, &s) in p.points_s_mm().iter().enumerate() {
                 let g = GeomFeatures::at(&geom, pass, s);
                 se += (p.predict(i, 10.0).contour_error_um.mean - truth_err(10.0, &g)).powi(2);
@@ -257,7 +257,7 @@ fn learn_known_linear_truth_converges_and_bounds_cover_it() {
     // 3σ covers the noiseless truth at ≥ 99 % of points, for both quantities.
     let (mut covered, mut total) = (0usize, 0usize);
     for pass in 0..18 {
-        let p = store.predictor(&geom, pass).unwrap();
+        let p = store.predictor(&geom, pass).unwrap().at_points();
         for (i, &s) in p.points_s_mm().iter().enumerate() {
             let g = GeomFeatures::at(&geom, pass, s);
             for v in [6.0, 9.0, 12.0] {
@@ -735,4 +735,37 @@ fn learn_pass_to_pass_beats_level_to_level_on_a_new_level() {
     // The measurement noise (0.5 µm) is in both; pass-to-pass is near it.
     assert!(p2p < 0.7 * l2l, "pass-to-pass {p2p}, level-to-level {l2l}");
     assert!(p2p / 6.0 < 0.6, "pass-to-pass {p2p}");
+}
+
+#[test]
+fn learn_constraint_covers_the_cell_its_bound_models_the_point() {
+    let an = analysis("airfoil.nc");
+    let geom = geometry(&an);
+    let mut store = Store::new(&geom, LearnSettings::default(), Strategy::PassToPass).unwrap();
+    // Sample point 40's cell (augmented rows 198..=202 by Eq. 12) peaks 5 µm above the
+    // truth one row after the point's own (row 200) on every log: a peak between points.
+    let mut rng = Rng(11);
+    for (i, v) in [(0, 6.0), (1, 8.0), (6, 10.0), (7, 12.0)] {
+        let mut obs = synth_observation(&geom, i, v, &mut rng);
+        if let Some(row) = obs.rows[201].as_mut() {
+            row.contour_error_um += 5.0;
+        }
+        store.add(obs, "synthetic");
+    }
+    let p = store.predictor(&geom, 13).unwrap();
+    let at = p.at_points();
+    let excess = |i: usize| {
+        let (c, o) = (p.predict(i, 9.0), at.predict(i, 9.0));
+        // Only the mean moves: the cell's excess is no noise of the point's own.
+        assert_eq!(c.contour_error_um.sigma, o.contour_error_um.sigma);
+        assert_eq!(c.torque_nm.sigma, o.torque_nm.sigma);
+        c.contour_error_um.mean - o.contour_error_um.mean
+    };
+    let peak = p.sample_points().iter().position(|&j| j == 40).unwrap();
+    assert!(excess(peak) > 4.5, "{}", excess(peak));
+    // Elsewhere the cell's maximum lies above the point by what noise (0.5 µm) and the
+    // features' change over a cell give, never below it.
+    let mut others: Vec<f64> = (0..101).filter(|&i| i != peak).map(excess).collect();
+    others.sort_by(f64::total_cmp);
+    assert!(others[0] >= 0.0 && others[50] < 1.5, "{others:?}");
 }
