@@ -25,6 +25,9 @@
 //! ```
 //!
 //! with the floor [`NOISE_FLOOR`] (the encoder's quantization, the drive's current noise).
+//! A class none of whose residuals lay past its trusted feeds (the first optimized pass of
+//! a class) takes κ from all the table's residuals; a torque model trusts only the feeds its
+//! own class has run (`store::trusted_feed_logs`).
 //! The curve is fitted to the residuals with δ = 0 when there are at least [`MIN_LOG_ROWS`]
 //! of them, else to all (extrapolation included), and only a log that leaves at least
 //! [`MIN_LOG_ROWS`] residuals in the fit sets c: after a level at 40–45 % only the slow
@@ -121,6 +124,11 @@ impl Residuals {
                 beyond_mm_s: beyond_mm_s.max(0.0),
             });
         }
+    }
+
+    /// Whether any residual of quantity `q` lay past its model's trusted feeds.
+    fn has_beyond(&self, q: usize) -> bool {
+        self.rows[q].iter().any(|r| r.beyond_mm_s > 0.0)
     }
 
     /// The RMS of every residual of quantity `q`.
@@ -243,6 +251,22 @@ impl Noise {
     /// Replay steps of models trained on fewer than [`MIN_TRAINED_ON`] logs count only where
     /// there are no others.
     pub(super) fn of(q: usize, (of_class, all): (&Residuals, &Residuals), initial: f64) -> Noise {
+        let mut noise = Noise::of_rows(q, (of_class, all), initial);
+        // A class that has not yet run past its trusted feeds prices extrapolation at the
+        // rate the other classes' residuals showed when they did.
+        let borrowed = (!of_class.has_beyond(q))
+            .then(|| {
+                all.estimate(q, MIN_TRAINED_ON)
+                    .or_else(|| all.estimate(q, 0))
+            })
+            .flatten();
+        if let Some(k) = borrowed {
+            noise.beyond_per_mm_s = k.beyond_per_mm_s;
+        }
+        noise
+    }
+
+    fn of_rows(q: usize, (of_class, all): (&Residuals, &Residuals), initial: f64) -> Noise {
         of_class
             .estimate(q, MIN_TRAINED_ON)
             .or_else(|| of_class.estimate(q, 0))
@@ -431,6 +455,32 @@ mod tests {
         assert!((n.beyond_per_mm_s - 0.5).abs() < 0.1);
         assert_eq!(beyond_mm_s(10.0, 10.0), 0.0);
         assert!((beyond_mm_s(12.0, 10.0) - (12.0 - 10.0 * TRUSTED_FEED_FACTOR)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_class_never_run_past_its_feeds_borrows_the_others_price() {
+        let mut class = Residuals::new();
+        curve(&mut class, (3, 3), 1.0, 1.0, 0.0);
+        let mut all = class.clone();
+        for d in [2.0f64, 4.0, 8.0] {
+            all.add(CONTOUR, (4, 4), (1.0 + 0.25 * d * d).sqrt(), (10.0, d));
+        }
+        let borrowed = Noise::of(CONTOUR, (&class, &all), 1.0);
+        let others = Noise::of(CONTOUR, (&all, &all), 1.0);
+        assert!(others.beyond_per_mm_s > 0.4, "{others:?}");
+        assert_eq!(
+            borrowed.beyond_per_mm_s,
+            all.estimate(CONTOUR, 2).unwrap().beyond_per_mm_s
+        );
+        // Its own noise stays its own.
+        assert_eq!(
+            borrowed.base_sq,
+            Noise::of(CONTOUR, (&class, &class), 1.0).base_sq
+        );
+        // A class that has run past its feeds keeps its own price, even a zero one.
+        let mut ran = class.clone();
+        ran.add(CONTOUR, (5, 5), 0.0, (10.0, 1.0));
+        assert_eq!(Noise::of(CONTOUR, (&ran, &all), 1.0).beyond_per_mm_s, 0.0);
     }
 
     #[test]

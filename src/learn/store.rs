@@ -323,8 +323,9 @@ pub struct FitReport {
 struct ModelSet {
     posts: [Vec<Posterior>; 2],
     noise: [Noise; 2],
-    /// Per sample point, the highest feed of the rows that trained its models, mm/s.
-    feed_hi_mm_s: Vec<f64>,
+    /// Per quantity and sample point, the highest trusted feed of its model
+    /// (`trusted_feed_logs`), mm/s.
+    feed_hi_mm_s: [Vec<f64>; 2],
     /// Per quantity and sample point, the cell's excess over the point (`cell_excess`).
     excess: [Vec<f64>; 2],
     used: Vec<usize>,
@@ -333,6 +334,25 @@ struct ModelSet {
 
 /// Per log and quantity, the raw statistics per sample point.
 type LogStats = [Vec<Stats>; 2];
+
+/// The logs of `logs` whose feeds a model of quantity `q` of a pass of class `class` trusts:
+/// for the contour error all of them (the axes' response to feed and curvature is the same
+/// on every pass), for the torque only those of passes of `class`: torque follows the cut's
+/// load, and a roughing pass run fast says little of a semi-finishing pass's torque at that
+/// feed (on the airfoil, seed 4, nomad3, the first optimized semi-finishing pass after a
+/// fast roughing one measured 0.01 N·m over a mean the roughing data had set, under a σ of
+/// 0.0026 N·m read off the class's replays at 40 %, and broke T_max twice).
+fn trusted_feed_logs(
+    q: usize,
+    logs: &[usize],
+    class_of: impl Fn(usize) -> Option<PassClass>,
+    class: Option<PassClass>,
+) -> Vec<usize> {
+    logs.iter()
+        .copied()
+        .filter(|&i| q == CONTOUR || class_of(i) == class)
+        .collect()
+}
 
 /// Per sample point, the highest feed over the logs `used` (of `feeds`, per log and
 /// point), mm/s.
@@ -633,7 +653,19 @@ impl Store {
         // Fitted with σ_η = 1: the noise scales their bands at prediction (`Noise::band`).
         let unit = [vec![1.0; n_points], vec![1.0; n_points]];
         let posts = self.fit_posts(&stats, &used, n_points, &unit);
-        let feed_hi_mm_s = feed_hi(&used, &feeds, n_points);
+        let class_of = |i: usize| {
+            geom.analysis
+                .passes
+                .get(self.logs[i].observation.pass)
+                .map(|p| p.class)
+        };
+        let feed_hi_mm_s = [CONTOUR, TORQUE].map(|q| {
+            feed_hi(
+                &trusted_feed_logs(q, &used, class_of, Some(class)),
+                &feeds,
+                n_points,
+            )
+        });
         let excess = self.cell_excess(&used, &assign, n_points);
         Ok((
             ModelSet {
@@ -678,15 +710,28 @@ impl Store {
             }
             let unit = [vec![1.0; n_points], vec![1.0; n_points]];
             let posts = self.fit_posts(stats, &before, n_points, &unit);
-            let hi = feed_hi(&before, feeds, n_points);
-            let same_class = geom.analysis.passes.get(pk).map(|p| p.class) == Some(class);
+            let class_of = |i: usize| {
+                geom.analysis
+                    .passes
+                    .get(self.logs[i].observation.pass)
+                    .map(|p| p.class)
+            };
+            let class_k = class_of(k);
+            let hi = [CONTOUR, TORQUE].map(|q| {
+                feed_hi(
+                    &trusted_feed_logs(q, &before, class_of, class_k),
+                    feeds,
+                    n_points,
+                )
+            });
+            let same_class = class_k == Some(class);
             let mut step = Residuals::new();
             for (a, row) in self.logs[k].observation.rows.iter().enumerate() {
                 let (Some(row), Some(&j)) = (row, assign.get(a)) else {
                     continue;
                 };
-                let beyond = beyond_mm_s(row.feed_mm_s, hi.get(j).copied().unwrap_or(0.0));
                 for q in [CONTOUR, TORQUE] {
+                    let beyond = beyond_mm_s(row.feed_mm_s, hi[q].get(j).copied().unwrap_or(0.0));
                     if let Some(y) = target(row, q) {
                         let phi_j = phi(self.features(q), row.feed_mm_s, &row.geom);
                         let e = y - posts[q][j].mean_at(&phi_j);
@@ -738,7 +783,8 @@ impl Store {
                 geom: GeomFeatures::at(geom, pass, row.s_mm[j]),
                 contour: contour[j].clone(),
                 torque: torque[j].clone(),
-                feed_hi_mm_s: set.feed_hi_mm_s.get(j).copied().unwrap_or(0.0),
+                feed_hi_mm_s: [CONTOUR, TORQUE]
+                    .map(|q| set.feed_hi_mm_s[q].get(j).copied().unwrap_or(0.0)),
                 excess: [CONTOUR, TORQUE].map(|q| set.excess[q].get(j).copied().unwrap_or(0.0)),
             })
             .collect();
@@ -839,8 +885,8 @@ struct PointModel {
     geom: GeomFeatures,
     contour: Posterior,
     torque: Posterior,
-    /// The highest feed of the rows that trained these models, mm/s.
-    feed_hi_mm_s: f64,
+    /// Per quantity, the highest trusted feed of its model (`trusted_feed_logs`), mm/s.
+    feed_hi_mm_s: [f64; 2],
     /// Per quantity, how far the point's cell maximum has lain above the point (unit).
     excess: [f64; 2],
 }
@@ -941,7 +987,7 @@ impl Predictor for PassPredictor {
         let band = |post: &Posterior, features: &[Feature], q: usize| {
             let d_phi: Vec<f64> = features.iter().map(|f| f.d_value_d_feed(&p.geom)).collect();
             let b = post.predict(&phi(features, feed_mm_s, &p.geom), &d_phi);
-            let band = self.noise[q].band(b, feed_mm_s, p.feed_hi_mm_s);
+            let band = self.noise[q].band(b, feed_mm_s, p.feed_hi_mm_s[q]);
             Band {
                 mean: band.mean + p.excess[q],
                 ..band
