@@ -348,6 +348,9 @@ pub(super) fn observe(
 
 /// Prediction quality of `predictor` against the measured points, each at its measured feed.
 fn quality(predictor: &PassPredictor, obs: &learn::Observation) -> Option<PredictionQuality> {
+    // The bound as a model of the rows at the points, without the cells' excess the
+    // optimizer adds (see `PassPredictor`).
+    let predictor = &predictor.at_points();
     let measured = predictor.measured_points(obs);
     let rms = learn::prediction_rms(predictor, &measured);
     let (mut covered, mut total) = (0usize, 0usize);
@@ -1011,7 +1014,15 @@ fn model_chart(
         let Some(value) = value else { continue };
         let lower = band.mean - 3.0 * band.sigma;
         x.push(s[j]);
-        mean.push((s[j], band.mean));
+        // A contour error is a distance: a linear model's mean below 0 is drawn at 0, as
+        // its band is.
+        mean.push((
+            s[j],
+            match quantity {
+                Quantity::ContourError => band.mean.max(0.0),
+                Quantity::Torque => band.mean,
+            },
+        ));
         lo.push(match quantity {
             Quantity::ContourError => lower.max(0.0),
             Quantity::Torque => lower,

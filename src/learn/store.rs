@@ -23,17 +23,20 @@
 //!
 //! σ_η starts at [`LearnSettings::initial_noise_um`] / [`LearnSettings::initial_noise_nm`].
 //! The logs are replayed in the order they were added: each log is predicted by the
-//! strategy's model trained on the logs before it (when there are any), and the residuals are
-//! recorded per sample point. σ_η is the largest, over the sample points, of the RMS of these
-//! out-of-sample prediction errors — the paper's "prediction errors of past machining
-//! tasks" — taken over the logs of the predicted pass's class (roughing, semi-finishing,
-//! finishing) once that class has any, over all the table's logs before, and never below the
-//! measurement's own noise. With a fixed prior-to-noise ratio the posterior mean does not depend on σ_η, so the
-//! replay is exact and needs no iteration. The residuals are pooled over the matching table
-//! for both strategies.
+//! strategy's model trained on the logs before it (when there are any), and every residual
+//! is recorded with its log, its feed and how far that feed lay above the feeds its model
+//! had been trained on — the paper's "prediction errors of past machining tasks". From the
+//! residuals of the predicted pass's class (roughing, semi-finishing, finishing; of all the
+//! table's while the class has none) `noise` estimates σ_η as a curve in the feed scaled by
+//! the worst replayed log, never below the measurement's own noise, and the price of
+//! extrapolating in feed (see its docs). The models are fitted with σ_η = 1: with a fixed
+//! prior-to-noise ratio the posterior mean does not depend on σ_η, so the replay is exact
+//! and needs no iteration, and the noise scales the predictive band. The residuals are
+//! pooled over the matching table for both strategies.
 
 use super::blr::{Posterior, Stats, scales};
 use super::log::Log;
+use super::noise::{CONTOUR, Noise, Residuals, TORQUE, beyond_mm_s};
 use super::observe::{GeomFeatures, Geometry, LocateSettings, LogReport, Observation, TrainingRow};
 use super::{Band, LearnError, PointPrediction, Predictor};
 use crate::geom::passes::PassClass;
@@ -55,8 +58,14 @@ pub enum Feature {
     Curvature,
     /// Radial depth of cut α, mm.
     RadialDepth,
-    /// Engagement angle, rad.
+    /// Engagement angle φ_e, rad.
     Engagement,
+    /// The feed times 1 − cos φ_e, mm/s: the removal rate per unit of tool radius and of
+    /// axial depth (a straight edge engages φ_e = acos(1 − a/r) at radial depth a, so
+    /// r (1 − cos φ_e) is the width of cut the tool meets). The cutting force, and with it
+    /// the torque and the deflection, grows with it; the engagement angle sees the load
+    /// where the radial depth cannot (the roots of gear teeth, paper Sec. 5).
+    FeedLoad,
     /// A constant 1.
     Intercept,
 }
@@ -70,7 +79,17 @@ impl Feature {
             Feature::Curvature => g.curvature_per_mm,
             Feature::RadialDepth => g.radial_depth_mm,
             Feature::Engagement => g.engagement_rad,
+            Feature::FeedLoad => feed_mm_s * (1.0 - g.engagement_rad.cos()),
             Feature::Intercept => 1.0,
+        }
+    }
+
+    /// d(value)/d(feed): every feature is linear in the feed.
+    fn d_value_d_feed(self, g: &GeomFeatures) -> f64 {
+        match self {
+            Feature::Feed => 1.0,
+            Feature::FeedLoad => 1.0 - g.engagement_rad.cos(),
+            _ => 0.0,
         }
     }
 }
@@ -114,9 +133,10 @@ impl std::str::FromStr for Strategy {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LearnSettings {
-    /// Contour-error features. Default [feed, dx_ds, dy_ds, curvature, radial_depth] (Eq. 17).
+    /// Contour-error features. Default [feed, dx_ds, dy_ds, curvature, radial_depth]
+    /// (Eq. 17) and feed_load.
     pub contour_features: Vec<Feature>,
-    /// Torque features. Default [feed, curvature, radial_depth] (Eq. 18).
+    /// Torque features. Default [feed, curvature, radial_depth] (Eq. 18) and feed_load.
     pub torque_features: Vec<Feature>,
     /// σ_β² / σ_η², the prior-to-noise variance ratio (the inverse of the ridge factor, for
     /// features scaled to unit RMS). Default 100.
@@ -134,8 +154,8 @@ impl Default for LearnSettings {
     fn default() -> Self {
         use Feature::*;
         LearnSettings {
-            contour_features: vec![Feed, DxDs, DyDs, Curvature, RadialDepth],
-            torque_features: vec![Feed, Curvature, RadialDepth],
+            contour_features: vec![Feed, DxDs, DyDs, Curvature, RadialDepth, FeedLoad],
+            torque_features: vec![Feed, Curvature, FeedLoad],
             prior_to_noise_ratio: 100.0,
             initial_noise_um: 1.0,
             initial_noise_nm: 0.002,
@@ -248,10 +268,6 @@ pub struct Store {
     pub logs: Vec<LogRecord>,
 }
 
-/// The two quantities.
-const CONTOUR: usize = 0;
-const TORQUE: usize = 1;
-
 fn target(row: &TrainingRow, q: usize) -> Option<f64> {
     if q == CONTOUR {
         Some(row.contour_error_um)
@@ -295,6 +311,8 @@ pub struct FitReport {
     pub pass: usize,
     /// Indices into [`Store::logs`] of the logs the models were trained on.
     pub logs_used: Vec<usize>,
+    /// σ_η of the pass's class at zero feed (√a², floored), µm and N·m; at feed v it is
+    /// √(a² + b²v²) times the worst log's margin (`noise`).
     pub sigma_eta_um: f64,
     pub sigma_eta_nm: f64,
     pub replay: Vec<ReplayStep>,
@@ -304,52 +322,49 @@ pub struct FitReport {
 /// Posteriors of one pass: per quantity, per sample point j.
 struct ModelSet {
     posts: [Vec<Posterior>; 2],
-    sigma: [f64; 2],
+    noise: [Noise; 2],
+    /// Per quantity and sample point, the highest trusted feed of its model
+    /// (`trusted_feed_logs`), mm/s.
+    feed_hi_mm_s: [Vec<f64>; 2],
+    /// Per quantity and sample point, the cell's excess over the point (`cell_excess`).
+    excess: [Vec<f64>; 2],
     used: Vec<usize>,
     replay: Vec<ReplayStep>,
 }
 
-/// The least noise a model may assume, per quantity: contour error 5/√12 µm, the rms
-/// quantization error of the rig's 5 µm encoders; torque 0.002 N·m, the drive's current
-/// noise (0.01 A) through K_t = 0.2 N·m/A.
-const NOISE_FLOOR: [f64; 2] = [1.443, 0.002];
-
-/// Sums of squared prediction residuals per quantity and sample point, and their counts.
-struct Residuals {
-    ss: [Vec<f64>; 2],
-    count: [Vec<usize>; 2],
-}
-
-impl Residuals {
-    fn new(n_points: usize) -> Self {
-        Residuals {
-            ss: [vec![0.0; n_points], vec![0.0; n_points]],
-            count: [vec![0; n_points], vec![0; n_points]],
-        }
-    }
-
-    fn add(&mut self, q: usize, j: usize, e: f64) {
-        self.ss[q][j] += e * e;
-        self.count[q][j] += 1;
-    }
-
-    /// The RMS residual of quantity `q` at point `j`, if it has any.
-    fn rms(&self, q: usize, j: usize) -> Option<f64> {
-        (self.count[q][j] > 0).then(|| (self.ss[q][j] / self.count[q][j] as f64).sqrt())
-    }
-
-    /// Eq. 10: the largest per-point RMS of quantity `q`, never below `NOISE_FLOOR[q]`; none
-    /// without residuals.
-    fn worst_rms(&self, q: usize) -> Option<f64> {
-        let w = (0..self.ss[q].len())
-            .filter_map(|j| self.rms(q, j))
-            .fold(f64::NEG_INFINITY, f64::max);
-        (w.is_finite() && w > 0.0).then_some(w.max(NOISE_FLOOR[q]))
-    }
-}
-
 /// Per log and quantity, the raw statistics per sample point.
 type LogStats = [Vec<Stats>; 2];
+
+/// The logs of `logs` whose feeds a model of quantity `q` of a pass of class `class` trusts:
+/// for the contour error all of them (the axes' response to feed and curvature is the same
+/// on every pass), for the torque only those of passes of `class`: torque follows the cut's
+/// load, and a roughing pass run fast says little of a semi-finishing pass's torque at that
+/// feed (on the airfoil, seed 4, nomad3, the first optimized semi-finishing pass after a
+/// fast roughing one measured 0.01 N·m over a mean the roughing data had set, under a σ of
+/// 0.0026 N·m read off the class's replays at 40 %, and broke T_max twice).
+fn trusted_feed_logs(
+    q: usize,
+    logs: &[usize],
+    class_of: impl Fn(usize) -> Option<PassClass>,
+    class: Option<PassClass>,
+) -> Vec<usize> {
+    logs.iter()
+        .copied()
+        .filter(|&i| q == CONTOUR || class_of(i) == class)
+        .collect()
+}
+
+/// Per sample point, the highest feed over the logs `used` (of `feeds`, per log and
+/// point), mm/s.
+fn feed_hi(used: &[usize], feeds: &[Vec<f64>], n_points: usize) -> Vec<f64> {
+    let mut hi = vec![0.0f64; n_points];
+    for f in used.iter().filter_map(|&i| feeds.get(i)) {
+        for (h, &v) in hi.iter_mut().zip(f) {
+            *h = h.max(v);
+        }
+    }
+    hi
+}
 
 impl Store {
     /// An empty store for the part of `geom`.
@@ -507,6 +522,60 @@ impl Store {
             .collect()
     }
 
+    /// Per log, the highest feed of its rows at each sample point, mm/s (0 where it has none).
+    fn log_feed_hi(&self, assign: &[usize], n_points: usize) -> Vec<Vec<f64>> {
+        self.logs
+            .iter()
+            .map(|r| {
+                let mut hi = vec![0.0f64; n_points];
+                for (k, row) in r.observation.rows.iter().enumerate() {
+                    if let (Some(row), Some(h)) = (row, assign.get(k).and_then(|&j| hi.get_mut(j)))
+                    {
+                        *h = h.max(row.feed_mm_s);
+                    }
+                }
+                hi
+            })
+            .collect()
+    }
+
+    /// Per quantity and sample point j, the largest excess over the logs `used` of the
+    /// point's cell maximum (the highest target of the rows Eq. 12 gives model j) over the
+    /// row at s*_j itself, unit; 0 where a log lacks either. See [`PassPredictor`].
+    fn cell_excess(&self, used: &[usize], assign: &[usize], n_points: usize) -> [Vec<f64>; 2] {
+        let mut out = [
+            vec![(0.0f64, 0usize); n_points],
+            vec![(0.0f64, 0usize); n_points],
+        ];
+        for i in used {
+            let rows = &self.logs[*i].observation.rows;
+            for q in [CONTOUR, TORQUE] {
+                let mut top = vec![f64::NEG_INFINITY; n_points];
+                for (row, &j) in rows.iter().zip(assign) {
+                    if let (Some(y), Some(t)) =
+                        (row.as_ref().and_then(|r| target(r, q)), top.get_mut(j))
+                    {
+                        *t = t.max(y);
+                    }
+                }
+                for (j, (x, t)) in out[q].iter_mut().zip(&top).enumerate() {
+                    let own = own_row(j, rows.len(), n_points)
+                        .and_then(|k| rows.get(k).copied().flatten())
+                        .and_then(|r| target(&r, q));
+                    if let Some(own) = own.filter(|_| t.is_finite()) {
+                        x.0 += t - own;
+                        x.1 += 1;
+                    }
+                }
+            }
+        }
+        out.map(|v| {
+            v.iter()
+                .map(|&(s, n)| if n > 0 { s / n as f64 } else { 0.0 })
+                .collect()
+        })
+    }
+
     /// Whether log pass `from` may train the models of pass `to` under `strategy`.
     fn trains(&self, geom: &Geometry, strategy: Strategy, from: usize, to: usize) -> bool {
         let table = |p| geom.table_of(p).map(|t| t.0);
@@ -565,35 +634,45 @@ impl Store {
         let n_points = table.s_star_mm.len();
         let assign = self.assignment(n_points);
         let stats = self.log_stats(&assign, n_points);
+        let feeds = self.log_feed_hi(&assign, n_points);
         let class = geom.analysis.passes[pass].class;
         let (all, of_class, replay) =
-            self.replay(geom, strategy, (ti, class), &assign, &stats, n_points);
+            self.replay(geom, strategy, (ti, class), &assign, (&stats, &feeds));
         let initial = [
             self.settings.initial_noise_um,
             self.settings.initial_noise_nm,
         ];
-        // Eq. 10 per class: the largest per-point RMS of the class's own residuals (of all the
-        // table's while the class has none), never below the floor the measurement itself
-        // sets (NOISE_FLOOR: the encoder's quantization, the current noise). Per-point σ_η
-        // (each point's own RMS, shrunk towards the class's, floored at it) was tried: it
-        // halved the finishing bounds but covered only 92–98 % of the measured points on the
-        // airfoil and tensile campaigns, with violations, as the models extrapolate to feeds
-        // never logged; the largest RMS keeps the paper's margin.
-        let sigma = [CONTOUR, TORQUE].map(|q| {
-            of_class
-                .worst_rms(q)
-                .or_else(|| all.worst_rms(q))
-                .unwrap_or(initial[q])
-        });
-        let sigma_pts = sigma.map(|s| vec![s; n_points]);
+        // Eq. 10 per class (see `noise`): σ_η as a curve in the feed from the class's own
+        // residuals where the models had data, scaled by the worst replayed log and floored
+        // at what the measurement itself sets; past the trusted feeds of a point, σ grows at
+        // the rate the replay's extrapolated residuals showed.
         let used: Vec<usize> = (0..self.logs.len())
             .filter(|&i| self.trains(geom, strategy, self.logs[i].observation.pass, pass))
             .collect();
-        let posts = self.fit_posts(&stats, &used, n_points, &sigma_pts);
+        let noise = [CONTOUR, TORQUE].map(|q| Noise::of(q, (&of_class, &all), initial[q]));
+        // Fitted with σ_η = 1: the noise scales their bands at prediction (`Noise::band`).
+        let unit = [vec![1.0; n_points], vec![1.0; n_points]];
+        let posts = self.fit_posts(&stats, &used, n_points, &unit);
+        let class_of = |i: usize| {
+            geom.analysis
+                .passes
+                .get(self.logs[i].observation.pass)
+                .map(|p| p.class)
+        };
+        let feed_hi_mm_s = [CONTOUR, TORQUE].map(|q| {
+            feed_hi(
+                &trusted_feed_logs(q, &used, class_of, Some(class)),
+                &feeds,
+                n_points,
+            )
+        });
+        let excess = self.cell_excess(&used, &assign, n_points);
         Ok((
             ModelSet {
                 posts,
-                sigma,
+                noise,
+                feed_hi_mm_s,
+                excess,
                 used,
                 replay,
             },
@@ -611,12 +690,12 @@ impl Store {
         strategy: Strategy,
         (ti, class): (usize, PassClass),
         assign: &[usize],
-        stats: &[LogStats],
-        n_points: usize,
+        (stats, feeds): (&[LogStats], &[Vec<f64>]),
     ) -> (Residuals, Residuals, Vec<ReplayStep>) {
+        let n_points = feeds.first().map_or(0, Vec::len);
         let pass_of = |i: usize| self.logs[i].observation.pass;
-        let mut all = Residuals::new(n_points);
-        let mut of_class = Residuals::new(n_points);
+        let mut all = Residuals::new();
+        let mut of_class = Residuals::new();
         let mut replay = Vec::new();
         for k in 0..self.logs.len() {
             let pk = pass_of(k);
@@ -631,21 +710,37 @@ impl Store {
             }
             let unit = [vec![1.0; n_points], vec![1.0; n_points]];
             let posts = self.fit_posts(stats, &before, n_points, &unit);
-            let same_class = geom.analysis.passes.get(pk).map(|p| p.class) == Some(class);
-            let mut step = Residuals::new(1);
+            let class_of = |i: usize| {
+                geom.analysis
+                    .passes
+                    .get(self.logs[i].observation.pass)
+                    .map(|p| p.class)
+            };
+            let class_k = class_of(k);
+            let hi = [CONTOUR, TORQUE].map(|q| {
+                feed_hi(
+                    &trusted_feed_logs(q, &before, class_of, class_k),
+                    feeds,
+                    n_points,
+                )
+            });
+            let same_class = class_k == Some(class);
+            let mut step = Residuals::new();
             for (a, row) in self.logs[k].observation.rows.iter().enumerate() {
                 let (Some(row), Some(&j)) = (row, assign.get(a)) else {
                     continue;
                 };
                 for q in [CONTOUR, TORQUE] {
+                    let beyond = beyond_mm_s(row.feed_mm_s, hi[q].get(j).copied().unwrap_or(0.0));
                     if let Some(y) = target(row, q) {
                         let phi_j = phi(self.features(q), row.feed_mm_s, &row.geom);
                         let e = y - posts[q][j].mean_at(&phi_j);
-                        all.add(q, j, e);
+                        let at = (k, before.len());
+                        all.add(q, at, e, (row.feed_mm_s, beyond));
                         if same_class {
-                            of_class.add(q, j, e);
+                            of_class.add(q, at, e, (row.feed_mm_s, beyond));
                         }
-                        step.add(q, 0, e);
+                        step.add(q, at, e, (row.feed_mm_s, 0.0));
                     }
                 }
             }
@@ -653,8 +748,8 @@ impl Store {
                 log: k,
                 pass: pk,
                 trained_on: before.len(),
-                rms_contour_um: step.rms(CONTOUR, 0),
-                rms_torque_nm: step.rms(TORQUE, 0),
+                rms_contour_um: step.rms_all(CONTOUR),
+                rms_torque_nm: step.rms_all(TORQUE),
             });
         }
         (all, of_class, replay)
@@ -688,6 +783,9 @@ impl Store {
                 geom: GeomFeatures::at(geom, pass, row.s_mm[j]),
                 contour: contour[j].clone(),
                 torque: torque[j].clone(),
+                feed_hi_mm_s: [CONTOUR, TORQUE]
+                    .map(|q| set.feed_hi_mm_s[q].get(j).copied().unwrap_or(0.0)),
+                excess: [CONTOUR, TORQUE].map(|q| set.excess[q].get(j).copied().unwrap_or(0.0)),
             })
             .collect();
         Ok(PassPredictor {
@@ -698,18 +796,22 @@ impl Store {
             torque_features: self.settings.torque_features.clone(),
             augmented_points: self.settings.augmented_points,
             n_points: row.s_mm.len(),
+            noise: set.noise,
         })
     }
 
     /// How well the current models predict an observation not (yet) in the store: the RMS
-    /// error of the predicted mean at the pass's sample points, each at its measured feed.
+    /// error of the predicted mean at the pass's sample points, each at its measured feed
+    /// (the points' own predictions, [`PassPredictor::at_points`]).
     pub fn prediction_error(
         &self,
         geom: &Geometry,
         observation: &Observation,
         strategy: Strategy,
     ) -> Result<PredictionRms, LearnError> {
-        let p = self.predictor_with(geom, observation.pass, strategy)?;
+        let p = self
+            .predictor_with(geom, observation.pass, strategy)?
+            .at_points();
         Ok(prediction_rms(&p, &p.measured_points(observation)))
     }
 
@@ -761,8 +863,14 @@ impl Store {
             strategy,
             pass,
             logs_used: set.used,
-            sigma_eta_um: set.sigma[CONTOUR],
-            sigma_eta_nm: set.sigma[TORQUE],
+            sigma_eta_um: set.noise[CONTOUR]
+                .base_sq
+                .sqrt()
+                .max(set.noise[CONTOUR].floor),
+            sigma_eta_nm: set.noise[TORQUE]
+                .base_sq
+                .sqrt()
+                .max(set.noise[TORQUE].floor),
             replay: set.replay,
             models,
         })
@@ -777,9 +885,22 @@ struct PointModel {
     geom: GeomFeatures,
     contour: Posterior,
     torque: Posterior,
+    /// Per quantity, the highest trusted feed of its model (`trusted_feed_logs`), mm/s.
+    feed_hi_mm_s: [f64; 2],
+    /// Per quantity, how far the point's cell maximum has lain above the point (unit).
+    excess: [f64; 2],
 }
 
 /// The learned [`Predictor`] of one pass.
+///
+/// A model's band is of the training row at its point s*_j (the window of the augmented
+/// point there); the campaign counts a violation where any sample of the point's cell (the
+/// stretch nearer to s*_j than to its neighbours, five windows) exceeds the limit, and an
+/// error that peaks between two points (an airfoil's trailing edge) is seen by neither.
+/// So [`Predictor::predict`] adds to each mean the cell's excess: the mean over the logs
+/// that trained the models of how far the highest row of the point's cell lay above the
+/// row at the point. [`PassPredictor::at_points`] is the same predictor without it, the
+/// model of the rows at the points that its coverage and width are measured against.
 #[derive(Debug, Clone)]
 pub struct PassPredictor {
     pub pass: usize,
@@ -789,6 +910,8 @@ pub struct PassPredictor {
     torque_features: Vec<Feature>,
     augmented_points: usize,
     n_points: usize,
+    /// The noise of the contour-error and torque models (`noise`).
+    noise: [Noise; 2],
 }
 
 impl PassPredictor {
@@ -797,18 +920,28 @@ impl PassPredictor {
         self.points.iter().map(|p| p.j).collect()
     }
 
+    /// The predictor of the points themselves: the same models without the cells' excess,
+    /// whose bands are of the row at s*_j, as [`PassPredictor::measured_points`] reads it
+    /// (for the bound's coverage and width against those rows).
+    pub fn at_points(&self) -> PassPredictor {
+        let mut p = self.clone();
+        for m in &mut p.points {
+            m.excess = [0.0; 2];
+        }
+        p
+    }
+
     /// The measured values of an observation of this pass at each constraint point (the
     /// augmented row that sits on s*_j).
     pub fn measured_points(&self, obs: &Observation) -> Vec<Option<PointMeasurement>> {
         let na = obs.rows.len();
-        let n = self.n_points.max(2);
         self.points
             .iter()
             .map(|p| {
-                if na != self.augmented_points || na < 2 {
+                if na != self.augmented_points {
                     return None;
                 }
-                let k = (p.j * (na - 1) + (n - 1) / 2) / (n - 1);
+                let k = own_row(p.j, na, self.n_points)?;
                 obs.rows
                     .get(k)
                     .copied()
@@ -821,6 +954,13 @@ impl PassPredictor {
             })
             .collect()
     }
+}
+
+/// The augmented row (of `na`) that sits on sample point j (of `n_points`): the nearest in
+/// s*, none with fewer than two rows.
+fn own_row(j: usize, na: usize, n_points: usize) -> Option<usize> {
+    let n = n_points.max(2);
+    (na >= 2).then(|| (j * (na - 1) + (n - 1) / 2) / (n - 1))
 }
 
 /// The prediction of an unknown point: no information, so an unbounded band.
@@ -844,15 +984,18 @@ impl Predictor for PassPredictor {
                 torque_nm: UNKNOWN,
             };
         };
-        let band = |post: &Posterior, features: &[Feature]| {
-            post.predict(
-                &phi(features, feed_mm_s, &p.geom),
-                features.iter().position(|f| *f == Feature::Feed),
-            )
+        let band = |post: &Posterior, features: &[Feature], q: usize| {
+            let d_phi: Vec<f64> = features.iter().map(|f| f.d_value_d_feed(&p.geom)).collect();
+            let b = post.predict(&phi(features, feed_mm_s, &p.geom), &d_phi);
+            let band = self.noise[q].band(b, feed_mm_s, p.feed_hi_mm_s[q]);
+            Band {
+                mean: band.mean + p.excess[q],
+                ..band
+            }
         };
         PointPrediction {
-            contour_error_um: band(&p.contour, &self.contour_features),
-            torque_nm: band(&p.torque, &self.torque_features),
+            contour_error_um: band(&p.contour, &self.contour_features, CONTOUR),
+            torque_nm: band(&p.torque, &self.torque_features, TORQUE),
         }
     }
 }
