@@ -14,9 +14,12 @@
 //! falls monotonically to the optimum of the full problem. Every row given is priced at every
 //! pivot (the SLP gives only the rows that can bind and adds the violated ones after, see
 //! `slp`). The inverse of W's matrix is kept explicitly: inverted
-//! (Gauss–Jordan with partial pivoting) at the start and every 24 pivots, and updated by
-//! Sherman–Morrison in O(n²) at the pivots between, where the vertex and the duals follow by
-//! rank-one updates in O(n).
+//! (Gauss–Jordan with partial pivoting, each step over the pivot row's nonzeros only) at the
+//! start and every 24 pivots, and updated by Sherman–Morrison in O(n²) at the pivots between,
+//! where the vertex and the duals follow by rank-one updates in O(n). A caller solving a
+//! sequence of LPs may keep the last fresh inversions ([`Factorizations`], keyed by the
+//! matrix to the bit): the SLP's next row-generation round starts from the working set whose
+//! inversion confirmed the last round's optimum.
 //!
 //! A start is a working set: the caller's (the previous SLP iteration's optimal set), used
 //! when it is nonsingular and dual feasible (as it is when it is n distinct constraints,
@@ -154,6 +157,7 @@ pub enum Outcome {
 const FEAS_TOL: f64 = 1e-9;
 
 /// The inverse of the working set's matrix M (rows = constraint normals), row-major.
+#[derive(Clone)]
 struct Inv {
     n: usize,
     m: Vec<f64>,
@@ -162,41 +166,70 @@ struct Inv {
 impl Inv {
     /// Inverts `a` (row-major n×n) by Gauss–Jordan with partial pivoting; `None` when a pivot
     /// is below `1e-12` of the largest entry.
+    ///
+    /// The working sets' matrices are sparse (bounds are unit rows, the SLP's rows band
+    /// matrices), so each elimination step updates only the pivot row's nonzero columns, and
+    /// of `a` only those right of the pivot: the columns left of it and its own are never read
+    /// again. Every entry of the inverse gets the same operations, in the same order, as in
+    /// the dense elimination, but for subtractions of an exact zero (which leave a value as
+    /// it is, up to the sign of a zero), so the inverse is the dense one's to the bit.
     fn new(mut a: Vec<f64>, n: usize) -> Option<Inv> {
         let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        if !(scale > 0.0 && scale.is_finite()) {
+        if !(scale > 0.0 && scale.is_finite()) || a.len() != n * n {
             return None;
         }
         let mut inv = vec![0.0; n * n];
-        for i in 0..n {
-            inv[i * n + i] = 1.0;
+        for (i, row) in inv.chunks_exact_mut(n).enumerate() {
+            row[i] = 1.0;
         }
+        // The pivot row's nonzero entries (column, value), of `a` right of the pivot and of
+        // the inverse, after its normalization.
+        let (mut row_a, mut row_inv) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for k in 0..n {
-            let (p, pv) = (k..n)
-                .map(|i| (i, a[i * n + k].abs()))
+            let (p, pv) = a
+                .chunks_exact(n)
+                .enumerate()
+                .skip(k)
+                .map(|(i, row)| (i, row[k].abs()))
                 .fold((k, -1.0), |b, c| if c.1 > b.1 { c } else { b });
             if pv <= 1e-12 * scale {
                 return None;
             }
             if p != k {
-                for j in 0..n {
+                for j in k..n {
                     a.swap(k * n + j, p * n + j);
+                }
+                for j in 0..n {
                     inv.swap(k * n + j, p * n + j);
                 }
             }
-            let d = 1.0 / a[k * n + k];
-            for j in 0..n {
-                a[k * n + j] *= d;
-                inv[k * n + j] *= d;
+            let pivot_row = &mut a[k * n..(k + 1) * n];
+            let d = 1.0 / pivot_row[k];
+            row_a.clear();
+            for (j, v) in pivot_row.iter_mut().enumerate().skip(k + 1) {
+                if *v != 0.0 {
+                    *v *= d;
+                    row_a.push((j, *v));
+                }
             }
-            for i in 0..n {
-                let f = a[i * n + k];
+            row_inv.clear();
+            for (j, v) in inv[k * n..(k + 1) * n].iter_mut().enumerate() {
+                if *v != 0.0 {
+                    *v *= d;
+                    row_inv.push((j, *v));
+                }
+            }
+            let rows = a.chunks_exact_mut(n).zip(inv.chunks_exact_mut(n));
+            for (i, (row, row_of_inv)) in rows.enumerate() {
+                let f = row[k];
                 if i == k || f == 0.0 {
                     continue;
                 }
-                for j in 0..n {
-                    a[i * n + j] -= f * a[k * n + j];
-                    inv[i * n + j] -= f * inv[k * n + j];
+                for &(j, v) in &row_a {
+                    row[j] -= f * v;
+                }
+                for &(j, v) in &row_inv {
+                    row_of_inv[j] -= f * v;
                 }
             }
         }
@@ -271,15 +304,63 @@ fn normal(p: &Problem, con: Con, out: &mut [f64]) -> f64 {
     }
 }
 
-/// Inverts the working set's matrix: (M⁻¹, h).
-fn factor(p: &Problem, w: &[Con]) -> Option<(Inv, Vec<f64>)> {
+/// Inverts the working set's matrix: (M⁻¹, h); the inverse from `cache` when the matrix is
+/// one inverted there.
+fn factor(p: &Problem, w: &[Con], cache: &mut Factorizations) -> Option<(Inv, Vec<f64>)> {
     let n = p.c.len();
     let mut m = vec![0.0; n * n];
     let mut h = vec![0.0; n];
     for (k, &con) in w.iter().enumerate() {
         h[k] = normal(p, con, &mut m[k * n..(k + 1) * n]);
     }
-    Inv::new(m, n).map(|inv| (inv, h))
+    if let Some(inv) = cache.find(&m) {
+        return Some((inv, h));
+    }
+    let inv = Inv::new(m.clone(), n)?;
+    cache.keep(m, &inv);
+    Some((inv, h))
+}
+
+/// Working-set matrices [`factor`] inverted last.
+const CACHED_FACTORIZATIONS: usize = 2;
+
+/// The last few fresh factorizations, keyed by their matrix to the bit, for a caller that
+/// solves a sequence of LPs with the same rows (the SLP's row-generation rounds: each round
+/// starts from the last one's optimal working set, whose fresh factorization confirmed that
+/// optimum, with rows added). An inverse is a function of its matrix alone, so a solve that
+/// reuses one takes the same pivots to the same result, to the bit, as one that inverts
+/// afresh; a solve whose first working set `crash` leaves as it was finds it too.
+#[derive(Clone, Default)]
+pub struct Factorizations {
+    /// (matrix, its inverse), the oldest first.
+    entries: Vec<(Vec<f64>, Inv)>,
+}
+
+impl Factorizations {
+    /// An empty cache.
+    pub fn new() -> Factorizations {
+        Factorizations::default()
+    }
+
+    /// The inverse of `m`, when it is cached.
+    fn find(&self, m: &[f64]) -> Option<Inv> {
+        let same = |key: &[f64]| {
+            key.len() == m.len() && key.iter().zip(m).all(|(a, b)| a.to_bits() == b.to_bits())
+        };
+        self.entries
+            .iter()
+            .rev()
+            .find(|e| same(&e.0))
+            .map(|e| e.1.clone())
+    }
+
+    /// Keeps `m` and its inverse, dropping the oldest beyond [`CACHED_FACTORIZATIONS`].
+    fn keep(&mut self, m: Vec<f64>, inv: &Inv) {
+        if self.entries.len() == CACHED_FACTORIZATIONS {
+            self.entries.remove(0);
+        }
+        self.entries.push((m, inv.clone()));
+    }
 }
 
 /// The box vertex: each variable at the bound its objective coefficient points to.
@@ -413,6 +494,17 @@ fn equilibrate(p: &Problem) -> Option<(Vec<f64>, Vec<f64>)> {
 /// its duals non-negative; `Infeasible` only when a fresh factorization confirms that no
 /// working-set change can satisfy the violated constraint (a Farkas certificate).
 pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
+    solve_reusing(p, warm, max_pivots, &mut Factorizations::new())
+}
+
+/// [`solve`], reusing the factorizations of `cache` and keeping its own there (the same
+/// result, to the bit, as [`solve`]'s: see [`Factorizations`]).
+pub fn solve_reusing(
+    p: &Problem,
+    warm: Option<&[Con]>,
+    max_pivots: usize,
+    cache: &mut Factorizations,
+) -> Outcome {
     let n = p.c.len();
     if n == 0
         || p.lo.len() != n
@@ -425,7 +517,7 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
         return Outcome::Failed;
     }
     let Some((row, col)) = equilibrate(p) else {
-        return solve_scaled(p, warm, max_pivots);
+        return solve_scaled(p, warm, max_pivots, cache);
     };
     // x = D y: c' = D c, lo' = lo / D, hi' = hi / D, a'_r = R_r a_r D, b'_r = R_r b_r.
     let c: Vec<f64> = p.c.iter().zip(&col).map(|(c, d)| c * d).collect();
@@ -447,7 +539,7 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
         hi: &hi,
         rows: &rows,
     };
-    match solve_scaled(&scaled, warm, max_pivots) {
+    match solve_scaled(&scaled, warm, max_pivots, cache) {
         Outcome::Optimal {
             x,
             active,
@@ -464,8 +556,9 @@ pub fn solve(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
 }
 
 /// The solver's state: the working set, its factorization, the vertex and the duals.
-struct State<'a> {
+struct State<'a, 'c> {
     p: &'a Problem<'a>,
+    cache: &'c mut Factorizations,
     w: Vec<Con>,
     inv: Inv,
     h: Vec<f64>,
@@ -478,11 +571,15 @@ struct State<'a> {
     dual_tol: f64,
 }
 
-impl<'a> State<'a> {
+impl<'a, 'c> State<'a, 'c> {
     /// The start: the warm list as it is when it is a working set, else as `crash`
     /// completes it, else the box vertex; `None` when none is usable. Also whether the warm
     /// list was used.
-    fn start(p: &'a Problem<'a>, warm: Option<&[Con]>) -> Option<(State<'a>, bool)> {
+    fn start(
+        p: &'a Problem<'a>,
+        warm: Option<&[Con]>,
+        cache: &'c mut Factorizations,
+    ) -> Option<(State<'a, 'c>, bool)> {
         let n = p.c.len();
         let c_scale = p.c.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
         let dual_tol = 1e-9 * c_scale;
@@ -490,11 +587,11 @@ impl<'a> State<'a> {
             Con::Lower(i) | Con::Upper(i) => i < n,
             Con::Row(r) => r < p.rows.len(),
         };
-        let usable = |w: Vec<Con>| {
+        let mut usable = |w: Vec<Con>| {
             if w.len() != n {
                 return None;
             }
-            let (inv, h) = factor(p, &w)?;
+            let (inv, h) = factor(p, &w, cache)?;
             let mut lambda = vec![0.0; n];
             inv.solve_t(p.c, &mut lambda);
             lambda
@@ -502,16 +599,23 @@ impl<'a> State<'a> {
                 .all(|&l| l >= -dual_tol)
                 .then_some((w, inv, h, lambda))
         };
-        let as_is = |w: &[Con]| {
-            let ok = w.len() == n
+        let a_working_set = |w: &[Con]| {
+            w.len() == n
                 && w.iter()
                     .enumerate()
-                    .all(|(k, c)| valid(c) && !w[..k].contains(c));
-            ok.then(|| usable(w.to_vec())).flatten()
+                    .all(|(k, c)| valid(c) && !w[..k].contains(c))
         };
-        let from_warm = warm.and_then(|w| as_is(w).or_else(|| crash(p, w).and_then(&usable)));
+        let from_warm = warm.and_then(|w| {
+            a_working_set(w)
+                .then(|| usable(w.to_vec()))
+                .flatten()
+                .or_else(|| crash(p, w).and_then(&mut usable))
+        });
         let warm_used = from_warm.is_some();
-        let (w, inv, h, lambda) = from_warm.or_else(|| usable(box_start(p)))?;
+        let (w, inv, h, lambda) = match from_warm {
+            Some(start) => start,
+            None => usable(box_start(p))?,
+        };
         let mut in_w_row = vec![false; p.rows.len()];
         let mut bound_in_w = vec![None; n];
         for &con in &w {
@@ -524,6 +628,7 @@ impl<'a> State<'a> {
         inv.solve(&h, &mut x);
         let state = State {
             p,
+            cache,
             w,
             inv,
             h,
@@ -586,7 +691,7 @@ impl<'a> State<'a> {
 
     /// Inverts the working set afresh and recomputes the vertex and the duals.
     fn refactor(&mut self) -> bool {
-        let Some((inv, h)) = factor(self.p, &self.w) else {
+        let Some((inv, h)) = factor(self.p, &self.w, self.cache) else {
             return false;
         };
         (self.inv, self.h) = (inv, h);
@@ -672,9 +777,14 @@ impl<'a> State<'a> {
 }
 
 /// [`solve`] on a problem already scaled (or scaled well enough).
-fn solve_scaled(p: &Problem, warm: Option<&[Con]>, max_pivots: usize) -> Outcome {
+fn solve_scaled(
+    p: &Problem,
+    warm: Option<&[Con]>,
+    max_pivots: usize,
+    cache: &mut Factorizations,
+) -> Outcome {
     let n = p.c.len();
-    let Some((mut st, warm_used)) = State::start(p, warm) else {
+    let Some((mut st, warm_used)) = State::start(p, warm, cache) else {
         return Outcome::Failed;
     };
     let (mut a, mut u, mut scratch) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
@@ -809,5 +919,173 @@ mod tests {
         };
         assert!(!warm);
         assert!((x[0]).abs() < 1e-12 && (x[1] - 1.0).abs() < 1e-12, "{x:?}");
+    }
+
+    /// splitmix64 in [−1, 1).
+    fn rand(state: &mut u64) -> f64 {
+        *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = *state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+
+    /// The dense Gauss–Jordan elimination `Inv::new` replaced: every entry updated at every
+    /// step.
+    fn dense_inverse(mut a: Vec<f64>, n: usize) -> Option<Vec<f64>> {
+        let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut inv = vec![0.0; n * n];
+        for i in 0..n {
+            inv[i * n + i] = 1.0;
+        }
+        for k in 0..n {
+            let (p, pv) = (k..n)
+                .map(|i| (i, a[i * n + k].abs()))
+                .fold((k, -1.0), |b, c| if c.1 > b.1 { c } else { b });
+            if pv <= 1e-12 * scale {
+                return None;
+            }
+            for j in 0..n {
+                a.swap(k * n + j, p * n + j);
+                inv.swap(k * n + j, p * n + j);
+            }
+            let d = 1.0 / a[k * n + k];
+            for j in 0..n {
+                a[k * n + j] *= d;
+                inv[k * n + j] *= d;
+            }
+            for i in 0..n {
+                let f = a[i * n + k];
+                if i == k || f == 0.0 {
+                    continue;
+                }
+                for j in 0..n {
+                    a[i * n + j] -= f * a[k * n + j];
+                    inv[i * n + j] -= f * inv[k * n + j];
+                }
+            }
+        }
+        Some(inv)
+    }
+
+    /// A working-set-like matrix: unit rows (bounds) and banded rows with a dense last
+    /// column (the SLP's slack), rows shuffled.
+    fn working_set_matrix(n: usize, st: &mut u64) -> Vec<f64> {
+        let mut a = vec![0.0; n * n];
+        for k in 0..n {
+            let row = &mut a[k * n..(k + 1) * n];
+            if rand(st) < -0.3 {
+                row[k] = if rand(st) < 0.0 { -1.0 } else { 1.0 };
+            } else {
+                let first = ((rand(st) + 1.0) * 0.5 * (n - 1) as f64) as usize;
+                for v in row.iter_mut().skip(first).take(5) {
+                    *v = 1e3 * rand(st);
+                }
+                row[n - 1] = -1.0;
+            }
+        }
+        for k in (1..n).rev() {
+            let other = ((rand(st) + 1.0) * 0.5 * k as f64) as usize;
+            for j in 0..n {
+                a.swap(k * n + j, other * n + j);
+            }
+        }
+        a
+    }
+
+    /// The sparse elimination gives the dense one's inverse to the bit (zeros up to their
+    /// sign), and the same verdict on singular matrices, on 3,000 seeded working-set-like
+    /// matrices (over 500 of them invertible).
+    #[test]
+    fn the_sparse_elimination_is_the_dense_one_to_the_bit() {
+        let mut st = 19u64;
+        let (mut singular, mut inverted) = (0, 0);
+        for case in 0..3000 {
+            let n = 2 + case % 33;
+            let a = working_set_matrix(n, &mut st);
+            let dense = dense_inverse(a.clone(), n);
+            let sparse = Inv::new(a, n).map(|inv| inv.m);
+            match (&dense, &sparse) {
+                (Some(d), Some(s)) => {
+                    inverted += 1;
+                    for (i, (x, y)) in d.iter().zip(s).enumerate() {
+                        assert!(
+                            x.to_bits() == y.to_bits() || (*x == 0.0 && *y == 0.0),
+                            "case {case} entry {i}: {x:e} vs {y:e}"
+                        );
+                    }
+                }
+                (None, None) => singular += 1,
+                _ => panic!(
+                    "case {case}: dense {} sparse {}",
+                    dense.is_some(),
+                    sparse.is_some()
+                ),
+            }
+        }
+        assert!(inverted > 500 && singular > 100, "{inverted} {singular}");
+    }
+
+    /// Row-generation rounds as the SLP runs them (solve, add the violated rows, solve again
+    /// from the optimal working set) reach the same outcomes, to the bit and pivot for pivot,
+    /// with one cache of factorizations across the rounds as with none, and the rounds after
+    /// the first start from a cached factorization.
+    #[test]
+    fn reusing_factorizations_solves_as_afresh() {
+        let mut st = 23u64;
+        let mut reused = 0;
+        for case in 0..200 {
+            let n = 4 + case % 20;
+            let mut all = Rows::new();
+            for r in 0..8 * n {
+                let first = r % n;
+                let entries: Vec<(usize, f64)> = (first..(first + 4).min(n))
+                    .map(|i| (i, rand(&mut st)))
+                    .collect();
+                all.push(entries, 0.3 * rand(&mut st) + 0.2);
+            }
+            let c: Vec<f64> = (0..n).map(|_| rand(&mut st)).collect();
+            let (lo, hi) = (vec![-2.0; n], vec![3.0; n]);
+            let (mut given, mut cache) = (Rows::new(), Factorizations::new());
+            let mut in_lp = vec![false; all.len()];
+            let mut warm: Option<Vec<Con>> = None;
+            for round in 0..20 {
+                let p = Problem {
+                    c: &c,
+                    lo: &lo,
+                    hi: &hi,
+                    rows: &given,
+                };
+                let before = cache.entries.clone();
+                let fresh = solve(&p, warm.as_deref(), 1000);
+                let cached = solve_reusing(&p, warm.as_deref(), 1000, &mut cache);
+                assert_eq!(fresh, cached, "case {case} round {round}");
+                if round > 0
+                    && before
+                        .iter()
+                        .any(|e| cache.entries.iter().any(|f| f.0 == e.0))
+                {
+                    reused += 1;
+                }
+                let Outcome::Optimal { x, active, .. } = fresh else {
+                    break;
+                };
+                let mut added = 0;
+                for (r, given_already) in in_lp.iter_mut().enumerate() {
+                    if !*given_already && all.dot(r, &x) > all.row(r).2 + 1e-9 {
+                        let (idx, val, b) = all.row(r);
+                        given.push(idx.iter().map(|&i| i as usize).zip(val.iter().copied()), b);
+                        *given_already = true;
+                        added += 1;
+                    }
+                }
+                if added == 0 {
+                    break;
+                }
+                warm = Some(active);
+            }
+        }
+        assert!(reused > 100, "{reused}");
     }
 }

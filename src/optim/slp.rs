@@ -597,14 +597,21 @@ pub fn solve_reference(p: &lp::Problem) -> ReferenceOutcome {
     }
 }
 
-/// Solves the window LP with the configured solver; the active-set solver hands an LP it gives
-/// up on, or finds infeasible, to clarabel, whose verdict stands.
-fn solve_lp(p: &lp::Problem, warm: Option<&[Con]>, set: &OptimSettings, stats: &mut LpStats) -> Lp {
+/// Solves the window LP with the configured solver; the active-set solver (reusing the
+/// window's factorizations, `cache`) hands an LP it gives up on, or finds infeasible, to
+/// clarabel, whose verdict stands.
+fn solve_lp(
+    p: &lp::Problem,
+    warm: Option<&[Con]>,
+    set: &OptimSettings,
+    stats: &mut LpStats,
+    cache: &mut lp::Factorizations,
+) -> Lp {
     match set.lp_solver {
         LpSolver::Clarabel => solve_clarabel(p, stats),
         LpSolver::ActiveSet => {
             let t0 = Instant::now();
-            let out = lp::solve(p, warm, 50 * p.c.len() + 200);
+            let out = lp::solve_reusing(p, warm, 50 * p.c.len() + 200, cache);
             stats.solves += 1;
             stats.rows_max = stats.rows_max.max(p.rows.len() + 2 * p.c.len());
             stats.time_s += t0.elapsed().as_secs_f64();
@@ -797,6 +804,8 @@ struct Window<'c, 'a> {
     scratch: Scratch,
     /// The last LP's optimal working set by row identity, the next iteration's start.
     warm_keys: Option<Vec<Key>>,
+    /// The LP solver's last factorizations (see [`lp::Factorizations`]).
+    factorizations: lp::Factorizations,
 }
 
 impl<'c, 'a> Window<'c, 'a> {
@@ -857,6 +866,7 @@ impl<'c, 'a> Window<'c, 'a> {
                 touched: Vec::with_capacity(nv),
             },
             warm_keys: None,
+            factorizations: lp::Factorizations::new(),
         };
         let (ratio0, sm0) = w.consider(Some(sm0));
         w.eq_feasible = ratio0 <= 1.0 + set.accept_tol;
@@ -1062,7 +1072,13 @@ impl<'c, 'a> Window<'c, 'a> {
                 hi: &hi,
                 rows: &self.lp_rows,
             };
-            outcome = solve_lp(&problem, warm.as_deref(), set, &mut self.stats);
+            outcome = solve_lp(
+                &problem,
+                warm.as_deref(),
+                set,
+                &mut self.stats,
+                &mut self.factorizations,
+            );
             let Lp::Solved(delta, active) = &outcome else {
                 break;
             };
