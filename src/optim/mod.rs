@@ -456,6 +456,20 @@ pub fn optimize_pass(
     predictor: Option<&dyn Predictor>,
     settings: &OptimSettings,
 ) -> Result<PassResult, OptimError> {
+    optimize_pass_sliding(path, (z_mm, class), limits, predictor, settings, None)
+}
+
+/// [`optimize_pass`], each window's first LP started from the last window's working set
+/// (`slp::WorkingSet::slid`) or not as `slide` says; by default where the jerk limit hardly
+/// limits (`jerk_turns_within_a_knot`).
+fn optimize_pass_sliding(
+    path: &Path,
+    (z_mm, class): (f64, PassClass),
+    limits: &Limits,
+    predictor: Option<&dyn Predictor>,
+    settings: &OptimSettings,
+    slide: Option<bool>,
+) -> Result<PassResult, OptimError> {
     let t_start = Instant::now();
     let (reference, length) = checked_reference(path, limits, settings)?;
     let settings = &settings.for_limits(limits);
@@ -486,6 +500,7 @@ pub fn optimize_pass(
         fast_jerk: jerk_turns_within_a_knot(limits, set),
     };
     let mut windows = WindowLoop::new(&ctx, limits);
+    windows.slide = slide.unwrap_or(ctx.fast_jerk);
     windows.run()?;
     let mut result = sample_pass(&windows.cps, &ctx, z_mm, limits, predictor);
     result.windows = windows.records;
@@ -637,6 +652,11 @@ struct WindowLoop<'c, 'a> {
     lp_time_s: f64,
     /// SLP iterations over every window solved, a backtracked one's included.
     iterations_spent: usize,
+    /// The last window's last LP working set, slid to the next window (see
+    /// `slp::WorkingSet::slid`).
+    working_set: Option<slp::WorkingSet>,
+    /// Start each window's first LP from `working_set`.
+    slide: bool,
 }
 
 /// What [`WindowLoop::advance`] found.
@@ -683,6 +703,8 @@ impl<'c, 'a> WindowLoop<'c, 'a> {
             forced_backup: false,
             lp_time_s: 0.0,
             iterations_spent: 0,
+            working_set: None,
+            slide: false,
         }
     }
 
@@ -755,11 +777,16 @@ impl<'c, 'a> WindowLoop<'c, 'a> {
         } else {
             self.backups.fit(&mut self.cps, self.k0)
         };
-        let mut out = slp::solve_window(ctx, &mut self.cps, self.k0, first_var, init);
+        let at = (self.k0, first_var);
+        // The last window's working set starts this one's first LP only where the jerk limit
+        // hardly limits (see `slp::WorkingSet::slid`; at the real J it moves the plans of
+        // the gear and the tensile specimen in their last digits).
+        let start = self.working_set.take().filter(|_| warm && self.slide);
+        let mut out = slp::solve_window(ctx, &mut self.cps, at, init, start);
         if out.vars.is_none() && warm {
             // No plan from the warm start: again from the backup, the paper's start.
             let init = self.backups.fit(&mut self.cps, self.k0);
-            let mut again = slp::solve_window(ctx, &mut self.cps, self.k0, first_var, init);
+            let mut again = slp::solve_window(ctx, &mut self.cps, at, init, None);
             again.iterations += out.iterations;
             again.stats.add(&out.stats);
             out = again;
@@ -784,6 +811,10 @@ impl<'c, 'a> WindowLoop<'c, 'a> {
         };
         let plan = out.vars.as_ref().filter(|v| !stands_still(v));
         let backup_used = plan.is_none();
+        self.working_set = match (plan, &out.working_set) {
+            (Some(_), Some(w)) => Some(w.slid(self.ctx)),
+            _ => None,
+        };
         let ratio = match plan {
             Some(v) => {
                 self.cps.truncate(first_var);
@@ -807,6 +838,7 @@ impl<'c, 'a> WindowLoop<'c, 'a> {
             .truncate(self.k0 / set.cp_interval_samples + set.degree);
         self.records.pop();
         self.forced_backup = true;
+        self.working_set = None;
     }
 
     /// The record of the window just planned into `cps`.
@@ -1285,6 +1317,58 @@ fn nearest_bounds(p: &dyn Predictor, s_mm: f64, feed_mm_s: f64) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Each window's first LP started from the last window's working set, slid on, reaches
+    /// the same optima as from the box vertex: the same windows, iterations and statuses,
+    /// and samples within 1e-9 mm, on a path with sharp corners and an arc at J = 10⁹ mm/s³
+    /// (where the slid start is the default) and at the Nomad's J.
+    #[test]
+    fn the_slid_working_set_start_reaches_the_box_starts_optima() {
+        use crate::geom::path::{PathSettings, Piece};
+        let path = Path::new(
+            vec![
+                Piece::line([0.0, 0.0], [6.0, 0.0]),
+                Piece::line([6.0, 0.0], [6.0, 4.0]),
+                Piece::arc([4.0, 4.0], 2.0, 0.0, std::f64::consts::FRAC_PI_2),
+                Piece::line([4.0, 6.0], [0.5, 2.0]),
+            ],
+            PathSettings::default(),
+        );
+        for jerk_mm_s3 in [1e9, 25_000.0] {
+            let limits = Limits {
+                jerk_mm_s3,
+                ..Limits::default()
+            };
+            let set = OptimSettings::default();
+            let class = (0.0, PassClass::Finishing);
+            let run = |slide| optimize_pass_sliding(&path, class, &limits, None, &set, Some(slide));
+            let (Ok(slid), Ok(boxed)) = (run(true), run(false)) else {
+                panic!("J = {jerk_mm_s3}: no plan");
+            };
+            let shape = |r: &PassResult| {
+                let w = r
+                    .windows
+                    .iter()
+                    .map(|w| (w.iterations, w.status, w.backup_used));
+                w.collect::<Vec<_>>()
+            };
+            assert_eq!(shape(&slid), shape(&boxed), "J = {jerk_mm_s3}");
+            assert_eq!(slid.samples.len(), boxed.samples.len(), "J = {jerk_mm_s3}");
+            for (a, b) in slid.samples.iter().zip(&boxed.samples) {
+                assert!(
+                    (a.s_mm - b.s_mm).abs() <= 1e-9,
+                    "J = {jerk_mm_s3}: {a:?} vs {b:?}"
+                );
+            }
+            let pivots = |r: &PassResult| r.windows.iter().map(|w| w.lp_pivots).sum::<usize>();
+            assert!(
+                pivots(&slid) < pivots(&boxed),
+                "J = {jerk_mm_s3}: {} vs {} pivots",
+                pivots(&slid),
+                pivots(&boxed)
+            );
+        }
+    }
 
     /// The in-brake feed is that of the time-optimal brake integrated backwards from the cap
     /// in small steps (deceleration ramped up at J, then held at A), above the feed of a brake

@@ -639,6 +639,63 @@ pub(crate) struct WindowOutcome {
     pub status: WindowStatus,
     pub iterations: usize,
     pub stats: LpStats,
+    /// The last LP's optimal working set, for the next window's first LP (see
+    /// [`WorkingSet::slid`]).
+    pub working_set: Option<WorkingSet>,
+}
+
+/// A window LP's optimal working set by row identity, carried to the next window.
+pub(crate) struct WorkingSet(Vec<Key>);
+
+impl WorkingSet {
+    /// The set as the next window's first LP sees it, the window slid on by
+    /// `commit_samples`: its points and their fixed rows moved down by the committed ones,
+    /// its kinematic rows by the committed samples; the committed points' constraints, the
+    /// model and guide rows (made afresh for each window) dropped, and the new points at
+    /// the box vertex's bounds. The LP starts from it when it is a dual feasible working
+    /// set, else as `lp::crash` completes it, else from the box vertex.
+    ///
+    /// Only where the jerk limit hardly limits (`Ctx::fast_jerk`, see `optimize_pass`):
+    /// each window's first LP otherwise starts at the box vertex, 30 pivots from its
+    /// optimum there (2 ms knots, 30 points a window), 15 from this start. A different
+    /// start reaches the same optimum, but not always the same vertex of it nor the same
+    /// rounding, so at the real J, where the plans are held to the bit, the first LP keeps
+    /// the box start.
+    pub(crate) fn slid(&self, ctx: &Ctx) -> WorkingSet {
+        let set = ctx.settings;
+        let nc = ctx.basis.samples_per_interval;
+        let n = set.window_samples / nc;
+        let shift = set.commit_samples / nc;
+        let kin_shift = ROWS_PER_SAMPLE * set.commit_samples;
+        let n_kin = ROWS_PER_SAMPLE * set.window_samples;
+        let point = |i: usize| (i >= shift && i < n).then(|| i - shift);
+        let bound = |c: Con| match c {
+            Con::Lower(i) if i >= n => Some(Con::Lower(i)),
+            Con::Upper(i) if i >= n => Some(Con::Upper(i)),
+            Con::Lower(i) => point(i).map(Con::Lower),
+            Con::Upper(i) => point(i).map(Con::Upper),
+            Con::Row(_) => None,
+        };
+        let mut keys: Vec<Key> = self
+            .0
+            .iter()
+            .filter_map(|&k| match k {
+                Key::Bound(c) => bound(c).map(Key::Bound),
+                // Two rows per point (monotone, feed), then the end.
+                Key::Fixed(r) if r >= 2 * n => Some(Key::Fixed(r)),
+                Key::Fixed(r) => point(r / 2).map(|i| Key::Fixed(2 * i + r % 2)),
+                Key::Candidate(i) if i < n_kin && i >= kin_shift => {
+                    Some(Key::Candidate(i - kin_shift))
+                }
+                Key::Candidate(_) => None,
+            })
+            .collect();
+        // The new points at the box vertex's bound (their objective coefficients are
+        // positive): with as many constraints as were dropped, the set is complete without
+        // `crash`'s orthogonalization.
+        keys.extend((n.saturating_sub(shift)..n).map(|i| Key::Bound(Con::Upper(i))));
+        WorkingSet(keys)
+    }
 }
 
 /// The exact maximum kinematic ratio over the window's first control interval, which the
@@ -732,15 +789,17 @@ fn exact_of(ctx: &Ctx, sm: &Samples, nw: usize, first_allowed: f64) -> (f64, f64
 }
 
 /// Runs the SLP on the window starting after sample `k0`, whose variables are control points
-/// `first_var..first_var + n_vars` of `cps`, starting from the equilibrium `init` for them.
+/// `first_var..first_var + n_vars` of `cps`, starting from the equilibrium `init` for them;
+/// its first LP from the working set `start` when given (see [`WorkingSet::slid`]).
 pub(crate) fn solve_window(
     ctx: &Ctx,
     cps: &mut Vec<f64>,
-    k0: usize,
-    first_var: usize,
+    (k0, first_var): (usize, usize),
     init: Vec<f64>,
+    start: Option<WorkingSet>,
 ) -> WindowOutcome {
     let mut w = Window::new(ctx, cps, k0, first_var, init);
+    w.warm_keys = start.map(|s| s.0);
     while w.iterations < ctx.settings.max_slp_iterations {
         w.iterations += 1;
         if let Some(status) = w.iterate() {
@@ -1295,6 +1354,7 @@ impl<'c, 'a> Window<'c, 'a> {
             status,
             iterations: self.iterations,
             stats: self.stats,
+            working_set: self.warm_keys.map(WorkingSet),
         }
     }
 }
