@@ -738,12 +738,16 @@ impl<'a, 'c> State<'a, 'c> {
         leave
     }
 
-    /// Replaces working-set position `k` by `con` (u = M⁻ᵀ a_con), refactoring every
-    /// [`REFACTOR_PIVOTS`] pivots.
-    fn pivot(&mut self, k: usize, con: Con, u: &[f64], scratch: &mut [f64]) -> bool {
+    /// Replaces working-set position `k` by `con`, whose normal is `a` and right-hand side
+    /// `b` (u = M⁻ᵀ a), refactoring every [`REFACTOR_PIVOTS`] pivots.
+    fn pivot(
+        &mut self,
+        k: usize,
+        (con, a, b): (Con, &[f64], f64),
+        u: &[f64],
+        scratch: &mut [f64],
+    ) -> bool {
         let n = self.x.len();
-        let mut a = vec![0.0; n];
-        let b = normal(self.p, con, &mut a);
         let excess: f64 = a.iter().zip(&self.x).map(|(a, xi)| a * xi).sum();
         match self.w[k] {
             Con::Row(r) => self.in_w_row[r] = false,
@@ -818,7 +822,7 @@ fn solve_scaled(
         if pivots == max_pivots {
             return Outcome::Failed;
         }
-        normal(p, con, &mut a);
+        let b = normal(p, con, &mut a);
         st.inv.solve_t(&a, &mut u);
         let Some((k, t)) = st.leaving(&u, bland) else {
             // No u_k > 0: the entering row is a non-positive combination of the working set's,
@@ -837,7 +841,7 @@ fn solve_scaled(
         } else {
             0
         };
-        if !st.pivot(k, con, &u, &mut scratch) {
+        if !st.pivot(k, (con, &a, b), &u, &mut scratch) {
             return Outcome::Failed;
         }
         pivots += 1;

@@ -165,6 +165,7 @@ struct Row {
 
 impl Row {
     /// The row's value given the linearized quantities (see [`linearize`]).
+    #[inline]
     fn value(&self, lin: &[Vec<f64>; 3]) -> f64 {
         let q = &lin[self.q as usize];
         let mut v = self.constant;
