@@ -849,7 +849,7 @@ fn solve_scaled(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn lp(c: &[f64], lo: &[f64], hi: &[f64], rows: &Rows) -> Outcome {
@@ -925,8 +925,30 @@ mod tests {
         assert!((x[0]).abs() < 1e-12 && (x[1] - 1.0).abs() < 1e-12, "{x:?}");
     }
 
+    /// `count` rows over `n` variables, row r covering `width` variables from r mod n with
+    /// seeded coefficients in [−1, 1) and a right-hand side in [floor − spread, floor + spread):
+    /// banded like a window's rows.
+    pub(crate) fn banded_rows(
+        st: &mut u64,
+        n: usize,
+        count: usize,
+        width: usize,
+        spread: f64,
+        floor: f64,
+    ) -> Rows {
+        let mut rows = Rows::new();
+        for r in 0..count {
+            let first = r % n;
+            let entries: Vec<(usize, f64)> = (first..(first + width).min(n))
+                .map(|i| (i, rand(st)))
+                .collect();
+            rows.push(entries, spread * rand(st) + floor);
+        }
+        rows
+    }
+
     /// splitmix64 in [−1, 1).
-    fn rand(state: &mut u64) -> f64 {
+    pub(crate) fn rand(state: &mut u64) -> f64 {
         *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = *state;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -1041,14 +1063,7 @@ mod tests {
         let mut reused = 0;
         for case in 0..200 {
             let n = 4 + case % 20;
-            let mut all = Rows::new();
-            for r in 0..8 * n {
-                let first = r % n;
-                let entries: Vec<(usize, f64)> = (first..(first + 4).min(n))
-                    .map(|i| (i, rand(&mut st)))
-                    .collect();
-                all.push(entries, 0.3 * rand(&mut st) + 0.2);
-            }
+            let all = banded_rows(&mut st, n, 8 * n, 4, 0.3, 0.2);
             let c: Vec<f64> = (0..n).map(|_| rand(&mut st)).collect();
             let (lo, hi) = (vec![-2.0; n], vec![3.0; n]);
             let (mut given, mut cache) = (Rows::new(), Factorizations::new());

@@ -1363,16 +1363,7 @@ impl<'c, 'a> Window<'c, 'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// splitmix64 in [−1, 1).
-    fn rand(state: &mut u64) -> f64 {
-        *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = *state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-    }
+    use lp::tests::rand;
 
     /// The active-set solver and clarabel reach the same optimum on random bounded LPs with
     /// banded rows like a window's (some infeasible at the origin, so the start is not
@@ -1382,14 +1373,7 @@ mod tests {
         let mut st = 7u64;
         for case in 0..40 {
             let n = 3 + case % 10;
-            let mut rows = lp::Rows::new();
-            for r in 0..6 * n {
-                let first = r % n;
-                let entries: Vec<(usize, f64)> = (first..(first + 3).min(n))
-                    .map(|i| (i, rand(&mut st)))
-                    .collect();
-                rows.push(entries, 0.5 * rand(&mut st) + 0.2);
-            }
+            let rows = lp::tests::banded_rows(&mut st, n, 6 * n, 3, 0.5, 0.2);
             let c: Vec<f64> = (0..n).map(|_| rand(&mut st)).collect();
             let lo = vec![-2.0; n];
             let hi = vec![3.0; n];
