@@ -35,6 +35,22 @@
 //! twin (report folders, SVG charts); `cli` (default) the `feedopt` command.
 
 #[cfg(feature = "campaign")]
+/// Helpers shared by the unit tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    /// A seeded xorshift64 generator of uniform values in [0, 1): deterministic, the same
+    /// stream for the same seed in every test that takes it.
+    pub(crate) fn xorshift_uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut x = seed;
+        move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+}
+
 pub mod campaign;
 mod csvio;
 pub mod diag;

@@ -496,13 +496,7 @@ mod tests {
             let gain = 0.5 * acc * t;
             (v + 0.5 * gain) * t + plain(v + gain, c, a, j)
         };
-        let mut x = 0x853c_49e6_748f_ea9bu64;
-        let mut uniform = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut uniform = crate::testing::xorshift_uniform(0x853c_49e6_748f_ea9bu64);
         for (a, j) in [
             (500.0, 25_000.0),
             (25.0, 1250.0),

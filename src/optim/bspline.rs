@@ -166,13 +166,7 @@ mod tests {
     #[test]
     fn point_steps_under_f_tc_keep_every_sampled_feed_under_f() {
         let (b, f_max, tc) = (Basis::new(4, 10, 0.001), 15.0, 0.01);
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut rand = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rand = crate::testing::xorshift_uniform(0x2545_f491_4f6c_dd1du64);
         let mut worst = 0.0f64;
         for _ in 0..50 {
             // Steps anywhere in [0, F T_c], often at either end.

@@ -1203,13 +1203,7 @@ mod tests {
     fn the_bracketed_landing_is_the_bisected_one_to_the_bit() {
         // Seeded states over the planner's range (feeds to 20 mm/s, accelerations to ±A, at
         // each brake share), at the real J and at 10⁹, and near rest.
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
-        let mut uniform = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut uniform = crate::testing::xorshift_uniform(0x9e37_79b9_7f4a_7c15u64);
         let (mut landed, mut checked) = (0, 0);
         for (a_max, j_max) in [(500.0, 25_000.0), (500.0, 1e9), (2000.0, 1000.0)] {
             for share in BRAKE_SHARES {
@@ -1293,13 +1287,7 @@ mod tests {
         // Seeded values over a few sizes (a block's and a level's edges among them), changed
         // from a seeded cell on (or nowhere, or everywhere), refreshed from there: every
         // minimum the bits of the cells built from the new values.
-        let mut x = 0x2545_f491_4f6c_dd1du64;
-        let mut uniform = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut uniform = crate::testing::xorshift_uniform(0x2545_f491_4f6c_dd1du64);
         let mut checked = 0;
         for m in [1, 7, 8, 9, 64, 65, 1000, 4099] {
             let value = |u: &mut dyn FnMut() -> f64| Least {
