@@ -34,7 +34,6 @@
 //! plotters or file writing. The `campaign` feature adds the paper's experiment on the digital
 //! twin (report folders, SVG charts); `cli` (default) the `feedopt` command.
 
-#[cfg(feature = "campaign")]
 /// Helpers shared by the unit tests.
 #[cfg(test)]
 pub(crate) mod testing {
@@ -51,6 +50,7 @@ pub(crate) mod testing {
     }
 }
 
+#[cfg(feature = "campaign")]
 pub mod campaign;
 mod csvio;
 pub mod diag;
