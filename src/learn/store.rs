@@ -66,6 +66,18 @@ pub enum Feature {
     /// the torque and the deflection, grows with it; the engagement angle sees the load
     /// where the radial depth cannot (the roots of gear teeth, paper Sec. 5).
     FeedLoad,
+    /// The feed times sin(min(φ_e, 90°)), mm/s: the thickest chip a flute cuts over its
+    /// engagement, per unit of feed per tooth (the chip f_t cos ψ peaks at the arc's end
+    /// nearest the feed direction: f_t sin φ_e for an engagement under 90°, f_t beyond). The
+    /// campaign's targets are window maxima (`Aggregate::Max`), and the peak of a flute's
+    /// torque follows its thickest chip, not the removal rate [`Feature::FeedLoad`]
+    /// measures: on the airfoil (seed 4, nomad3) the semi-finishing passes 8 and 9 ran
+    /// 0.009–0.014 N·m above a `feed_load` model that had learned the feed from the 0.6 mm
+    /// cuts (five and eight of their points over the 3σ bound). Not a default: in place of
+    /// `feed_load` it lifted the airfoil's lowest coverage to 0.98–0.995, but let first
+    /// finishing passes of a level run feeds whose contour error the model underestimated
+    /// (README, "Tight, calibrated bounds").
+    FeedChip,
     /// A constant 1.
     Intercept,
 }
@@ -80,6 +92,7 @@ impl Feature {
             Feature::RadialDepth => g.radial_depth_mm,
             Feature::Engagement => g.engagement_rad,
             Feature::FeedLoad => feed_mm_s * (1.0 - g.engagement_rad.cos()),
+            Feature::FeedChip => feed_mm_s * peak_chip_factor(g.engagement_rad),
             Feature::Intercept => 1.0,
         }
     }
@@ -89,9 +102,16 @@ impl Feature {
         match self {
             Feature::Feed => 1.0,
             Feature::FeedLoad => 1.0 - g.engagement_rad.cos(),
+            Feature::FeedChip => peak_chip_factor(g.engagement_rad),
             _ => 0.0,
         }
     }
+}
+
+/// The thickest chip over an engagement of `engagement_rad`, per unit of feed per tooth:
+/// sin φ_e up to 90°, 1 beyond ([`Feature::FeedChip`]).
+fn peak_chip_factor(engagement_rad: f64) -> f64 {
+    engagement_rad.clamp(0.0, std::f64::consts::FRAC_PI_2).sin()
 }
 
 fn phi(features: &[Feature], feed_mm_s: f64, g: &GeomFeatures) -> Vec<f64> {
@@ -136,7 +156,8 @@ pub struct LearnSettings {
     /// Contour-error features. Default [feed, dx_ds, dy_ds, curvature, radial_depth]
     /// (Eq. 17) and feed_load.
     pub contour_features: Vec<Feature>,
-    /// Torque features. Default [feed, curvature, radial_depth] (Eq. 18) and feed_load.
+    /// Torque features. Default [feed, curvature] (Eq. 18 without radial_depth) and
+    /// feed_load.
     pub torque_features: Vec<Feature>,
     /// σ_β² / σ_η², the prior-to-noise variance ratio (the inverse of the ridge factor, for
     /// features scaled to unit RMS). Default 100.
@@ -1050,6 +1071,79 @@ pub fn prediction_rms(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A straight edge's features at engagement `engagement_rad` (radial depth r (1 − cos φ_e)
+    /// of a 1.5875 mm tool radius).
+    fn edge(engagement_rad: f64) -> GeomFeatures {
+        GeomFeatures {
+            dx_ds: 1.0,
+            dy_ds: 0.0,
+            curvature_per_mm: 0.0,
+            radial_depth_mm: 1.5875 * (1.0 - engagement_rad.cos()),
+            engagement_rad,
+        }
+    }
+
+    #[test]
+    fn the_peak_chip_is_sin_of_the_engagement_up_to_a_quarter_turn() {
+        let g = edge(0.5);
+        assert!((Feature::FeedChip.value(8.0, &g) - 8.0 * 0.5f64.sin()).abs() < 1e-12);
+        assert!((Feature::FeedChip.d_value_d_feed(&g) - 0.5f64.sin()).abs() < 1e-12);
+        // Past 90° the thickest chip is the feed per tooth itself; a slot is the same.
+        for phi in [2.0, std::f64::consts::PI] {
+            assert_eq!(Feature::FeedChip.value(8.0, &edge(phi)), 8.0);
+        }
+        assert_eq!(Feature::FeedChip.value(8.0, &edge(0.0)), 0.0);
+        let json = serde_json::to_string(&Feature::FeedChip).unwrap_or_default();
+        assert_eq!(json, "\"feed_chip\"");
+    }
+
+    /// Peak torques (N·m) that follow the thickest chip, T = 0.02 + 0.004 v sin φ_e: four
+    /// engagements (the airfoil's 0.6 / 0.4 / 0.25 / 0.15 mm cuts) at the conservative
+    /// 6 mm/s, and the deepest alone at 9 and 12 mm/s, as a campaign's level 1 has them.
+    fn peak_torque_rows() -> Vec<(f64, f64, f64)> {
+        let law = |v: f64, phi: f64| 0.02 + 0.004 * v * phi.sin();
+        let mut rows = Vec::new();
+        for phi in [0.89, 0.716, 0.559, 0.436] {
+            rows.push((6.0, phi, law(6.0, phi)));
+        }
+        for v in [9.0, 12.0] {
+            rows.push((v, 0.89, law(v, 0.89)));
+        }
+        rows
+    }
+
+    /// The torque predicted by `features` for a 0.716 rad cut at 12.5 mm/s, after
+    /// [`peak_torque_rows`], and the law's value there.
+    fn predicted_peak_torque(features: &[Feature]) -> (f64, f64) {
+        let mut stats = Stats::new(features.len());
+        for (v, phi, t) in peak_torque_rows() {
+            stats.add(&phi_of(features, v, phi), t);
+        }
+        let sc = scales(std::slice::from_ref(&stats), features.len());
+        let post = Posterior::fit(&stats, &sc, 1e6, 1.0);
+        let truth = 0.02 + 0.004 * 12.5 * 0.716f64.sin();
+        (post.mean_at(&phi_of(features, 12.5, 0.716)), truth)
+    }
+
+    fn phi_of(features: &[Feature], v: f64, engagement_rad: f64) -> Vec<f64> {
+        phi(features, v, &edge(engagement_rad))
+    }
+
+    #[test]
+    fn a_peak_torque_is_carried_to_a_shallower_cut_at_a_new_feed_by_the_peak_chip() {
+        use Feature::*;
+        let (chip, truth) = predicted_peak_torque(&[Feed, Curvature, FeedChip, Intercept]);
+        assert!(
+            (chip - truth).abs() < 0.001 * truth,
+            "{chip} against {truth}"
+        );
+        // The removal rate reads the engagements' spread at 6 mm/s as a steeper feed slope
+        // of the deep cut than of the shallow one, and puts the shallow cut at 12.5 mm/s
+        // more than 3 % low.
+        let (load, _) = predicted_peak_torque(&[Feed, Curvature, FeedLoad, Intercept]);
+        assert!(truth - load > 0.03 * truth, "{load} against {truth}");
+    }
 
     #[test]
     fn eq12_assignment_at_ends_and_middles() {
