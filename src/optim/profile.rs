@@ -511,6 +511,29 @@ impl CellCaps {
         ((s / self.ds) as usize).min(self.cells.values.len() - 1)
     }
 
+    /// The first of cells `i..=k` whose cap is at most `v` (mm/s), if any (read through to it,
+    /// and noted).
+    fn first_at_most(&self, i: usize, k: usize, v: f64) -> Option<usize> {
+        let cells = &self.cells;
+        let mut j = i;
+        while j <= k {
+            // The rest of a block within the stretch is skipped at once when its least cap is
+            // over `v`.
+            let block_end = (j / BLOCK + 1) * BLOCK - 1;
+            if block_end <= k && cells.to_end[j].cap > v {
+                j = block_end + 1;
+                continue;
+            }
+            if cells.values[j].cap <= v {
+                self.note(j);
+                return Some(j);
+            }
+            j += 1;
+        }
+        self.note(k);
+        None
+    }
+
     /// The least cap and shares of cells `i..=k`: every read of a cap or a share goes
     /// through here, which notes the cell (see [`Rounds`]).
     #[inline]
@@ -693,6 +716,21 @@ impl Window {
         self.cells = [c1, c2, c3, cell];
         self.steps = [t1, t2, caps.least(c3, cell)];
     }
+}
+
+/// A cell ahead of a brake whose cap is under the brake's feed, found where
+/// [`Planner::settled`] last looked the stretch up: while the feed stays over that cap, the
+/// brake's sample has not passed the cell and its reach still gets to it, the stretch ahead
+/// holds a cap under the feed and the brake has not settled, without the cell of the reach's
+/// end or the look-up (of the 710,000 tests of a brake's settling on the tensile's pass 2,
+/// 460,000 found a cap under the feed ahead, most of them the one the step before found).
+#[derive(Debug, Clone, Copy)]
+struct Wall {
+    cell: usize,
+    /// The cell's cap, mm/s.
+    cap: f64,
+    /// Arc length (mm) from which the cell of any point is at least `cell`.
+    from_mm: f64,
 }
 
 /// What a sample breaks: a cap (or L), or a cell's share of A or J.
@@ -881,6 +919,7 @@ impl Planner<'_> {
         // the ones it plans to, which their rounding may miss).
         let mut last = state;
         let mut steps = 0;
+        let mut wall = None;
         let max_steps =
             (4.0 * (self.feed / (share * self.acc) + self.acc / self.jerk) / self.ts) as usize + 16;
         while !(a == 0.0 && v == 0.0) {
@@ -904,7 +943,7 @@ impl Planner<'_> {
             // Decelerating and under every cap and within every share it can still reach,
             // and landing from here (so from each of its states): the rest of the brake
             // only slows.
-            if a <= 0.0 && self.settled(&w, v, a, brake) && self.lands(v, a, brake) {
+            if a <= 0.0 && self.settled(&w, v, a, brake, &mut wall) && self.lands(v, a, brake) {
                 return Ok(brake);
             }
             let Some((next_v, next_a)) = self.brake_step(v, a, brake) else {
@@ -929,7 +968,7 @@ impl Planner<'_> {
     /// Whether a decelerating `brake` from feed `v` and acceleration `a` (at the last of `w`)
     /// is under every cap and within every share within the distance it still covers
     /// ([`Planner::reach`]). Cheapest test first.
-    fn settled(&self, w: &Window, v: f64, a: f64, brake: Brake) -> bool {
+    fn settled(&self, w: &Window, v: f64, a: f64, brake: Brake, wall: &mut Option<Wall>) -> bool {
         let share = brake.share;
         let reach = self.reach(v, 0.0, brake.target, share);
         // Written so that NaN fails them.
@@ -938,16 +977,35 @@ impl Planner<'_> {
         if !within_l {
             return false;
         }
+        if let Some(x) = wall
+            && v > x.cap
+            && w.cells[3] <= x.cell
+            && far >= x.from_mm
+        {
+            return false;
+        }
         let end = self.caps.cell(far);
         let ahead = self.caps.least(w.cells[3], end);
         let under = v <= ahead.cap;
         if !under {
+            *wall = self.wall(w.cells[3], end, v);
             return false;
         }
         // The shares from the oldest sample the next stencils still reach.
         let [s0, s1, s2] = w.steps;
         let reach = s0.min(s1).min(s2).min(ahead);
         reach.acc * self.acc >= (share * self.acc).max(a.abs()) && reach.jerk >= share
+    }
+
+    /// The first cell of `i..=k` whose cap is under `v` (mm/s), as a [`Wall`].
+    fn wall(&self, i: usize, k: usize, v: f64) -> Option<Wall> {
+        let cell = self.caps.first_at_most(i, k, v.next_down())?;
+        Some(Wall {
+            cell,
+            cap: self.caps.cells.values[cell].cap,
+            // From here on the quotient by the cell width is at least `cell`.
+            from_mm: cell as f64 * self.caps.ds * (1.0 + 1e-12),
+        })
     }
 
     /// The feed a brake at feed `v` lands on (its target while it levels, else 0) and the
@@ -1326,6 +1384,127 @@ mod tests {
         assert_eq!(cells.to_end.len(), 30);
         assert_eq!(cells.blocks[0].len(), 4);
         assert_eq!(checked, 32);
+    }
+
+    /// A planner over `values` (cells of `ds` mm) at the Nomad 3's limits, with no samples.
+    fn planner_over(caps: &CellCaps) -> Planner<'_> {
+        let (a, j) = (500.0, 25_000.0);
+        Planner {
+            caps,
+            length_mm: caps.ds * caps.cells.values.len() as f64,
+            feed: 15.0,
+            acc: a,
+            jerk: j,
+            ts: 1e-3,
+            s: vec![0.0; 3],
+            brake: Brake {
+                share: 1.0,
+                target: 0.0,
+                rest: 1.0,
+            },
+            brakes: Vec::new(),
+            reads: Vec::new(),
+            brake_limits: BRAKE_SHARES.map(|share| BrakeLimits::new(share * a, share * j)),
+        }
+    }
+
+    #[test]
+    fn a_wall_decides_as_the_look_up_does() {
+        // Seeded cells (caps mostly at F, some low stretches, shares near 1) and seeded brake
+        // states; a wall found at one state must only ever say "not settled" where the
+        // distance and the look-up say so too, at every later state of a slowing brake.
+        let mut uniform = crate::testing::xorshift_uniform(0x6a09_e667_f3bc_c909u64);
+        let (mut walled, mut checked) = (0, 0);
+        for _ in 0..40 {
+            let m = 3000;
+            let values: Vec<Least> = (0..m)
+                .map(|_| Least {
+                    cap: if uniform() < 0.02 {
+                        0.15 + 5.0 * uniform()
+                    } else {
+                        15.0
+                    },
+                    acc: 0.9 + 0.1 * uniform(),
+                    jerk: 0.9 + 0.1 * uniform(),
+                })
+                .collect();
+            let caps = CellCaps {
+                ds: 0.002,
+                cells: Cells::new(values),
+                read: std::cell::Cell::new(0),
+            };
+            let planner = planner_over(&caps);
+            let window = |s: f64| {
+                let s = [s - 3e-3, s - 2e-3, s - 1e-3, s];
+                let cells = s.map(|x| caps.cell(x));
+                let step = |i: usize| caps.least(cells[i], cells[i + 1]);
+                Window {
+                    s,
+                    cells,
+                    steps: [step(0), step(1), step(2)],
+                }
+            };
+            for share in BRAKE_SHARES {
+                let brake = Brake {
+                    share,
+                    target: if uniform() < 0.3 {
+                        0.5 * uniform()
+                    } else {
+                        0.0
+                    },
+                    rest: share,
+                };
+                let (mut s, mut v) = (0.01 + 5.0 * uniform(), 15.0 * uniform());
+                let mut wall = None;
+                for _ in 0..60 {
+                    let a = -500.0 * uniform();
+                    let w = window(s);
+                    let fresh = planner.settled(&w, v, a, brake, &mut None);
+                    let with_wall = planner.settled(&w, v, a, brake, &mut wall);
+                    assert_eq!(fresh, with_wall, "s {s} v {v} a {a} {brake:?} {wall:?}");
+                    walled += usize::from(wall.is_some());
+                    checked += 1;
+                    s += 1e-3 * v * uniform();
+                    v *= 1.0 - 0.05 * uniform();
+                }
+            }
+        }
+        // The walls were there to be checked.
+        assert!(walled > checked / 4, "{walled} of {checked}");
+    }
+
+    #[test]
+    fn the_first_cap_at_most_a_feed_is_the_scan_s() {
+        let mut uniform = crate::testing::xorshift_uniform(0xbb67_ae85_84ca_a73bu64);
+        for m in [1, 7, 8, 9, 64, 1000] {
+            let values: Vec<Least> = (0..m)
+                .map(|_| Least {
+                    cap: 15.0 * uniform(),
+                    acc: 1.0,
+                    jerk: 1.0,
+                })
+                .collect();
+            let caps = CellCaps {
+                ds: 0.002,
+                cells: Cells::new(values.clone()),
+                read: std::cell::Cell::new(0),
+            };
+            for _ in 0..200 {
+                let i = (uniform() * m as f64) as usize % m;
+                let k = (i + (uniform() * 40.0) as usize).min(m - 1);
+                let v = 15.0 * uniform() * uniform();
+                let scan = (i..=k).find(|&j| values[j].cap <= v);
+                assert_eq!(
+                    caps.first_at_most(i, k, v),
+                    scan,
+                    "m {m} {i}..={k} under {v}"
+                );
+                // The least cap of a stretch is found where it is.
+                let least = caps.cells.least(i, k).cap;
+                let at = caps.first_at_most(i, k, least);
+                assert!(at.is_some_and(|j| values[j].cap == least));
+            }
+        }
     }
 
     #[test]
