@@ -558,6 +558,7 @@ const LANDING_BISECTIONS: usize = 48;
 /// the end feed at its two ends, has a known outcome: only the halvings inside the bracket
 /// evaluate, and the answer is the bisection's to the bit. Where the bracket is not
 /// confirmed, every halving evaluates.
+#[inline]
 fn brake_jerk(v: f64, a: f64, ab: f64, jb: f64, ts: f64) -> Option<f64> {
     landing_jerk(v, a, ab, jb, ts, true)
 }
@@ -566,14 +567,30 @@ fn brake_jerk(v: f64, a: f64, ab: f64, jb: f64, ts: f64) -> Option<f64> {
 /// evaluated (the plain bisection its answer must equal).
 #[inline]
 fn landing_jerk(v: f64, a: f64, ab: f64, jb: f64, ts: f64, bracketed: bool) -> Option<f64> {
+    let (j_lo, j_hi) = jerk_range(a, ab, jb, ts);
+    let a1 = a + ts * j_lo;
+    if ramp_end_feed(v + ts * a1, a1, jb, ts) >= 0.0 {
+        return Some(j_lo);
+    }
+    landing_between(v, a, jb, ts, (j_lo, j_hi), bracketed)
+}
+
+/// [`landing_jerk`] where the hardest deceleration `j_lo` does not land: the bisection
+/// between it and `j_hi`. Kept out of line, so that the brake's steps that decelerate
+/// hardest (most of them) take only the test above, without this one's frame.
+#[inline(never)]
+fn landing_between(
+    v: f64,
+    a: f64,
+    jb: f64,
+    ts: f64,
+    (j_lo, j_hi): (f64, f64),
+    bracketed: bool,
+) -> Option<f64> {
     let lands = |j: f64| {
         let a1 = a + ts * j;
         ramp_end_feed(v + ts * a1, a1, jb, ts)
     };
-    let (j_lo, j_hi) = jerk_range(a, ab, jb, ts);
-    if lands(j_lo) >= 0.0 {
-        return Some(j_lo);
-    }
     if lands(j_hi) < 0.0 {
         return None;
     }
