@@ -14,8 +14,10 @@
 //! falls monotonically to the optimum of the full problem. Every row given is priced at every
 //! pivot (the SLP gives only the rows that can bind and adds the violated ones after, see
 //! `slp`). The inverse of W's matrix is kept explicitly: inverted
-//! (Gauss–Jordan with partial pivoting, each step over the pivot row's nonzeros only) at the
-//! start and every 24 pivots, and updated by Sherman–Morrison in O(n²) at the pivots between,
+//! (Gauss–Jordan with partial pivoting, each step over the rows with a nonzero in the pivot
+//! column and, in each, over the span of the pivot row's nonzeros; no buffer of n² zeros is
+//! allocated, the caller's [`Factorizations`] lending reused ones) at the start and every 24
+//! pivots, and updated by Sherman–Morrison in O(n²) at the pivots between,
 //! where the vertex and the duals follow by rank-one updates in O(n). A caller solving a
 //! sequence of LPs may keep the last fresh inversions ([`Factorizations`], keyed by the
 //! matrix to the bit): the SLP's next row-generation round starts from the working set whose
@@ -50,6 +52,8 @@
 //!   goes on, or `Failed`); `Infeasible` only when, on a fresh factorization, the violated
 //!   constraint's `u = M⁻ᵀ a` has no positive entry: then `a = Mᵀ u` with `u ≤ 0` proves
 //!   `a·x ≥ a·x_W > b` for every feasible x (a Farkas certificate).
+
+use std::ops::Range;
 
 /// Sparse rows `a_r · x ≤ b_r` in compressed-row form.
 #[derive(Debug, Clone, Default)]
@@ -156,6 +160,93 @@ pub enum Outcome {
 /// count as satisfied.
 const FEAS_TOL: f64 = 1e-9;
 
+/// The pivot row of elimination step k: the first row i ≥ k with the largest |a_ik|, given the
+/// column's nonzeros `in_column` (row, entry) ascending; `None` when that is below 10⁻¹² of
+/// `scale`. (As the dense search, which starts from row k whatever its entry, and where a
+/// NaN is never the largest.)
+fn pivot(a: &[f64], n: usize, k: usize, in_column: &[(usize, f64)], scale: f64) -> Option<usize> {
+    let (mut p, mut pv) = (k, a[k * n + k].abs());
+    if pv.is_nan() {
+        // The dense search's first candidate is then the next row, zero or not.
+        (p, pv) = (k + 1, a.get((k + 1) * n + k).map_or(-1.0, |v| v.abs()));
+        if pv.is_nan() {
+            pv = -1.0;
+        }
+        for i in k + 2..n {
+            let v = a[i * n + k].abs();
+            if v > pv {
+                (p, pv) = (i, v);
+            }
+        }
+    } else {
+        for &(i, v) in in_column {
+            if i > k && v.abs() > pv {
+                (p, pv) = (i, v.abs());
+            }
+        }
+    }
+    (pv > 1e-12 * scale && p < n).then_some(p)
+}
+
+/// The columns from the first to the last nonzero entry of `row` (empty when there is none).
+#[cfg(test)]
+fn nonzero_span(row: &[f64]) -> Range<usize> {
+    match row.iter().position(|&v| v != 0.0) {
+        Some(first) => first..row.iter().rposition(|&v| v != 0.0).map_or(first, |l| l) + 1,
+        None => 0..0,
+    }
+}
+
+/// The least span covering both.
+fn union(a: &Range<usize>, b: &Range<usize>) -> Range<usize> {
+    if b.is_empty() {
+        a.clone()
+    } else if a.is_empty() {
+        b.clone()
+    } else {
+        a.start.min(b.start)..a.end.max(b.end)
+    }
+}
+
+/// Scales the nonzero entries of `row` within `span` by `d`; the span from the first to the
+/// last of them (empty when there is none).
+fn normalize(row: &mut [f64], span: Range<usize>, d: f64) -> Range<usize> {
+    let mut out = 0..0;
+    for j in span {
+        let v = &mut row[j];
+        if *v != 0.0 {
+            *v *= d;
+            out = if out.is_empty() {
+                j..j + 1
+            } else {
+                out.start..j + 1
+            };
+        }
+    }
+    out
+}
+
+/// `row −= f · pivot_row` over `span`.
+#[inline(always)]
+fn subtract(row: &mut [f64], pivot_row: &[f64], span: Range<usize>, f: f64) {
+    for (x, &v) in row[span.clone()].iter_mut().zip(&pivot_row[span]) {
+        *x -= f * v;
+    }
+}
+
+#[inline(always)]
+/// Rows i and k (i ≠ k) of a row-major matrix with rows of n entries: row i to change, row k
+/// to read.
+fn two_rows(m: &mut [f64], n: usize, i: usize, k: usize) -> (&mut [f64], &[f64]) {
+    if i < k {
+        let (head, tail) = m.split_at_mut(k * n);
+        (&mut head[i * n..(i + 1) * n], &tail[..n])
+    } else {
+        let (head, tail) = m.split_at_mut(i * n);
+        (&mut tail[..n], &head[k * n..(k + 1) * n])
+    }
+}
+
 /// The inverse of the working set's matrix M (rows = constraint normals), row-major.
 #[derive(Clone)]
 struct Inv {
@@ -165,36 +256,59 @@ struct Inv {
 
 impl Inv {
     /// Inverts `a` (row-major n×n) by Gauss–Jordan with partial pivoting; `None` when a pivot
-    /// is below `1e-12` of the largest entry.
-    ///
-    /// The working sets' matrices are sparse (bounds are unit rows, the SLP's rows band
-    /// matrices), so each elimination step updates only the pivot row's nonzero columns, and
-    /// of `a` only those right of the pivot: the columns left of it and its own are never read
-    /// again. Every entry of the inverse gets the same operations, in the same order, as in
-    /// the dense elimination, but for subtractions of an exact zero (which leave a value as
-    /// it is, up to the sign of a zero), so the inverse is the dense one's to the bit.
+    /// is below `1e-12` of the largest entry (see [`Inv::invert`]).
+    #[cfg(test)]
     fn new(mut a: Vec<f64>, n: usize) -> Option<Inv> {
         let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut spans: Vec<Range<usize>> = a.chunks_exact(n).map(nonzero_span).collect();
+        let mut inv = Inv { n, m: Vec::new() };
+        inv.invert(&mut a, scale, &mut spans).then_some(inv)
+    }
+
+    /// Makes this the inverse of `a` (row-major n×n, overwritten), by Gauss–Jordan with
+    /// partial pivoting, `scale` being a's largest magnitude and `span_a` the columns from
+    /// each row's first nonzero to its last (overwritten); `false` when a pivot is below
+    /// `1e-12` of the scale.
+    ///
+    /// The working sets' matrices are sparse (bounds are unit rows, the SLP's rows band
+    /// matrices): each elimination step updates only the rows with a nonzero in the pivot
+    /// column, each over the span from the pivot row's first to its last nonzero (of `a`,
+    /// right of the pivot: the columns left of it and its own are never read again). Every
+    /// entry gets the same operations, in the same order, as in the dense elimination, but
+    /// for subtractions of a multiple of an exact zero, which leave a nonzero entry as it is
+    /// and a zero one zero; a zero is never negative here (the normals' zeros are +0, and a
+    /// difference of equal values is +0), so the inverse is the dense one's to the bit.
+    fn invert(&mut self, a: &mut [f64], scale: f64, span_a: &mut [Range<usize>]) -> bool {
+        let n = self.n;
         if !(scale > 0.0 && scale.is_finite()) || a.len() != n * n {
-            return None;
+            return false;
         }
-        let mut inv = vec![0.0; n * n];
+        let inv = &mut self.m;
+        inv.resize(n * n, 0.0);
+        // Row by row (a reused buffer): n² zeros at once are a `rep stos`, which callgrind
+        // counts a byte at a time.
         for (i, row) in inv.chunks_exact_mut(n).enumerate() {
+            row.fill(0.0);
             row[i] = 1.0;
         }
-        // The pivot row's nonzero entries (column, value), of `a` right of the pivot and of
-        // the inverse, after its normalization.
-        let (mut row_a, mut row_inv) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        // Per row, a span of columns outside which its entries are zero (of `a`, right of
+        // the pivot; a row's changes are multiples of the pivot rows' spans), and the rows
+        // with a nonzero in the pivot column, with that entry.
+        if span_a.len() != n {
+            return false;
+        }
+        let mut span_inv: Vec<Range<usize>> = (0..n).map(|i| i..i + 1).collect();
+        let mut in_column = Vec::with_capacity(n);
         for k in 0..n {
-            let (p, pv) = a
-                .chunks_exact(n)
-                .enumerate()
-                .skip(k)
-                .map(|(i, row)| (i, row[k].abs()))
-                .fold((k, -1.0), |b, c| if c.1 > b.1 { c } else { b });
-            if pv <= 1e-12 * scale {
-                return None;
+            in_column.clear();
+            for (i, row) in a.chunks_exact(n).enumerate() {
+                if row[k] != 0.0 {
+                    in_column.push((i, row[k]));
+                }
             }
+            let Some(p) = pivot(a, n, k, &in_column, scale) else {
+                return false;
+            };
             if p != k {
                 for j in k..n {
                     a.swap(k * n + j, p * n + j);
@@ -202,38 +316,34 @@ impl Inv {
                 for j in 0..n {
                     inv.swap(k * n + j, p * n + j);
                 }
-            }
-            let pivot_row = &mut a[k * n..(k + 1) * n];
-            let d = 1.0 / pivot_row[k];
-            row_a.clear();
-            for (j, v) in pivot_row.iter_mut().enumerate().skip(k + 1) {
-                if *v != 0.0 {
-                    *v *= d;
-                    row_a.push((j, *v));
+                span_a.swap(k, p);
+                span_inv.swap(k, p);
+                // Rows p and k swapped: the old row k is row p now.
+                for e in in_column.iter_mut() {
+                    if e.0 == p {
+                        e.0 = k;
+                    } else if e.0 == k {
+                        e.0 = p;
+                    }
                 }
             }
-            row_inv.clear();
-            for (j, v) in inv[k * n..(k + 1) * n].iter_mut().enumerate() {
-                if *v != 0.0 {
-                    *v *= d;
-                    row_inv.push((j, *v));
-                }
-            }
-            let rows = a.chunks_exact_mut(n).zip(inv.chunks_exact_mut(n));
-            for (i, (row, row_of_inv)) in rows.enumerate() {
-                let f = row[k];
-                if i == k || f == 0.0 {
+            let d = 1.0 / a[k * n + k];
+            let from = span_a[k].start.max(k + 1)..span_a[k].end;
+            let piv_a = normalize(&mut a[k * n..(k + 1) * n], from, d);
+            let piv_inv = normalize(&mut inv[k * n..(k + 1) * n], span_inv[k].clone(), d);
+            for &(i, f) in &in_column {
+                if i == k {
                     continue;
                 }
-                for &(j, v) in &row_a {
-                    row[j] -= f * v;
-                }
-                for &(j, v) in &row_inv {
-                    row_of_inv[j] -= f * v;
-                }
+                let (row, pivot_row) = two_rows(a, n, i, k);
+                subtract(row, pivot_row, piv_a.clone(), f);
+                let (row, pivot_row) = two_rows(inv, n, i, k);
+                subtract(row, pivot_row, piv_inv.clone(), f);
+                span_a[i] = union(&span_a[i], &piv_a);
+                span_inv[i] = union(&span_inv[i], &piv_inv);
             }
         }
-        Some(Inv { n, m: inv })
+        true
     }
 
     /// M⁻¹ h, into `out`.
@@ -304,21 +414,59 @@ fn normal(p: &Problem, con: Con, out: &mut [f64]) -> f64 {
     }
 }
 
-/// Inverts the working set's matrix: (M⁻¹, h); the inverse from `cache` when the matrix is
-/// one inverted there.
-fn factor(p: &Problem, w: &[Con], cache: &mut Factorizations) -> Option<(Inv, Vec<f64>)> {
+/// Inverts the working set's matrix into `inv` (its buffer reused), its right-hand sides
+/// into `h`; the inverse from `cache` when the matrix is one inverted there. `false` when
+/// the matrix is singular.
+fn factor(
+    p: &Problem,
+    w: &[Con],
+    cache: &mut Factorizations,
+    inv: &mut Inv,
+    h: &mut [f64],
+) -> bool {
     let n = p.c.len();
-    let mut m = vec![0.0; n * n];
-    let mut h = vec![0.0; n];
+    // The matrix is built in the cache's scratch, row by row (see `Inv::invert`).
+    let mut m = std::mem::take(&mut cache.matrix);
+    m.resize(n * n, 0.0);
+    let mut scale = 0.0f64;
+    let mut spans = std::mem::take(&mut cache.spans);
+    spans.clear();
     for (k, &con) in w.iter().enumerate() {
         h[k] = normal(p, con, &mut m[k * n..(k + 1) * n]);
+        let (largest, span) = extent(p, con);
+        scale = scale.max(largest);
+        spans.push(span);
     }
-    if let Some(inv) = cache.find(&m) {
-        return Some((inv, h));
+    inv.n = n;
+    let found = cache.find(&m).map(|cached| inv.m.clone_from(&cached.m));
+    let done = found.is_some() || {
+        let mut work = std::mem::take(&mut cache.work);
+        work.clone_from(&m);
+        let inverted = inv.invert(&mut work, scale, &mut spans);
+        cache.work = work;
+        if inverted {
+            cache.keep(&m, inv);
+        }
+        inverted
+    };
+    cache.matrix = m;
+    cache.spans = spans;
+    done
+}
+
+/// The largest magnitude in the constraint's normal, and the columns from its first nonzero
+/// to its last.
+fn extent(p: &Problem, con: Con) -> (f64, Range<usize>) {
+    match con {
+        Con::Lower(i) | Con::Upper(i) => (1.0, i..i + 1),
+        Con::Row(r) => {
+            let (idx, val, _) = p.rows.row(r);
+            let largest = val.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let first = idx.iter().min().map_or(0, |&i| i as usize);
+            let last = idx.iter().max().map_or(0, |&i| i as usize + 1);
+            (largest, first..last.max(first))
+        }
     }
-    let inv = Inv::new(m.clone(), n)?;
-    cache.keep(m, &inv);
-    Some((inv, h))
 }
 
 /// Working-set matrices [`factor`] inverted last.
@@ -334,7 +482,16 @@ const CACHED_FACTORIZATIONS: usize = 2;
 pub struct Factorizations {
     /// (matrix, its inverse), the oldest first.
     entries: Vec<(Vec<f64>, Inv)>,
+    /// Scratch for the matrix being factored, its rows' spans and the elimination.
+    matrix: Vec<f64>,
+    spans: Vec<Range<usize>>,
+    work: Vec<f64>,
+    /// Inverses' buffers to reuse.
+    spares: Vec<Vec<f64>>,
 }
+
+/// Inverses' buffers [`Factorizations`] keeps for reuse (a solve's state and a start tried).
+const SPARE_BUFFERS: usize = 2;
 
 impl Factorizations {
     /// An empty cache.
@@ -343,23 +500,38 @@ impl Factorizations {
     }
 
     /// The inverse of `m`, when it is cached.
-    fn find(&self, m: &[f64]) -> Option<Inv> {
+    fn find(&self, m: &[f64]) -> Option<&Inv> {
         let same = |key: &[f64]| {
             key.len() == m.len() && key.iter().zip(m).all(|(a, b)| a.to_bits() == b.to_bits())
         };
-        self.entries
-            .iter()
-            .rev()
-            .find(|e| same(&e.0))
-            .map(|e| e.1.clone())
+        self.entries.iter().rev().find(|e| same(&e.0)).map(|e| &e.1)
     }
 
-    /// Keeps `m` and its inverse, dropping the oldest beyond [`CACHED_FACTORIZATIONS`].
-    fn keep(&mut self, m: Vec<f64>, inv: &Inv) {
-        if self.entries.len() == CACHED_FACTORIZATIONS {
-            self.entries.remove(0);
+    /// An n×n inverse's buffer, a spare one when there is one.
+    fn spare(&mut self, n: usize) -> Inv {
+        let m = self.spares.pop().unwrap_or_default();
+        Inv { n, m }
+    }
+
+    /// Keeps an inverse's buffer for [`Factorizations::spare`].
+    fn give_back(&mut self, inv: Inv) {
+        if self.spares.len() < SPARE_BUFFERS {
+            self.spares.push(inv.m);
         }
-        self.entries.push((m, inv.clone()));
+    }
+
+    /// Keeps `m` and its inverse, dropping the oldest beyond [`CACHED_FACTORIZATIONS`]
+    /// (whose buffers take the new one).
+    fn keep(&mut self, m: &[f64], inv: &Inv) {
+        if self.entries.len() < CACHED_FACTORIZATIONS {
+            self.entries.push((m.to_vec(), inv.clone()));
+            return;
+        }
+        let mut oldest = self.entries.remove(0);
+        oldest.0.clear();
+        oldest.0.extend_from_slice(m);
+        oldest.1.clone_from(inv);
+        self.entries.push(oldest);
     }
 }
 
@@ -591,13 +763,17 @@ impl<'a, 'c> State<'a, 'c> {
             if w.len() != n {
                 return None;
             }
-            let (inv, h) = factor(p, &w, cache)?;
+            let mut inv = cache.spare(n);
+            let mut h = vec![0.0; n];
             let mut lambda = vec![0.0; n];
-            inv.solve_t(p.c, &mut lambda);
-            lambda
-                .iter()
-                .all(|&l| l >= -dual_tol)
-                .then_some((w, inv, h, lambda))
+            if factor(p, &w, cache, &mut inv, &mut h) {
+                inv.solve_t(p.c, &mut lambda);
+                if lambda.iter().all(|&l| l >= -dual_tol) {
+                    return Some((w, inv, h, lambda));
+                }
+            }
+            cache.give_back(inv);
+            None
         };
         let a_working_set = |w: &[Con]| {
             w.len() == n
@@ -691,10 +867,9 @@ impl<'a, 'c> State<'a, 'c> {
 
     /// Inverts the working set afresh and recomputes the vertex and the duals.
     fn refactor(&mut self) -> bool {
-        let Some((inv, h)) = factor(self.p, &self.w, self.cache) else {
+        if !factor(self.p, &self.w, self.cache, &mut self.inv, &mut self.h) {
             return false;
-        };
-        (self.inv, self.h) = (inv, h);
+        }
         self.inv.solve(&self.h, &mut self.x);
         self.inv.solve_t(self.p.c, &mut self.lambda);
         self.since_factor = 0;
@@ -780,6 +955,20 @@ impl<'a, 'c> State<'a, 'c> {
     }
 }
 
+impl Drop for State<'_, '_> {
+    /// The inverse's buffer goes back to the cache, for the next solve.
+    fn drop(&mut self) {
+        let inv = std::mem::replace(
+            &mut self.inv,
+            Inv {
+                n: 0,
+                m: Vec::new(),
+            },
+        );
+        self.cache.give_back(inv);
+    }
+}
+
 /// [`solve`] on a problem already scaled (or scaled well enough).
 fn solve_scaled(
     p: &Problem,
@@ -813,8 +1002,8 @@ fn solve_scaled(
                 return Outcome::Failed;
             }
             return Outcome::Optimal {
-                x: st.x,
-                active: st.w,
+                x: std::mem::take(&mut st.x),
+                active: std::mem::take(&mut st.w),
                 pivots,
                 warm: warm_used,
             };
