@@ -79,6 +79,22 @@ impl Basis {
             .sum()
     }
 
+    /// [`Basis::eval`] of the points `head` followed by `tail`, without joining them (the
+    /// same value, to the bit).
+    pub fn eval_joined(&self, head: &[f64], tail: &[f64], level: usize, k: usize) -> f64 {
+        let (i, w) = self.row(level, k);
+        let len = head.len() + tail.len();
+        let at = |j: usize| match j.checked_sub(head.len()) {
+            None => head[j],
+            Some(t) => tail[t],
+        };
+        let last = len.saturating_sub(1);
+        w.iter()
+            .enumerate()
+            .map(|(j, &w)| w * at(if i + j < len { i + j } else { last }))
+            .sum()
+    }
+
     /// The number of control points whose weights reach sample `k` at phase 0 and beyond:
     /// sample `k` needs control points up to `last_cp(k)` inclusive.
     pub fn last_cp(&self, k: usize) -> usize {
@@ -148,6 +164,29 @@ mod tests {
         assert_eq!(b.row(0, 0).1[4], 0.0);
         assert_eq!(b.last_cp(0), 3);
         assert_eq!(b.last_cp(1), 4);
+    }
+
+    /// The points evaluated in two pieces give the joined points' values to the bit, at
+    /// every split, level and sample (past the last point too).
+    #[test]
+    fn joined_points_evaluate_as_one() {
+        let b = Basis::new(5, 10, 0.001);
+        let cps: Vec<f64> = (0..24)
+            .map(|i| ((i as f64) * 0.7).sin() + 0.1 * i as f64)
+            .collect();
+        for split in 0..=cps.len() {
+            let (head, tail) = cps.split_at(split);
+            for level in 0..LEVELS {
+                for k in 0..260 {
+                    let (one, two) = (b.eval(&cps, level, k), b.eval_joined(head, tail, level, k));
+                    assert_eq!(
+                        one.to_bits(),
+                        two.to_bits(),
+                        "split {split} level {level} k {k}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

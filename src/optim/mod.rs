@@ -804,9 +804,9 @@ impl<'c, 'a> WindowLoop<'c, 'a> {
         // rest before a feature whose linearization shows no way on, infeasible or
         // converged there): it would stand there for ever, so the backup moves on.
         let stands_still = |v: &[f64]| {
-            let mut c = self.cps[..first_var].to_vec();
-            c.extend_from_slice(v);
-            basis.eval(&c, 0, k0 + set.commit_samples) - basis.eval(&c, 0, k0)
+            let head = &self.cps[..first_var];
+            basis.eval_joined(head, v, 0, k0 + set.commit_samples)
+                - basis.eval_joined(head, v, 0, k0)
                 < 1e-6 * self.ctx.length_mm
         };
         let plan = out.vars.as_ref().filter(|v| !stands_still(v));
