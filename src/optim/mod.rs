@@ -657,6 +657,8 @@ struct WindowLoop<'c, 'a> {
     working_set: Option<slp::WorkingSet>,
     /// Start each window's first LP from `working_set`.
     slide: bool,
+    /// The LP solver's factorizations and buffers, lent to each window's SLP.
+    factorizations: lp::Factorizations,
 }
 
 /// What [`WindowLoop::advance`] found.
@@ -705,6 +707,7 @@ impl<'c, 'a> WindowLoop<'c, 'a> {
             iterations_spent: 0,
             working_set: None,
             slide: false,
+            factorizations: lp::Factorizations::new(),
         }
     }
 
@@ -782,11 +785,12 @@ impl<'c, 'a> WindowLoop<'c, 'a> {
         // hardly limits (see `slp::WorkingSet::slid`; at the real J it moves the plans of
         // the gear and the tensile specimen in their last digits).
         let start = self.working_set.take().filter(|_| warm && self.slide);
-        let mut out = slp::solve_window(ctx, &mut self.cps, at, init, start);
+        let lp_cache = &mut self.factorizations;
+        let mut out = slp::solve_window(ctx, &mut self.cps, at, (init, start), lp_cache);
         if out.vars.is_none() && warm {
             // No plan from the warm start: again from the backup, the paper's start.
             let init = self.backups.fit(&mut self.cps, self.k0);
-            let mut again = slp::solve_window(ctx, &mut self.cps, at, init, None);
+            let mut again = slp::solve_window(ctx, &mut self.cps, at, (init, None), lp_cache);
             again.iterations += out.iterations;
             again.stats.add(&out.stats);
             out = again;

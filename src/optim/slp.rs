@@ -791,16 +791,19 @@ fn exact_of(ctx: &Ctx, sm: &Samples, nw: usize, first_allowed: f64) -> (f64, f64
 
 /// Runs the SLP on the window starting after sample `k0`, whose variables are control points
 /// `first_var..first_var + n_vars` of `cps`, starting from the equilibrium `init` for them;
-/// its first LP from the working set `start` when given (see [`WorkingSet::slid`]).
+/// its first LP from the working set `start` when given (see [`WorkingSet::slid`]). The LP
+/// solver keeps its factorizations in `factorizations`, the pass's (their buffers reused
+/// from window to window; an inverse is its matrix's alone, so they change no result).
 pub(crate) fn solve_window(
     ctx: &Ctx,
     cps: &mut Vec<f64>,
     (k0, first_var): (usize, usize),
-    init: Vec<f64>,
-    start: Option<WorkingSet>,
+    (init, start): (Vec<f64>, Option<WorkingSet>),
+    factorizations: &mut lp::Factorizations,
 ) -> WindowOutcome {
     let mut w = Window::new(ctx, cps, k0, first_var, init);
     w.warm_keys = start.map(|s| s.0);
+    w.factorizations = std::mem::take(factorizations);
     while w.iterations < ctx.settings.max_slp_iterations {
         w.iterations += 1;
         if let Some(status) = w.iterate() {
@@ -808,6 +811,7 @@ pub(crate) fn solve_window(
             break;
         }
     }
+    *factorizations = std::mem::take(&mut w.factorizations);
     w.finish()
 }
 
