@@ -1,9 +1,9 @@
-//! Spur gear: module m = 4 mm, z = 10 teeth, pressure angle α = 20°, standard proportions
-//! (addendum m, dedendum 1.25 m, root fillet radius 0.38 m), no profile shift.
+//! Spur gear: module m = 10 mm, z = 10 teeth, pressure angle α = 20°, standard addendum and
+//! dedendum (m, 1.25 m), root fillet radius 0.46 m, no profile shift.
 //!
 //! ```text
-//! pitch radius   r_p = m z / 2 = 20          base radius r_b = r_p cos α = 18.794
-//! tip radius     r_a = r_p + m = 24          root radius r_f = r_p − 1.25 m = 15
+//! pitch radius   r_p = m z / 2 = 50          base radius r_b = r_p cos α = 46.985
+//! tip radius     r_a = r_p + m = 60          root radius r_f = r_p − 1.25 m = 37.5
 //! involute from the base circle, roll angle t:
 //!     P(t) = r_b (cos(β₀ + t) + t sin(β₀ + t),  sin(β₀ + t) − t cos(β₀ + t))
 //!     |P| = r_b √(1 + t²),  polar angle β₀ + t − atan t,  radius of curvature r_b t
@@ -13,22 +13,38 @@
 //!
 //! Tooth 0 is centred on +X; its lower flank starts at β₀ = −ψ_b and the upper flank is its
 //! mirror image. With z = 10 < 17 the base circle lies above the root circle, so below the
-//! base circle each flank continues radially down to a fillet of radius 0.38 m tangent to the
-//! flank and to the root circle (the common CAD form of a gear whose generated undercut is not
-//! modelled).
+//! base circle each flank continues radially down to a fillet of radius 0.46 m = 4.6 mm
+//! tangent to the flank and to the root circle (the common CAD form of a gear whose generated
+//! undercut is not modelled).
 //!
-//! # Why module 4 and 10 teeth
+//! # Why module 10, 10 teeth and R4.6 roots
 //!
-//! The part must be cuttable with the 1/8" (3.175 mm) end mill, as the paper's Fig. 9c is. The
-//! space between two radial flanks is a wedge of half-angle π/z − ψ_b; its width at the root
-//! circle is 2 r_f sin(π/z − ψ_b). Module 3 with 12 teeth left 3.30 mm there, 0.13 mm more
-//! than the tool, so every inner pass slotted at 180° for several mm per space. Module 4 with
-//! 10 teeth leaves 4.25 mm at the root (6.28 mm at the pitch circle): with its centre at
-//! r_f + D/2 = 16.59 mm, where the tool touches the root circle, it is 2.35 mm from each flank
-//! line, 0.76 mm more than its radius (the wedge pinches the tool only at
-//! (D/2) / sin(π/z − ψ_b) = 11.2 mm from the gear centre), so each pass cuts only its own
-//! radial step at the root. The fillets (R1.52) are still a little tighter than
-//! the tool (R1.5875), so the finishing passes meet two concave corners per space.
+//! The tool is the 1/8" (3.175 mm) end mill of the paper's Fig. 9c, and at 40 % of the limits
+//! no pass may reach T_max = 0.075 N·m. What loads the tool is the tooth root. Below the base
+//! circle the space between two radial flanks is a wedge of half-angle π/z − ψ_b = 8.15°
+//! whatever the module, and a tool-centre path at offset d meets itself where the space is 2d
+//! wide. Module 4 (4.25 mm wide at the root circle, R1.52 fillets) had every pass meet itself
+//! above the root in a sharp V; the first roughing pass's V was 21.9 mm from the centre, the
+//! second's, 0.6 mm of offset later, 20.5 mm: 1.4 mm deeper into the space at full width, a
+//! slot, and the level-1 passes read 0.11–0.14 N·m at 40 %. Where the tool centre turns round
+//! a concave arc of radius R with a radial step a, it sweeps (R + r − a/2) / R times the
+//! material of a straight cut (r = 1.5875 mm, the tool radius), so the root must be a wide
+//! arc for every pass, the outermost too: R = ρ − d_0 well above zero. A 10-tooth space holds
+//! a fillet tangent to both flanks and the root of at most r_f sin 8.15° / (1 + sin 8.15°)
+//! = 0.465 m. Module 10 with 0.46 m (R4.6, joined by 2.5 mm of root circle) and the gear's own
+//! stock left (1.5, 1.1 | 0.7, 0.45 | 0.24, 0 mm, in `mod.rs`, so d_0 = 3.09 mm) lets the
+//! first roughing pass turn on a 1.5 mm arc and the finishing passes on 2.9–3.0 mm arcs.
+//! Measured on level 1 (`feedopt simulate --feed-percent 40 --summary-json`, seeds 1, 2 and
+//! 7): at most 0.062–0.066 N·m on roughing, 0.055 N·m on semi-finishing, 0.048 N·m on
+//! finishing; at 100 % the two roughing passes reach 0.114–0.115 and 0.083–0.084 N·m, over
+//! T_max. Module 8 (R3.68, the other parts' stock) still read 0.094 N·m at 40 %, module 9
+//! (R4.15, this stock but 0.4 and 0.2 mm on passes 4 and 5) 0.069 N·m, over 0.9 T_max. The
+//! finishing passes cut the whole root: the fillet is 2.9 times the tool radius. The last
+//! pass takes 0.24 mm, so that the tool cuts rather than rubs; with it the last pass's
+//! contour error passes 15 µm at full feed (16.0–16.6 µm, seeds 1 and 7; with 0.12 mm it
+//! was 14.0–15.3 µm), while the finishing passes stay at 9.8–11.5 µm at 40 %. The part is
+//! 120 mm across the tips, well inside the Nomad 3's 203 × 203 mm bed; each pass is 2.8
+//! times as long as the module-4 gear's (pass 7: 633.7 against 223.9 mm).
 //!
 //! Every curve is divided into chords no farther than 1 µm from it: uniform steps in t for the
 //! involute (its radius of curvature is largest at the tip), uniform angles for the arcs.
@@ -37,17 +53,24 @@ use libm::{atan, atan2, sincos as sin_cos};
 use std::f64::consts::PI;
 
 /// Module, mm.
-const MODULE_MM: f64 = 4.0;
+const MODULE_MM: f64 = 10.0;
 /// Number of teeth.
 const TEETH: usize = 10;
 /// Pressure angle, rad (20°).
 const PRESSURE_ANGLE: f64 = PI / 9.0;
 /// Root fillet radius as a multiple of the module.
-const FILLET_PER_MODULE: f64 = 0.38;
+const FILLET_PER_MODULE: f64 = 0.46;
 
 /// One-line description for the program header.
-pub const DESCRIPTION: &str = "spur gear, module 4, 10 teeth, pressure angle 20 deg, \
-tip dia 48.000 mm, root dia 30.000 mm, root fillets R1.520; centred on X0 Y0";
+pub const DESCRIPTION: &str = "spur gear, module 10, 10 teeth, pressure angle 20 deg, \
+tip dia 120.000 mm, root dia 75.000 mm, root fillets R4.600; centred on X0 Y0";
+
+/// Why the gear is cut as it is, for the program header.
+pub const HEADER_NOTES: &[&str] = &[
+    "module 10 so the roots take R4.6 fillets, 2.9 x the tool radius: every pass turns round",
+    "a root on an arc, none slots into a tooth space; less stock left than the other parts so",
+    "the outer passes turn on wider arcs; the last pass takes 0.24 mm so the tool cuts, not rubs",
+];
 
 /// Where the passes start: the middle of the tip of tooth 0, on +X.
 pub const ENTRY_RAY: ([f64; 2], [f64; 2]) = ([0.0, 0.0], [1.0, 0.0]);

@@ -17,6 +17,12 @@
 //! from the innermost pass, sees 2.0 and 1.4 (roughing, > 1 mm), 0.8 and 0.4 (semi-finishing,
 //! ≤ 1 mm) and 0.15 and 0 (finishing, ≤ 0.25 mm).
 //!
+//! The gear leaves less stock, δ = (1.5, 1.1 | 0.7, 0.45 | 0.24, 0.0) mm, in the same three
+//! classes (1.5 and 1.1 > 1 mm, 0.7 and 0.45 ≤ 1 mm, 0.24 and 0 ≤ 0.25 mm): its tooth roots
+//! are concave arcs of radius 4.6 mm, and the tool centre of a pass runs round them on an arc
+//! of 4.6 − d_k, so the nearer the outer passes stay to the part, the wider the arc they
+//! turn on and the less they take per mm of path there (the reasons are in `gear.rs`).
+//!
 //! Every pass is climb milling with M3, so it runs clockwise seen from +Z (G2 on convex arcs),
 //! and has the same linking, as a CAM system posts it: rapid to the lead-in start at Z5, rapid
 //! to Z1, plunge to the level at F120, a tangent quarter-circle lead-in (G3, radius 2 mm,
@@ -30,8 +36,9 @@
 //!
 //! The tensile specimen is lines and arcs, and its offsets are built analytically
 //! ([`tensile`]), so its passes post as G1/G2/G3. The airfoil and the gear are divided into
-//! chords within 1 µm of the curves and offset with [`geo::Buffer`] (round joins, which also
-//! trims the offsets of concave stretches where they overlap, as at the gear's tooth roots).
+//! chords within 1 µm of the curves and offset with [`geo::Buffer`] (round joins at convex
+//! corners such as the gear's tooth tips; it would also trim the offsets of concave
+//! stretches where they overlap, which the gear's R4.6 roots no longer have).
 //! The result is simplified (Ramer–Douglas–Peucker, 2 µm), so the posted G1 chords stay within
 //! about 5 µm of the exact offset curve.
 //!
@@ -59,8 +66,11 @@ use std::str::FromStr;
 /// Tool diameter: 1/8" two-flute flat endmill, mm.
 pub const TOOL_DIAMETER_MM: f64 = 3.175;
 /// Stock left on the part by each pass of a level, outermost first: two roughing, two
-/// semi-finishing, two finishing passes, mm.
+/// semi-finishing, two finishing passes, mm (airfoil and tensile specimen).
 pub const STOCK_LEFT_MM: [f64; 6] = [2.0, 1.4, 0.8, 0.4, 0.15, 0.0];
+/// The gear's stock left per pass, mm, in the same classes: less than the other parts' so
+/// that the outer passes turn round the tooth roots on wider arcs (`gear.rs` says why).
+pub const GEAR_STOCK_LEFT_MM: [f64; 6] = [1.5, 1.1, 0.7, 0.45, 0.24, 0.0];
 /// The cutting levels, mm (top of stock Z0).
 pub const Z_LEVELS_MM: [f64; 3] = [-1.5, -3.0, -4.5];
 /// Cutting feed, mm/min: 40 % of 15 mm/s.
@@ -84,10 +94,19 @@ const SIMPLIFY_TOL_MM: f64 = 0.002;
 /// from the true arc by at most d (1 − cos θ) ≤ 3.59 mm × 0.0008 = 3 µm.
 const JOIN_STEP_RAD: f64 = 0.04;
 
-/// The tool-centre offset of pass `k` (0..6) from the part outline, mm: tool radius plus stock
-/// left.
-pub fn pass_offset_mm(k: usize) -> f64 {
-    TOOL_DIAMETER_MM / 2.0 + STOCK_LEFT_MM[k]
+/// The stock `part` leaves after each pass of a level, outermost first, mm.
+pub fn stock_left_mm(part: Part) -> [f64; 6] {
+    match part {
+        Part::Gear => GEAR_STOCK_LEFT_MM,
+        Part::Airfoil | Part::Tensile => STOCK_LEFT_MM,
+    }
+}
+
+/// The tool-centre offset of pass `k` (0..6; a larger `k` counts as the innermost pass) of
+/// `part` from the part outline, mm: tool radius plus stock left.
+pub fn pass_offset_mm(part: Part, k: usize) -> f64 {
+    let stock = stock_left_mm(part);
+    TOOL_DIAMETER_MM / 2.0 + stock[k.min(stock.len() - 1)]
 }
 
 /// A sample part.
@@ -97,7 +116,7 @@ pub enum Part {
     Airfoil,
     /// ASTM D638 Type V dog-bone, 63.5 mm long.
     Tensile,
-    /// Spur gear, module 4, 10 teeth, 48 mm tip diameter.
+    /// Spur gear, module 10, 10 teeth, 120 mm tip diameter, full-round roots.
     Gear,
 }
 
@@ -111,6 +130,14 @@ impl Part {
             Part::Airfoil => "airfoil",
             Part::Tensile => "tensile",
             Part::Gear => "gear",
+        }
+    }
+
+    /// Lines of the program header that say why the part is cut as it is (the gear's).
+    fn header_notes(self) -> &'static [&'static str] {
+        match self {
+            Part::Gear => gear::HEADER_NOTES,
+            Part::Airfoil | Part::Tensile => &[],
         }
     }
 
@@ -159,8 +186,9 @@ pub fn outline(part: Part) -> Polygon<f64> {
 
 /// The complete program for `part`: deterministic, byte-identical on every run and machine.
 pub fn generate(part: Part) -> String {
-    let passes: Vec<PassPath> = (0..STOCK_LEFT_MM.len())
-        .map(|k| pass_path(part, pass_offset_mm(k)))
+    let stock = stock_left_mm(part);
+    let passes: Vec<PassPath> = (0..stock.len())
+        .map(|k| pass_path(part, pass_offset_mm(part, k)))
         .collect();
     let z_um = |z: f64| (z * 1000.0).round() as i64;
     let cut = CUT_FEED_MM_MIN as u32;
@@ -176,7 +204,13 @@ pub fn generate(part: Part) -> String {
     w.comment("T1 D=3.175 CR=0. - ZMIN=-4.5 - flat end mill, 2 flutes");
     w.comment("material: acetal; part height 4.5 mm; top of stock Z0");
     w.comment("3 levels Z-1.5 Z-3.0 Z-4.5, 6 iso-contour passes each, outermost first");
-    w.comment("stock left per pass: roughing 2.000 1.400, semi-finishing 0.800 0.400, finishing 0.150 0.000 mm");
+    w.comment(&format!(
+        "stock left per pass: roughing {:.3} {:.3}, semi-finishing {:.3} {:.3}, finishing {:.3} {:.3} mm",
+        stock[0], stock[1], stock[2], stock[3], stock[4], stock[5]
+    ));
+    for note in part.header_notes() {
+        w.comment(note);
+    }
     w.comment(
         "tool-centre path = outline offset by tool radius 1.5875 + stock left; climb, clockwise",
     );
@@ -201,8 +235,8 @@ pub fn generate(part: Part) -> String {
                 level + 1,
                 z,
                 k + 1,
-                STOCK_LEFT_MM[k],
-                pass_offset_mm(k)
+                stock[k],
+                pass_offset_mm(part, k)
             ));
             w.rapid_xy(pass.start);
             w.rapid_z(z_um(APPROACH_Z_MM));

@@ -65,13 +65,15 @@ fn samples_have_three_levels_of_six_passes_classed_two_two_two() {
                 assert_eq!(pass.same_contour.len(), 2, "{name} pass {p}");
             }
         }
-        // The designed offsets (stock left 2.0, 1.4, 0.8, 0.4, 0.15, 0 mm) are measured.
+        // The designed offsets (stock left 2.0, 1.4, 0.8, 0.4, 0.15, 0 mm; the gear's 1.5,
+        // 1.1, 0.7, 0.45, 0.24, 0 mm) are measured.
         let offsets: Vec<f64> = a.levels[0]
             .passes
             .iter()
             .map(|&p| a.passes[p].offset_mm)
             .collect();
-        for (got, want) in offsets.iter().zip([2.0, 1.4, 0.8, 0.4, 0.15, 0.0]) {
+        let part: feedopt::samples::Part = name.trim_end_matches(".nc").parse().unwrap();
+        for (got, want) in offsets.iter().zip(feedopt::samples::stock_left_mm(part)) {
             assert!((got - want).abs() < 0.01, "{name}: offsets {offsets:?}");
         }
     }

@@ -160,7 +160,7 @@ fn three_levels_of_six_closed_passes_at_the_design_offsets() {
             }
             // Every point of the contour is at the designed offset from the part; the lead
             // arcs are no closer to it (so they touch neither the part nor an inner pass).
-            let d = samples::pass_offset_mm(k);
+            let d = samples::pass_offset_mm(part, k);
             let mut ring = Vec::new();
             for s in contour {
                 for p in points_along(s, &[0.0, 0.5]) {
