@@ -70,10 +70,9 @@ fn safe_at_40_percent_on_level_one(m: &twin::Machine, parts: &[&str]) {
 
 #[test]
 fn twin_at_40_percent_is_safe_on_level_one() {
-    // The gear is left out only here: the calibrated cutting coefficient (32 times acetal's)
-    // overloads its passes that dip into the tooth spaces. With handbook coefficients every
-    // part is safe (`handbook_twin_is_safe_at_40_percent_on_every_part`).
-    safe_at_40_percent_on_level_one(&machine(), &["airfoil", "tensile"]);
+    // Level one stands for all three: with the file's stock variation off, the twin's other
+    // levels cut the same 1.5 mm under the same passes and measure the same maxima.
+    safe_at_40_percent_on_level_one(&machine(), &["airfoil", "tensile", "gear"]);
 }
 
 #[test]
@@ -91,14 +90,14 @@ fn twin_at_full_limits_both_constraints_bind() {
             .map(|&id| run(&m, &segs, &an, id, 100.0).1.max_torque_nm)
             .any(|t| t > m.limits.torque_nm);
         parts_over_torque += usize::from(over);
-        if part != "gear" {
-            let fin = *level
-                .iter()
-                .find(|&&id| an.passes[id].class == PassClass::Finishing)
-                .unwrap();
-            let e = run(&m, &segs, &an, fin, 100.0).1.max_contour_error_um;
-            assert!(e > 15.0, "{part} finishing pass {fin}: {e} µm");
-        }
+        // Some finishing pass of the level exceeds 15 µm (the gear's last, which takes
+        // 0.24 mm; the airfoil's and the tensile's first).
+        let e = level
+            .iter()
+            .filter(|&&id| an.passes[id].class == PassClass::Finishing)
+            .map(|&id| run(&m, &segs, &an, id, 100.0).1.max_contour_error_um)
+            .fold(0.0, f64::max);
+        assert!(e > 15.0, "{part} finishing passes: at most {e} µm");
     }
     assert!(
         parts_over_torque >= 2,
@@ -495,7 +494,7 @@ fn twin_stops_when_the_spindle_cannot_hold_its_speed() {
 
 #[test]
 fn twin_stays_within_the_machine_on_every_gear_pass_at_full_limits() {
-    // The gear's tooth gaps load the tool on both flanks: the hardest of the samples. A
+    // The gear's tooth roots load the tool most: the hardest of the samples. A
     // regenerative chip (the tool's advance over a tooth period) made these passes chatter
     // into a divergence; the calibrated model must run every one of them.
     let m = machine();
