@@ -103,14 +103,18 @@
 //!   inertia on tight curves and the friction glitch), under 15 µm. Measured on level 1
 //!   (`feedopt simulate --machine samples/nomad3_handbook.json --feed-percent K --pass 0 …
 //!   --pass 5 --summary-json`): the largest logged torque is 0.028–0.034 N·m on every pass of
-//!   the three parts at both 40 % and 100 % (drag plus noise), contour error 8–12 µm.
+//!   the three parts at both 40 % and 100 % (drag plus noise), contour error 8–12 µm, but for
+//!   the module-10 gear's 10–12 µm at 40 % and 14–16 µm at 100 % (its finishing passes 15.3
+//!   and 15.9 µm: the axes alone, on its longer, faster stretches).
 //! - Result with the calibrated file (level 1, seed 1, `feedopt simulate --feed-percent K
 //!   --summary-json`): at 40 %, airfoil and tensile stay below 15 µm / 30 µm / 45 µm by class
 //!   and below 0.057 N·m; at 100 %, roughing reaches 0.075 (airfoil), 0.084 (tensile) and
-//!   0.23 N·m (gear), finishing 17–19 µm (airfoil), 27–36 µm (tensile). The gear's roughing
-//!   and semi-finishing passes, which dip into the tooth spaces, exceed T_max already at 40 %
-//!   (0.11–0.14 N·m): a cutting stiffness 32 times acetal's makes every deep engagement
-//!   overload the 1/8" tool.
+//!   0.08–0.11 N·m (gear), finishing 17–19 µm (airfoil), 27–36 µm (tensile), 16.6 µm (the
+//!   gear's last pass). At 40 % the gear reads at most 0.062 N·m (roughing) and 11.4 µm
+//!   (finishing). It is safe there only because its tooth roots are R4.6 arcs that every pass
+//!   turns round (module 10, `samples/gear.rs`): the module-4 gear before it, whose passes
+//!   slotted into its narrow tooth spaces, read 0.11–0.14 N·m at 40 %, a cutting stiffness 32
+//!   times acetal's making every full-width engagement overload the 1/8" tool.
 //!
 //! # Units
 //! mm, s, N, N·m, A, rev/min in names; µm only in reports.
