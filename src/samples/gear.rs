@@ -34,15 +34,16 @@
 //! = 0.465 m. Module 10 with 0.46 m (R4.6, joined by 2.5 mm of root circle) and the gear's own
 //! stock left (1.5, 1.1 | 0.7, 0.45 | 0.24, 0 mm, in `mod.rs`, so d_0 = 3.09 mm) lets the
 //! first roughing pass turn on a 1.5 mm arc and the finishing passes on 2.9–3.0 mm arcs.
-//! Measured on level 1 (`feedopt simulate --feed-percent 40 --summary-json`, seeds 1, 2 and
-//! 7): at most 0.062–0.066 N·m on roughing, 0.055 N·m on semi-finishing, 0.048 N·m on
-//! finishing; at 100 % the two roughing passes reach 0.114–0.115 and 0.083–0.084 N·m, over
+//! Measured on level 1 (`feedopt simulate --feed-percent 40 --summary-json`, seeds 1, 2, 3
+//! and 7): at most 0.062–0.066 N·m on roughing, 0.055 N·m on semi-finishing, 0.048 N·m on
+//! finishing; at 100 % the two roughing passes reach 0.114–0.116 and 0.083–0.085 N·m, over
 //! T_max. Module 8 (R3.68, the other parts' stock) still read 0.094 N·m at 40 %, module 9
-//! (R4.15, this stock but 0.4 and 0.2 mm on passes 4 and 5) 0.069 N·m, over 0.9 T_max. The
+//! (R4.15, this stock but 0.4 and 0.2 mm left by passes 4 and 5) 0.069 N·m, over 0.9 T_max. The
 //! finishing passes cut the whole root: the fillet is 2.9 times the tool radius. The last
 //! pass takes 0.24 mm, so that the tool cuts rather than rubs; with it the last pass's
-//! contour error passes 15 µm at full feed (16.0–16.6 µm, seeds 1 and 7; with 0.12 mm it
-//! was 14.0–15.3 µm), while the finishing passes stay at 9.8–11.5 µm at 40 %. The part is
+//! contour error passes 15 µm at full feed on seeds 1, 3 and 7 (16.6, 17.0, 16.0 µm), not on
+//! seed 2 (14.5 µm; with 0.12 mm it was 14.0–15.3 µm on seeds 1 and 7), while the finishing
+//! passes stay at 9.8–11.5 µm at 40 % (seeds 1, 2, 3, 7). The part is
 //! 120 mm across the tips, well inside the Nomad 3's 203 × 203 mm bed; each pass is 2.8
 //! times as long as the module-4 gear's (pass 7: 633.7 against 223.9 mm).
 //!
