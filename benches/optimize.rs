@@ -1,7 +1,8 @@
 //! Optimizer throughput: machining seconds optimized per compute second (the real-time
 //! factor), single thread, on passes of the three sample parts, with and without a model:
-//! the SLP on three passes (airfoil and tensile) and, apart, on the gear's roughing pass 0
-//! and finishing pass 5, whose tooth roots make them the hardest; the cap planner on all 54.
+//! the SLP on three passes (airfoil and tensile) and, apart, on the module-4 gear's
+//! (`tests/data/gear_m4.nc`, the sample until 2026-12-21) roughing pass 0 and finishing
+//! pass 5, whose tooth roots make them the hardest; the cap planner on all 54 sample passes.
 //!
 //! Criterion's throughput is in "elements": one element is one millisecond of machining, so
 //! `Kelem/s` is the real-time factor. Before measuring, one run per case prints the factor,
@@ -15,8 +16,14 @@ use feedopt::learn::Predictor;
 use feedopt::limits::Limits;
 use feedopt::optim::{self, OptimSettings};
 
+/// The passes of `samples/NAME.nc`, or of `tests/data/gear_m4.nc` for `gear_m4`.
 fn passes_of(name: &str) -> Vec<Pass> {
-    let text = std::fs::read(format!("{}/samples/{name}.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let dir = if name == "gear_m4" {
+        "tests/data"
+    } else {
+        "samples"
+    };
+    let text = std::fs::read(format!("{}/{dir}/{name}.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
     let program = feedopt::syntax::parse(&text);
     let interp = feedopt::interp::interpret(&program, &Default::default());
     passes::analyze(&interp.segments, &Default::default())
@@ -33,7 +40,7 @@ fn bench(c: &mut Criterion) {
     let settings = OptimSettings::default();
     let mut cases = Vec::new();
     // The airfoil's roughing and finishing passes and the tensile specimen's finishing pass.
-    // (The gear's passes are measured apart, in `bench_gear`.)
+    // (The module-4 gear's passes are measured apart, in `bench_gear`.)
     for (name, id) in [("airfoil", 0), ("airfoil", 5), ("tensile", 5)] {
         let ps = passes_of(name);
         cases.push((format!("{name}/{id}"), ps[id].clone()));
@@ -159,9 +166,9 @@ fn describe(what: &str, r: &optim::PassResult) {
     );
 }
 
-/// The SLP on the gear's roughing pass 0 and finishing pass 5 apart, without and with the
-/// synthetic model: its tooth-root corners make it the hardest sample for the SLP (the most
-/// iterations per window). Without a model, the reference solve's cycle times too.
+/// The SLP on the module-4 gear's roughing pass 0 and finishing pass 5 apart, without and
+/// with the synthetic model: its tooth-root corners make it the hardest case for the SLP
+/// (the most iterations per window). Without a model, the reference solve's cycle times too.
 fn bench_gear(c: &mut Criterion) {
     let limits = Limits::default();
     let settings = OptimSettings::default();
@@ -170,7 +177,7 @@ fn bench_gear(c: &mut Criterion) {
         row_generation: false,
         ..OptimSettings::default()
     };
-    let all = passes_of("gear");
+    let all = passes_of("gear_m4");
     let passes = [(0, &all[0]), (5, &all[5])];
     for with_model in [false, true] {
         let label = if with_model { "model" } else { "kinematic" };

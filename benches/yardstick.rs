@@ -1,5 +1,6 @@
 //! The optimizers against the jerk-limited reference (`optim::yardstick`): per sample pass
-//! (airfoil, tensile, gear; passes 0, 2 and 5), without a model, the SLP's and the cap
+//! (airfoil, tensile, gear, and `gear_m4`, the module-4 gear of `tests/data/gear_m4.nc`
+//! whose tooth roots are the sharpest corners; passes 0, 2 and 5), without a model, the SLP's and the cap
 //! planner's cycle times over the reference's, at the machine's limits (`samples/nomad3.json`)
 //! and with the jerk limit lifted to 10⁹ mm/s³, and each one's real-time factor (machining s
 //! per compute s, the median of `YARDSTICK_REPEATS` runs, default 3, which must plan alike to
@@ -13,8 +14,14 @@ use feedopt::geom::passes::{self, Pass};
 use feedopt::limits::Limits;
 use feedopt::optim::{self, OptimSettings, PassResult};
 
+/// The passes of `samples/NAME.nc`, or of `tests/data/gear_m4.nc` for `gear_m4`.
 fn passes_of(name: &str) -> Vec<Pass> {
-    let text = std::fs::read(format!("{}/samples/{name}.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let dir = if name == "gear_m4" {
+        "tests/data"
+    } else {
+        "samples"
+    };
+    let text = std::fs::read(format!("{}/{dir}/{name}.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
     let program = feedopt::syntax::parse(&text);
     let interp = feedopt::interp::interpret(&program, &Default::default());
     passes::analyze(&interp.segments, &Default::default())
@@ -134,7 +141,7 @@ fn table(limits: &Limits, label: &str) -> Vec<Times> {
     eprintln!(
         "{label}: part/pass  reference s (x real time) | SLP/ref (x real time, max ratio) | caps/ref (x real time, max ratio)"
     );
-    for name in ["airfoil", "tensile", "gear"] {
+    for name in ["airfoil", "tensile", "gear", "gear_m4"] {
         let all = passes_of(name);
         for id in [0, 2, 5] {
             let p = &all[id];

@@ -4,7 +4,7 @@
 //! process measures mostly the optimizer.
 //!
 //! ```sh
-//! cargo run --release --example slp_pass -- samples/gear.nc samples/nomad3.json 2 10
+//! cargo run --release --example slp_pass -- tests/data/gear_m4.nc samples/nomad3.json 2 10
 //! ```
 //!
 //! Prints the pass's cycle time, the compute time of the last run, the windows, SLP

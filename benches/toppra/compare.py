@@ -43,7 +43,7 @@ import toppra.algorithm
 import toppra.constraint
 from scipy.interpolate import CubicHermiteSpline
 
-PASSES = [(part, p) for part in ("airfoil", "tensile", "gear") for p in (0, 2, 5)]
+PASSES = [(part, p) for part in ("airfoil", "tensile", "gear", "gear_m4") for p in (0, 2, 5)]
 
 
 class HermitePath(toppra.interpolator.AbstractGeometricPath):

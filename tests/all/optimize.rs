@@ -104,8 +104,16 @@ fn circle_settles_where_axis_acceleration_binds() {
     );
 }
 
+/// The passes of a sample (`samples/NAME.nc`) or, for `gear_m4`, of the module-4 gear that was
+/// the sample until 2026-12-21 (`tests/data/gear_m4.nc`): its tooth roots are sharper corners
+/// than any sample's now, so the optimizers' tests keep it.
 fn sample_passes(name: &str) -> Vec<feedopt::geom::passes::Pass> {
-    let text = std::fs::read(format!("{}/samples/{name}.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let dir = if name == "gear_m4" {
+        "tests/data"
+    } else {
+        "samples"
+    };
+    let text = std::fs::read(format!("{}/{dir}/{name}.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
     let program = feedopt::syntax::parse(&text);
     let interp = feedopt::interp::interpret(&program, &Default::default());
     passes::analyze(&interp.segments, &Default::default())
@@ -114,12 +122,13 @@ fn sample_passes(name: &str) -> Vec<feedopt::geom::passes::Pass> {
 }
 
 /// Every pass of each sample's first level (the other levels repeat the same contours):
-/// fine G1 chords, a tight leading and trailing edge, line–arc junctions, and the gear's
-/// tooth roots, where the inner passes turn by up to 130° within a few µm. Each is valid and
-/// faster than the conservative 40 % feed everywhere would be.
+/// fine G1 chords, a tight leading and trailing edge, line–arc junctions, the gear's R4.6
+/// roots, and the module-4 gear's tooth roots, where the inner passes turn by up to 130°
+/// within a few µm. Each is valid and faster than the conservative 40 % feed everywhere
+/// would be.
 #[test]
 fn every_sample_pass_meets_the_exact_constraints() {
-    for part in ["airfoil", "tensile", "gear"] {
+    for part in ["airfoil", "tensile", "gear", "gear_m4"] {
         let passes = sample_passes(part);
         for p in passes.iter().filter(|p| p.level == 0) {
             let r = run(&p.path, None, p.class);
@@ -401,7 +410,7 @@ fn a_window_that_leaves_no_way_on_is_redone_with_the_backup() {
 }
 
 /// The jerk-limited reference (`optim::yardstick`) on sample passes with a tight trailing
-/// edge, line–arc joins and tooth roots: within every exact limit by the check's own ratios,
+/// edge, line–arc joins and the module-4 gear's tooth roots: within every exact limit by the check's own ratios,
 /// at rest at both ends, and at least as fast as the SLP within 0.2 %, so that it is a
 /// yardstick. (Its brakes have three fixed shapes: with 5 ms knots the SLP is 0.16 % faster
 /// on the tensile's pass 5, at its line–arc joins.)
@@ -409,7 +418,7 @@ fn a_window_that_leaves_no_way_on_is_redone_with_the_backup() {
 fn the_jerk_limited_reference_holds_every_limit_and_is_the_fastest() {
     let limits = Limits::default();
     let settings = OptimSettings::default();
-    for (part, id) in [("airfoil", 5), ("tensile", 5), ("gear", 0)] {
+    for (part, id) in [("airfoil", 5), ("tensile", 5), ("gear_m4", 0), ("gear", 0)] {
         let p = &sample_passes(part)[id];
         let what = format!("{part} pass {id}");
         let r = optim::yardstick::time_optimal(&p.path, p.z_mm, &limits, &settings).unwrap();
@@ -433,27 +442,30 @@ fn the_jerk_limited_reference_holds_every_limit_and_is_the_fastest() {
 
 /// The SLP against the jerk-limited reference, without a model: within 2 % at the machine's
 /// jerk limit and 0.5 % with the jerk limit lifted, each held to the ratio measured with a
-/// margin of about 0.1 %. Measured at the real J (5 ms knots): airfoil pass 5 1.0002,
-/// tensile pass 0 1.0053, gear pass 0 1.0030, pass 5 1.0045 (1.002, 1.007, 1.010 and 1.011
-/// with the paper's 10 ms knots and 0.2 s windows); at J = 10⁹ (2 ms knots): airfoil pass 0
-/// 1.0000, tensile pass 0 1.0000, gear pass 0 1.0020, pass 2 1.0019, pass 5 1.0016 (1.0035,
-/// 1.0039 and 1.0043 while the in-brake caps braked at 0.8 A_max; 1.002, 1.001, 1.009 and
-/// 1.009 with 10 ms knots, which round each tooth root's bang-bang acceleration). Before
-/// the guide caps' 2 µm grid the gear took 1.045-1.065× and the tensile part up to 1.052× at
-/// the real J. Every exact ratio within the check's tolerance.
+/// margin of about 0.1 %. `gear_m4` is the module-4 gear (its tooth roots are the hardest
+/// corners), `gear` today's sample. Measured at the real J (5 ms knots): airfoil pass 5
+/// 1.0002, tensile pass 0 1.0053, gear_m4 pass 0 1.0030, pass 5 1.0045, gear pass 0 1.0000
+/// (1.002, 1.007, 1.010 and 1.011 with the paper's 10 ms knots and 0.2 s windows); at
+/// J = 10⁹ (2 ms knots): airfoil pass 0 1.0000, tensile pass 0 1.0000, gear_m4 pass 0
+/// 1.0020, pass 2 1.0019, pass 5 1.0016 (1.0035, 1.0039 and 1.0043 while the in-brake caps
+/// braked at 0.8 A_max; 1.002, 1.001, 1.009 and 1.009 with 10 ms knots, which round each
+/// tooth root's bang-bang acceleration). Before the guide caps' 2 µm grid gear_m4 took
+/// 1.045-1.065× and the tensile part up to 1.052× at the real J. Every exact ratio within
+/// the check's tolerance.
 #[test]
 fn the_slp_is_close_to_the_jerk_limited_reference() {
     let (real, lifted) = real_and_lifted_jerk();
     let cases = [
         ("airfoil", 5, real, 1.002),
         ("tensile", 0, real, 1.007),
-        ("gear", 0, real, 1.005),
-        ("gear", 5, real, 1.0055),
+        ("gear_m4", 0, real, 1.005),
+        ("gear_m4", 5, real, 1.0055),
+        ("gear", 0, real, 1.001),
         ("airfoil", 0, lifted, 1.001),
         ("tensile", 0, lifted, 1.001),
-        ("gear", 0, lifted, 1.003),
-        ("gear", 2, lifted, 1.003),
-        ("gear", 5, lifted, 1.0025),
+        ("gear_m4", 0, lifted, 1.003),
+        ("gear_m4", 2, lifted, 1.003),
+        ("gear_m4", 5, lifted, 1.0025),
     ];
     against_the_reference("SLP", &cases, |p, limits, settings| {
         optim::optimize_pass(&p.path, p.z_mm, p.class, limits, None, settings).unwrap()
@@ -502,13 +514,15 @@ fn against_the_reference(
 
 /// The cap planner (the campaign's default optimizer) against the jerk-limited reference,
 /// without a model: within every exact limit, and at the machine's real jerk limit within 2 %
-/// of the reference's time on every gear pass (its tooth roots: 1.15× with the moving-average
-/// profile, 1.020–1.032× while a brake stopped before each root's crawl), the tensile part
-/// (its line–arc joins, where the moving-average profile dipped to 6–8 mm/s: 1.04–1.06×) and
-/// the airfoil; with J = 10⁹ within 0.5 % on the gear (1.010–1.015× while each crawl was held
-/// over five samples either side). Measured: 1.0003, 1.0164, 1.0101, 1.0148, 1.0178, 1.0165
-/// at the real J and 1.0027, 1.0033, 1.0034 at J = 10⁹ (1.0031, 1.0032, 1.0035 while each
-/// root's sampled crawl cap also held over the cells either side; 1.0041 on pass 5 while an
+/// of the reference's time on the module-4 gear's passes (`gear_m4`, its tooth roots: 1.15×
+/// with the moving-average profile, 1.020–1.032× while a brake stopped before each root's
+/// crawl), today's gear, the tensile part (its line–arc joins, where the moving-average
+/// profile dipped to 6–8 mm/s: 1.04–1.06×) and the airfoil; with J = 10⁹ within 0.5 % on
+/// both gears (gear_m4 1.010–1.015× while each crawl was held over five samples either side).
+/// Measured: airfoil 0 1.0003, tensile 0 and 5 1.0164 and 1.0101, gear_m4 0, 2, 5 1.0148,
+/// 1.0178, 1.0165, gear 0 and 5 1.0025 and 1.0026 at the real J, and gear_m4 1.0027, 1.0033,
+/// 1.0034, gear 5 1.0000 at J = 10⁹ (gear_m4 1.0031, 1.0032, 1.0035 while each root's
+/// sampled crawl cap also held over the cells either side; 1.0041 on pass 5 while an
 /// acceleration excess at a root's exit lowered the feed cap there instead of the
 /// acceleration's share).
 #[test]
@@ -518,12 +532,15 @@ fn the_cap_planner_is_close_to_the_jerk_limited_reference() {
         ("airfoil", 0, real, 1.002),
         ("tensile", 0, real, 1.018),
         ("tensile", 5, real, 1.012),
-        ("gear", 0, real, 1.016),
-        ("gear", 2, real, 1.019),
-        ("gear", 5, real, 1.018),
-        ("gear", 0, lifted, 1.003),
-        ("gear", 2, lifted, 1.0036),
-        ("gear", 5, lifted, 1.0035),
+        ("gear_m4", 0, real, 1.016),
+        ("gear_m4", 2, real, 1.019),
+        ("gear_m4", 5, real, 1.018),
+        ("gear", 0, real, 1.0035),
+        ("gear", 5, real, 1.0035),
+        ("gear_m4", 0, lifted, 1.003),
+        ("gear_m4", 2, lifted, 1.0036),
+        ("gear_m4", 5, lifted, 1.0035),
+        ("gear", 5, lifted, 1.001),
     ];
     against_the_reference("caps", &cases, |p, limits, settings| {
         optim::caps::optimize_caps(&p.path, p.z_mm, p.class, limits, None, settings.ts_s)
