@@ -137,6 +137,9 @@ struct Grid {
     ds: f64,
     /// The reference's tangent angle at each of the m + 1 nodes, radians.
     angles: Vec<f64>,
+    /// The turn over each cell (from its first node's angle to its second's, within ±π),
+    /// radians: read by both the geometric caps and the tangential shares.
+    turns: Vec<f64>,
     /// Per cell, |cos| and |sin| of the mean of its nodes' angles: the shares of the cell's
     /// tangent (and normal) on the axes (empty unless asked for).
     axes: Vec<[f64; 2]>,
@@ -148,11 +151,18 @@ impl Grid {
         let to_ref = reference.length_mm() / length_mm;
         let m = ((length_mm / step_mm).ceil() as usize).max(1);
         let ds = length_mm / m as f64;
+        // The nodes are in order of arc length: each segment search starts from the last
+        // node's segment (the same segment as a search from scratch finds).
+        let mut seg = usize::MAX;
         let angles: Vec<f64> = (0..=m)
             .map(|i| {
-                let (_, t) = reference.at((i as f64 * ds).min(length_mm) * to_ref);
+                let (_, t) = reference.at_from((i as f64 * ds).min(length_mm) * to_ref, &mut seg);
                 t[1].atan2(t[0])
             })
+            .collect();
+        let turns = angles
+            .windows(2)
+            .map(|w| crate::geom::path::turn(w[0], w[1]))
             .collect();
         let axes = if with_axes {
             angles
@@ -169,6 +179,7 @@ impl Grid {
             m,
             ds,
             angles,
+            turns,
             axes,
         }
     }
@@ -195,12 +206,8 @@ fn caps_by_rule<'a>(
     rule: &StepRule,
 ) -> impl Fn(f64) -> f64 + use<'a> {
     let to_ref = reference.length_mm() / length_mm;
-    let (m, ds, angles) = (grid.m, grid.ds, &grid.angles);
-    // Turn over each step, and the signed curvature of each step (turn per mm).
-    let turn: Vec<f64> = angles
-        .windows(2)
-        .map(|w| crate::geom::path::turn(w[0], w[1]))
-        .collect();
+    let (m, ds, turn) = (grid.m, grid.ds, &grid.turns);
+    // The signed curvature of each step (turn per mm).
     let c: Vec<f64> = turn.iter().map(|t| t / ds).collect();
     // The grid sees a curvature step up to one step late or early: keep a margin.
     let (a_max, j_max) = (limits.acc_mm_s2, rule.jerk_share * limits.jerk_mm_s3);
@@ -360,7 +367,7 @@ fn tangential_shares(
     let shares: Vec<[f64; 2]> = (0..m)
         .map(|i| {
             let (last, next) = (angles[i], angles[i + 1]);
-            let k = (crate::geom::path::turn(last, next) / ds).abs();
+            let k = (grid.turns[i] / ds).abs();
             let v = cap((i as f64 + 0.5) * ds).min(f);
             if k < 1e-9 || v < SIM_SHARE * f {
                 return [1.0, 1.0];
@@ -663,10 +670,12 @@ fn plan_once(
     let mut x = Vec::with_capacity(n);
     let mut y = Vec::with_capacity(n);
     let mut samples = Vec::with_capacity(n);
+    // The samples' arc lengths never decrease: each segment search starts from the last.
+    let mut seg = usize::MAX;
     for k in 0..n {
         // The positions sent to the drive: the optimizer's reference (fine chord runs along
         // their smoothed tangent, kinks blended, gaps between blocks closed).
-        let (q, _) = reference.at(s_mm[k] * to_ref);
+        let (q, _) = reference.at_from(s_mm[k] * to_ref, &mut seg);
         let (px, py) = (q[0], q[1]);
         let (e, t) = match predictor {
             Some(pred) if !points.is_empty() => {

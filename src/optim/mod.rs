@@ -947,8 +947,10 @@ fn sample_pass(
     let n = s.len();
     let mut x = Vec::with_capacity(n);
     let mut y = Vec::with_capacity(n);
+    // Each segment search starts from the last sample's segment (the progress is in order).
+    let mut seg = usize::MAX;
     for &si in &s {
-        let (p, _) = ctx.reference.at(si);
+        let (p, _) = ctx.reference.at_from(si, &mut seg);
         x.push(p[0]);
         y.push(p[1]);
     }
