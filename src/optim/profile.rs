@@ -202,6 +202,15 @@ impl Rounds {
                     share * (PLAN_SHARE * j_mm_s3),
                 )
             }),
+            brake_steps: BRAKE_SHARES.map(|share| {
+                brake_steps(
+                    share,
+                    PLAN_SHARE * f_mm_s,
+                    PLAN_SHARE * a_mm_s2,
+                    PLAN_SHARE * j_mm_s3,
+                    ts_s,
+                )
+            }),
         };
         if let Some((changed, kept)) = resume {
             planner.resume(kept, changed);
@@ -569,10 +578,24 @@ fn brake_jerk(v: f64, a: f64, ab: f64, jb: f64, ts: f64) -> Option<f64> {
 fn landing_jerk(v: f64, a: f64, ab: f64, jb: f64, ts: f64, bracketed: bool) -> Option<f64> {
     let (j_lo, j_hi) = jerk_range(a, ab, jb, ts);
     let a1 = a + ts * j_lo;
-    if ramp_end_feed(v + ts * a1, a1, jb, ts) >= 0.0 {
+    if ramp_lands(v + ts * a1, a1, jb, ts) {
         return Some(j_lo);
     }
     landing_between(v, a, jb, ts, (j_lo, j_hi), bracketed)
+}
+
+/// Whether the ramp of [`ramp_end_feed`] ends at a feed ≥ 0, without counting the ramp's
+/// samples where the feed `v` clears what any ramp from `a` loses: with x = −a/(jb·T_s) and
+/// n = ⌈x⌉ samples, the loss T_s²·jb·(n − 1)(x − n/2) is at most a²/(2jb) (the ramp's
+/// continuous loss), so a feed over it by 10⁻⁹ of the two, a million times the rounding of
+/// the end feed, ends at a positive feed (the same answer as the end feed's sign; a brake's
+/// steps that decelerate hardest, most of them, take only this test).
+#[inline]
+fn ramp_lands(v: f64, a: f64, jb: f64, ts: f64) -> bool {
+    let loss = 0.5 * a * a / jb;
+    // Written so that NaN and infinities take the end feed.
+    let clear = a < 0.0 && jb > 0.0 && v - loss > 1e-9 * (v + loss);
+    clear || ramp_end_feed(v, a, jb, ts) >= 0.0
 }
 
 /// [`landing_jerk`] where the hardest deceleration `j_lo` does not land: the bisection
@@ -651,14 +674,25 @@ const LANDING_BRACKET: f64 = 1.0 / (1u64 << 46) as f64;
 /// The brake's least and greatest jerk from acceleration `a`: the one that takes it to −ab
 /// and the one that takes it to 0, within ±jb.
 fn jerk_range(a: f64, ab: f64, jb: f64, ts: f64) -> (f64, f64) {
-    (((-ab - a) / ts).clamp(-jb, jb), (-a / ts).clamp(-jb, jb))
+    // `f64::clamp`'s result, NaN included, without its check that the bounds are in order
+    // (a call and a panic path on every brake step).
+    let within = |j: f64| {
+        if j < -jb {
+            -jb
+        } else if j > jb {
+            jb
+        } else {
+            j
+        }
+    };
+    (within((-ab - a) / ts), within(-a / ts))
 }
 
 /// Whether [`brake_jerk`] finds a jerk (without finding it).
 fn brake_lands(v: f64, a: f64, ab: f64, jb: f64, ts: f64) -> bool {
     let lands = |j: f64| {
         let a1 = a + ts * j;
-        ramp_end_feed(v + ts * a1, a1, jb, ts) >= 0.0
+        ramp_lands(v + ts * a1, a1, jb, ts)
     };
     let (j_lo, j_hi) = jerk_range(a, ab, jb, ts);
     lands(j_lo) || lands(j_hi)
@@ -807,6 +841,15 @@ struct Planner<'a> {
     reads: Vec<usize>,
     /// The limits of the brake at each of [`BRAKE_SHARES`] (`share` × `acc` and `jerk`).
     brake_limits: [BrakeLimits; BRAKE_SHARES.len()],
+    /// The most steps a brake at each of [`BRAKE_SHARES`] is followed ([`brake_steps`]).
+    brake_steps: [usize; BRAKE_SHARES.len()],
+}
+
+/// The most steps [`Planner::brake_holds`] follows a brake at `share` of `acc` (mm/s²) and
+/// `jerk` (mm/s³) under feed `feed` (mm/s) sampled every `ts` (s): four times its continuous
+/// brake from the feed, plus the acceleration's swing, plus 16.
+fn brake_steps(share: f64, feed: f64, acc: f64, jerk: f64, ts: f64) -> usize {
+    (4.0 * (feed / (share * acc) + acc / jerk) / ts) as usize + 16
 }
 
 impl Planner<'_> {
@@ -816,6 +859,19 @@ impl Planner<'_> {
         match BRAKE_SHARES.iter().position(|&s| s == share) {
             Some(i) => self.brake_limits[i],
             None => BrakeLimits::new(share * self.acc, share * self.jerk),
+        }
+    }
+
+    /// The limits of the brake at `share` and the most steps [`Planner::brake_holds`] follows
+    /// it (four times its continuous brake from F, plus the acceleration's swing, plus 16).
+    #[inline]
+    fn brake_bounds(&self, share: f64) -> (BrakeLimits, usize) {
+        match BRAKE_SHARES.iter().position(|&s| s == share) {
+            Some(i) => (self.brake_limits[i], self.brake_steps[i]),
+            None => (
+                BrakeLimits::new(share * self.acc, share * self.jerk),
+                brake_steps(share, self.feed, self.acc, self.jerk, self.ts),
+            ),
         }
     }
 
@@ -887,12 +943,11 @@ impl Planner<'_> {
         None
     }
 
-    /// The distance (mm) a brake at `share` from feed `v` and acceleration `a` still covers
+    /// The distance (mm) a brake under `limits` from feed `v` and acceleration `a` still covers
     /// when it levels at `target` and then brakes to rest (the continuous brakes', which
     /// overstate it, and four samples at `v` for the sampling).
     #[inline]
-    fn reach(&self, v: f64, a: f64, target: f64, share: f64) -> f64 {
-        let limits = self.brake_limits(share);
+    fn reach(&self, v: f64, a: f64, target: f64, limits: &BrakeLimits) -> f64 {
         let to_rest = limits.distance_mm(target.min(v), 0.0);
         let level = if v > target {
             limits.distance_from_mm(v, a, target)
@@ -905,9 +960,10 @@ impl Planner<'_> {
     /// The levelling brake at `share` from feed `v` and acceleration `a` at `s`: it levels at
     /// the least cap it reaches (0 where it reaches L), searched from its reach to rest.
     fn brake_for(&self, s: f64, v: f64, a: f64, share: f64) -> Brake {
+        let limits = self.brake_limits(share);
         let mut target = v;
         for _ in 0..TARGET_ROUNDS {
-            let end = s + self.reach(v, a, target, share);
+            let end = s + self.reach(v, a, target, &limits);
             let least = if end > self.length_mm {
                 0.0
             } else {
@@ -937,8 +993,7 @@ impl Planner<'_> {
         let mut last = state;
         let mut steps = 0;
         let mut wall = None;
-        let max_steps =
-            (4.0 * (self.feed / (share * self.acc) + self.acc / self.jerk) / self.ts) as usize + 16;
+        let (limits, max_steps) = self.brake_bounds(share);
         while !(a == 0.0 && v == 0.0) {
             // Levelled: the brake to rest from here may take a softer share than the
             // levelling did (a curve after a curvature step leaves the tangent less).
@@ -960,7 +1015,10 @@ impl Planner<'_> {
             // Decelerating and under every cap and within every share it can still reach,
             // and landing from here (so from each of its states): the rest of the brake
             // only slows.
-            if a <= 0.0 && self.settled(&w, v, a, brake, &mut wall) && self.lands(v, a, brake) {
+            if a <= 0.0
+                && self.settled(&w, (v, a), (brake, &limits), &mut wall)
+                && self.lands(v, a, brake)
+            {
                 return Ok(brake);
             }
             let Some((next_v, next_a)) = self.brake_step(v, a, brake) else {
@@ -982,12 +1040,18 @@ impl Planner<'_> {
         Ok(brake)
     }
 
-    /// Whether a decelerating `brake` from feed `v` and acceleration `a` (at the last of `w`)
-    /// is under every cap and within every share within the distance it still covers
-    /// ([`Planner::reach`]). Cheapest test first.
-    fn settled(&self, w: &Window, v: f64, a: f64, brake: Brake, wall: &mut Option<Wall>) -> bool {
+    /// Whether a decelerating `brake` (under `limits`, its share's) from feed `v` and
+    /// acceleration `a` (at the last of `w`) is under every cap and within every share within
+    /// the distance it still covers ([`Planner::reach`]). Cheapest test first.
+    fn settled(
+        &self,
+        w: &Window,
+        (v, a): (f64, f64),
+        (brake, limits): (Brake, &BrakeLimits),
+        wall: &mut Option<Wall>,
+    ) -> bool {
         let share = brake.share;
-        let reach = self.reach(v, 0.0, brake.target, share);
+        let reach = self.reach(v, 0.0, brake.target, limits);
         // Written so that NaN fails them.
         let far = w.s[3] + reach;
         let within_l = far <= self.length_mm;
@@ -1309,6 +1373,49 @@ mod tests {
     }
 
     #[test]
+    fn a_ramp_lands_where_its_end_feed_is_not_negative() {
+        // Seeded states around the ramp's loss (a²/(2jb), where the end feed changes sign),
+        // at both jerks, and the edges: the shortcut answers as the end feed's sign does.
+        let mut state = 0x5eed_u64;
+        let mut uniform = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut cleared, mut checked) = (0, 0);
+        for jb in [25_000.0, 1e9, 1.0] {
+            for _ in 0..100_000 {
+                let a = -500.0 * uniform();
+                let loss = 0.5 * a * a / jb;
+                let v = loss * (0.5 + uniform()) + 1e-3 * (uniform() - 0.5);
+                let exact = ramp_end_feed(v, a, jb, 1e-3) >= 0.0;
+                assert_eq!(ramp_lands(v, a, jb, 1e-3), exact, "v {v} a {a} jb {jb}");
+                cleared += usize::from(v - loss > 1e-9 * (v + loss));
+                checked += 1;
+            }
+        }
+        for (v, a) in [
+            (f64::NAN, -1.0),
+            (1.0, f64::NAN),
+            (f64::INFINITY, -1.0),
+            (1.0, f64::NEG_INFINITY),
+            (f64::INFINITY, f64::NEG_INFINITY),
+            (0.0, 0.0),
+            (-1.0, 0.0),
+            (1.0, 1.0),
+        ] {
+            let exact = ramp_end_feed(v, a, 25_000.0, 1e-3) >= 0.0;
+            assert_eq!(ramp_lands(v, a, 25_000.0, 1e-3), exact, "v {v} a {a}");
+        }
+        // The shortcut was taken, and not always.
+        assert!(
+            cleared > checked / 4 && cleared < checked,
+            "{cleared} of {checked}"
+        );
+    }
+
+    #[test]
     fn a_round_resumed_is_the_round_planned_afresh() {
         // A first round under one low cap, the next with a second one lowered further on
         // (as re-planning lowers caps around an excess): the resumed plan is the fresh
@@ -1422,6 +1529,7 @@ mod tests {
             brakes: Vec::new(),
             reads: Vec::new(),
             brake_limits: BRAKE_SHARES.map(|share| BrakeLimits::new(share * a, share * j)),
+            brake_steps: BRAKE_SHARES.map(|share| brake_steps(share, 15.0, a, j, 1e-3)),
         }
     }
 
@@ -1476,8 +1584,9 @@ mod tests {
                 for _ in 0..60 {
                     let a = -500.0 * uniform();
                     let w = window(s);
-                    let fresh = planner.settled(&w, v, a, brake, &mut None);
-                    let with_wall = planner.settled(&w, v, a, brake, &mut wall);
+                    let limits = planner.brake_limits(share);
+                    let fresh = planner.settled(&w, (v, a), (brake, &limits), &mut None);
+                    let with_wall = planner.settled(&w, (v, a), (brake, &limits), &mut wall);
                     assert_eq!(fresh, with_wall, "s {s} v {v} a {a} {brake:?} {wall:?}");
                     walled += usize::from(wall.is_some());
                     checked += 1;
