@@ -515,9 +515,14 @@ impl CellCaps {
     }
 
     fn cell(&self, s: f64) -> usize {
-        // `as` truncates toward 0 and takes NaN and negatives to 0: the floor of the
-        // non-negative quotients, without a call to the software `floor`.
-        ((s / self.ds) as usize).min(self.cells.values.len() - 1)
+        // `as` truncates toward 0 and takes NaN to 0: the floor of the non-negative
+        // quotients, without a call to the software `floor`. Through i64, whose conversion is
+        // one instruction and two selects where usize's takes a dozen (x86-64 has no
+        // unsigned one), with the negatives taken to 0 after: the cell `as usize` gives.
+        let q = (s / self.ds) as i64;
+        usize::try_from(q.max(0))
+            .unwrap_or(usize::MAX)
+            .min(self.cells.values.len() - 1)
     }
 
     /// The first of cells `i..=k` whose cap is at most `v` (mm/s), if any (read through to it,
@@ -1630,6 +1635,39 @@ mod tests {
                 let at = caps.first_at_most(i, k, least);
                 assert!(at.is_some_and(|j| values[j].cap == least));
             }
+        }
+    }
+
+    #[test]
+    fn a_point_s_cell_is_the_clamped_quotient() {
+        let caps = CellCaps {
+            ds: 0.002,
+            cells: Cells::new(vec![Least::NONE; 1000]),
+            read: std::cell::Cell::new(0),
+        };
+        let plain = |s: f64| ((s / caps.ds) as usize).min(999);
+        for s in [
+            0.0,
+            -0.0,
+            -1e-9,
+            -5.0,
+            1e-12,
+            0.002,
+            0.002 * 7.0,
+            0.0123456,
+            1.999,
+            2.0,
+            1e10,
+            1e30,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ] {
+            assert_eq!(caps.cell(s), plain(s), "s {s}");
+        }
+        for i in 0..20_000 {
+            let s = i as f64 * 1.0001e-4 - 0.05;
+            assert_eq!(caps.cell(s), plain(s), "s {s}");
         }
     }
 
