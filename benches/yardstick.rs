@@ -10,24 +10,12 @@
 //! limits and cycle times for the TOPP-RA comparison (`benches/toppra/compare.py`).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use feedopt::geom::passes::{self, Pass};
 use feedopt::limits::Limits;
 use feedopt::optim::{self, OptimSettings, PassResult};
 
-/// The passes of `samples/NAME.nc`, or of `tests/data/gear_m4.nc` for `gear_m4`.
-fn passes_of(name: &str) -> Vec<Pass> {
-    let dir = if name == "gear_m4" {
-        "tests/data"
-    } else {
-        "samples"
-    };
-    let text = std::fs::read(format!("{}/{dir}/{name}.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let program = feedopt::syntax::parse(&text);
-    let interp = feedopt::interp::interpret(&program, &Default::default());
-    passes::analyze(&interp.segments, &Default::default())
-        .unwrap()
-        .passes
-}
+#[path = "support/passes.rs"]
+mod sample_passes;
+use sample_passes::passes_of;
 
 fn machine_limits() -> Limits {
     let text = std::fs::read_to_string(format!(

@@ -1381,13 +1381,7 @@ mod tests {
     fn a_ramp_lands_where_its_end_feed_is_not_negative() {
         // Seeded states around the ramp's loss (a²/(2jb), where the end feed changes sign),
         // at both jerks, and the edges: the shortcut answers as the end feed's sign does.
-        let mut state = 0x5eed_u64;
-        let mut uniform = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut uniform = crate::testing::xorshift_uniform(0x5eed_u64);
         let (mut cleared, mut checked) = (0, 0);
         for jb in [25_000.0, 1e9, 1.0] {
             for _ in 0..100_000 {

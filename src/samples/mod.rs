@@ -116,7 +116,7 @@ pub enum Part {
     Airfoil,
     /// ASTM D638 Type V dog-bone, 63.5 mm long.
     Tensile,
-    /// Spur gear, module 10, 10 teeth, 120 mm tip diameter, full-round roots.
+    /// Spur gear, module 10, 10 teeth, 120 mm tip diameter, R4.6 root fillets.
     Gear,
 }
 
