@@ -238,8 +238,14 @@ impl Limits {
     pub fn read_machine_json(value: &serde_json::Value) -> Result<MachineLimits, LimitsError> {
         let section = value.get("limits");
         let limits: Limits = match section {
-            Some(section) => serde_json::from_value(section.clone())
-                .map_err(|e| LimitsError::Json(e.to_string()))?,
+            Some(section) => {
+                // The section's `notes` (why each limit is what it is) are for its reader.
+                let mut values = section.clone();
+                if let Some(map) = values.as_object_mut() {
+                    map.remove("notes");
+                }
+                serde_json::from_value(values).map_err(|e| LimitsError::Json(e.to_string()))?
+            }
             None => Limits::default(),
         };
         limits.validate()?;
@@ -292,6 +298,12 @@ mod tests {
         let e =
             Limits::from_machine_json(&serde_json::json!({"limits": {"fed": 1.0}})).unwrap_err();
         assert!(e.contains("fed"), "{e}");
+        // Notes are read by people, not as limits.
+        let l = Limits::from_machine_json(
+            &serde_json::json!({"limits": {"feed_mm_s": 20.0, "notes": {"feed_mm_s": "why"}}}),
+        )
+        .unwrap();
+        assert_eq!(l.feed_mm_s, 20.0);
     }
 
     #[test]

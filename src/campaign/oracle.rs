@@ -761,7 +761,8 @@ pub struct PassYardstick {
     pub optimizer: String,
     /// Cycle time of the oracle-optimized trajectory, s.
     pub oracle_cycle_time_s: f64,
-    /// Cycle time of the conservative profile (40 % of the kinematic limits), s.
+    /// Cycle time of the conservative profile (the protocol's first-level share, paper 40 %, of
+    /// the kinematic limits), s.
     pub conservative_cycle_time_s: f64,
     /// Cycle time of the same optimizer under the kinematic limits alone, s: the bound no
     /// model can beat.
@@ -858,7 +859,7 @@ pub fn evaluate(
         p,
         bench.spindle_rpm,
         bench.limits,
-        super::protocol::FIRST_LEVEL_PERCENT,
+        super::protocol::Percents::of(bench.limits).first_level,
     )?;
     let t_opt = Instant::now();
     let crate::pipeline::Optimized {

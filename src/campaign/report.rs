@@ -49,9 +49,10 @@ pub struct PassReport {
     pub mode: Mode,
     pub length_mm: f64,
     pub cycle_time_s: f64,
-    /// The same pass at 40 % of the kinematic limits, s.
+    /// The same pass at the protocol's first-level share (paper: 40 %) of the kinematic limits,
+    /// s.
     pub conservative_time_s: f64,
-    /// The same pass at the conservative feed (40 % of F_max) but 100 % of the acceleration
+    /// The same pass at the conservative feed (that share of F_max) but 100 % of the acceleration
     /// and jerk limits, s: the baseline whose difference to the optimized pass is what the
     /// learned feed gains, apart from kinematic headroom.
     pub conservative_full_kinematics_time_s: f64,

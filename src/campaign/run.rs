@@ -6,7 +6,7 @@
 //! would), and the twin sees only trajectories.
 
 use super::plots::{self, BarChart, LineChart, Series, Shade};
-use super::protocol::{self, Mode, Strategy};
+use super::protocol::{self, Mode, Percents, Strategy};
 use super::report::{CampaignReport, PassReport, PredictionQuality, Totals, Violations};
 use crate::geom::passes::{self, Analysis, Pass, PassClass};
 use crate::geom::path::Path as GeomPath;
@@ -211,8 +211,8 @@ pub(super) fn point_maxima(
 }
 
 /// The constant-percentage profile of a pass: the jerk-limited reference along it at
-/// `percent` % of the kinematic limits (`traj::along_path`; 40 % is the protocol's
-/// conservative profile).
+/// `percent` % of the kinematic limits (`traj::along_path`; the protocol's first-level share,
+/// `protocol::Percents`, gives the conservative profile).
 pub(super) fn percent_profile(
     pass: &Pass,
     spindle_rpm: f64,
@@ -302,7 +302,7 @@ fn controller_time_s(
         (Mode::Conservative { .. }, _) | (Mode::Optimized, None) => {
             let percent = match mode {
                 Mode::Conservative { percent } => percent,
-                Mode::Optimized => protocol::FIRST_LEVEL_PERCENT,
+                Mode::Optimized => Percents::of(limits).first_level,
             };
             let feed_mm_s = limits.feed_mm_s * percent / 100.0;
             let segs = &part.segments[pass.segments.clone()];
@@ -488,10 +488,10 @@ impl Motion {
     }
 
     /// The conservative profile in place of an optimized plan, and why.
-    fn fallback(cons_traj: &Trajectory, why: String) -> Motion {
+    fn fallback(cons: &Conservative, why: String) -> Motion {
         Motion {
             fallback: Some(why),
-            ..Motion::planned(plan_fallback(), cons_traj.clone())
+            ..Motion::planned(cons.mode(), cons.traj.clone())
         }
     }
 }
@@ -507,6 +507,8 @@ struct Measured {
 
 /// A pass's conservative profile and its two times.
 struct Conservative {
+    /// The protocol's first-level share of the kinematic limits the profile runs at, %.
+    percent: f64,
     traj: Trajectory,
     time_s: f64,
     full_kinematics_time_s: f64,
@@ -529,7 +531,7 @@ impl<'a> Campaign<'a> {
         let store = Store::new(&geom, settings.learn.clone(), settings.strategy)
             .map_err(|e| CampaignError::Program(e.to_string()))?;
         Ok(Campaign {
-            plan: protocol::plan(&part.analysis, settings.strategy),
+            plan: protocol::plan(&part.analysis, settings.strategy, Percents::of(&limits)),
             input,
             machine,
             settings,
@@ -639,19 +641,12 @@ impl<'a> Campaign<'a> {
 
     /// The protocol's conservative profile of `pass` and its time at 100 % of A and J.
     fn conservative(&self, pass: &Pass) -> Result<Conservative, CampaignError> {
-        let traj = percent_profile(
-            pass,
-            self.part.spindle_rpm,
-            &self.limits,
-            protocol::FIRST_LEVEL_PERCENT,
-        )?;
+        let percent = Percents::of(&self.limits).first_level;
+        let traj = percent_profile(pass, self.part.spindle_rpm, &self.limits, percent)?;
         Ok(Conservative {
+            percent,
             time_s: traj.samples.last().map_or(0.0, |s| s.t_s),
-            full_kinematics_time_s: full_kinematics_time_s(
-                pass,
-                &self.limits,
-                protocol::FIRST_LEVEL_PERCENT,
-            )?,
+            full_kinematics_time_s: full_kinematics_time_s(pass, &self.limits, percent)?,
             traj,
         })
     }
@@ -675,7 +670,7 @@ impl<'a> Campaign<'a> {
                         Motion::planned(Mode::Optimized, traj)
                     } else {
                         Motion::fallback(
-                            &cons.traj,
+                            cons,
                             format!(
                                 "the controller's motion ({t:.2} s) is slower than the conservative profile ({:.2} s)",
                                 cons.time_s
@@ -685,7 +680,7 @@ impl<'a> Campaign<'a> {
                 }
                 None => self.optimized(pass, p, cons),
             },
-            (Mode::Conservative { percent }, _) if percent == protocol::FIRST_LEVEL_PERCENT => {
+            (Mode::Conservative { percent }, _) if percent == cons.percent => {
                 Motion::planned(self.plan[id], cons.traj.clone())
             }
             (Mode::Conservative { percent }, _) => Motion::planned(
@@ -693,7 +688,7 @@ impl<'a> Campaign<'a> {
                 percent_profile(pass, self.part.spindle_rpm, &self.limits, percent)?,
             ),
             // A pass outside every family has no model: it runs conservatively.
-            (Mode::Optimized, None) => Motion::planned(plan_fallback(), cons.traj.clone()),
+            (Mode::Optimized, None) => Motion::planned(cons.mode(), cons.traj.clone()),
         })
     }
 
@@ -708,7 +703,7 @@ impl<'a> Campaign<'a> {
             crate::pipeline::optimize(pass, &self.limits, Some(p), settings.optimizer, &opt);
         let o = match result {
             Ok(o) => o,
-            Err(e) => return Motion::fallback(&cons.traj, format!("the optimizer gave up: {e}")),
+            Err(e) => return Motion::fallback(cons, format!("the optimizer gave up: {e}")),
         };
         let r = &o.result;
         let ratio = r.check.max_ratio.kinematic();
@@ -719,14 +714,14 @@ impl<'a> Campaign<'a> {
             // profile, nor wait without end: the pass runs on the conservative profile and
             // the report says why.
             Motion::fallback(
-                &cons.traj,
+                cons,
                 format!(
                     "the optimized trajectory exceeds a kinematic limit ({ratio:.2} × its limit)"
                 ),
             )
         } else {
             Motion::fallback(
-                &cons.traj,
+                cons,
                 format!(
                     "the optimized trajectory ({:.2} s) is slower than the conservative profile ({:.2} s)",
                     r.cycle_time_s, cons.time_s
@@ -888,9 +883,12 @@ impl<'a> Campaign<'a> {
 /// (the 1 % for the exact finite-difference check): the pipeline's own.
 pub const KINEMATIC_TOL: f64 = crate::pipeline::WITHIN_TOL;
 
-fn plan_fallback() -> Mode {
-    Mode::Conservative {
-        percent: protocol::FIRST_LEVEL_PERCENT,
+impl Conservative {
+    /// The mode of a pass that runs this profile.
+    fn mode(&self) -> Mode {
+        Mode::Conservative {
+            percent: self.percent,
+        }
     }
 }
 
@@ -948,7 +946,11 @@ fn pass_charts(
         y_label: "feed (mm/s)".into(),
         series: vec![
             feed_series(traj, s_ref, "executed"),
-            feed_series(conservative, &cons_s, "40 % conservative"),
+            feed_series(
+                conservative,
+                &cons_s,
+                &format!("{} % conservative", Percents::of(limits).first_level),
+            ),
         ],
         shade: None,
         limits: vec![("F_max".into(), limits.feed_mm_s)],
@@ -1078,7 +1080,7 @@ pub fn cycle_time_chart(report: &CampaignReport) -> BarChart {
                 report.passes.iter().map(|p| p.cycle_time_s).collect(),
             ),
             (
-                "40 % conservative".into(),
+                "conservative".into(),
                 report
                     .passes
                     .iter()

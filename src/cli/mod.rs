@@ -129,9 +129,10 @@ enum Command {
     Repost(repost::Args),
     /// The paper's experiment on the digital twin, for one part and one strategy.
     ///
-    /// The protocol of Sec. 4.2: level 1 at 40 % of the kinematic limits, the first pass of
-    /// level 2 at 45 % (level-to-level: all of level 2), every later pass optimized with the
-    /// strategy's model. Each pass is executed on the twin, its log learned before the next.
+    /// The protocol of Sec. 4.2: level 1 at the machine file's `conservative_fraction` of the
+    /// kinematic limits (paper and nomad3: 40 %), the first pass of level 2 at 1.125 times that
+    /// (45 %; level-to-level: all of level 2), every later pass optimized with the strategy's
+    /// model. Each pass is executed on the twin, its log learned before the next.
     /// Writes DIR/pass_<id>/ (trajectory.csv, log.csv, model.json, feed.svg,
     /// contour_error.svg, torque.svg), DIR/cycle_time.svg and DIR/report.json (per pass,
     /// level and total: cycle time, measured maxima against the limits, violations, backups,

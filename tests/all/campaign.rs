@@ -112,6 +112,60 @@ fn campaign_small_part_optimizes_faster_within_limits() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The protocol's conservative level follows the machine file's `conservative_fraction`:
+/// stiff_fast, with twice the Nomad's kinematic limits and its spindle and tool, runs its
+/// first level at 0.2 of them, the Nomad's 0.4 in mm/s, and so in the same time.
+#[test]
+fn the_conservative_level_follows_the_machine_files_share() {
+    let source = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/samples/rounded_rectangle.nc"
+    ))
+    .unwrap();
+    let fast = Machine::from_json(
+        &std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/samples/stiff_fast.json"
+        ))
+        .unwrap(),
+    )
+    .unwrap();
+    let settings = CampaignSettings {
+        max_levels: Some(1),
+        ..Default::default()
+    };
+    let input = PartInput {
+        name: "samples/rounded_rectangle.nc",
+        source: &source,
+    };
+    let nomad = run(&input, &machine(), &settings, None, &mut |_| {}).unwrap();
+    let stiff = run(&input, &fast, &settings, None, &mut |_| {}).unwrap();
+    assert_eq!(fast.limits.feed_mm_s, 2.0 * machine().limits.feed_mm_s);
+    assert_eq!(stiff.passes.len(), nomad.passes.len());
+    for (s, n) in stiff.passes.iter().zip(&nomad.passes) {
+        assert_eq!(
+            s.mode,
+            Mode::Conservative { percent: 20.0 },
+            "pass {}",
+            s.id
+        );
+        assert_eq!(
+            n.mode,
+            Mode::Conservative { percent: 40.0 },
+            "pass {}",
+            n.id
+        );
+        assert!(
+            (s.conservative_time_s - n.conservative_time_s).abs() < 1e-9,
+            "pass {}: {} s against {} s",
+            s.id,
+            s.conservative_time_s,
+            n.conservative_time_s
+        );
+        assert_eq!(s.cycle_time_s, s.conservative_time_s);
+    }
+}
+
 #[test]
 fn campaign_refuses_a_broken_program_and_writes_nothing() {
     let dir = std::env::temp_dir().join(format!("feedopt-campaign-bad-{}", std::process::id()));
