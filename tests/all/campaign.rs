@@ -6,9 +6,13 @@ use feedopt::campaign::run::{CampaignSettings, PartInput, run};
 use feedopt::twin::Machine;
 
 fn machine() -> Machine {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/samples/nomad3.json"))
-        .unwrap();
-    Machine::from_json(&text).unwrap()
+    machine_file("nomad3")
+}
+
+fn machine_file(name: &str) -> Machine {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("samples/{name}.json"));
+    Machine::from_json(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 #[test]
@@ -122,14 +126,7 @@ fn the_conservative_level_follows_the_machine_files_share() {
         "/samples/rounded_rectangle.nc"
     ))
     .unwrap();
-    let fast = Machine::from_json(
-        &std::fs::read_to_string(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/samples/stiff_fast.json"
-        ))
-        .unwrap(),
-    )
-    .unwrap();
+    let fast = machine_file("stiff_fast");
     let settings = CampaignSettings {
         max_levels: Some(1),
         ..Default::default()
@@ -143,18 +140,11 @@ fn the_conservative_level_follows_the_machine_files_share() {
     assert_eq!(fast.limits.feed_mm_s, 2.0 * machine().limits.feed_mm_s);
     assert_eq!(stiff.passes.len(), nomad.passes.len());
     for (s, n) in stiff.passes.iter().zip(&nomad.passes) {
-        assert_eq!(
-            s.mode,
+        let (twenty, forty) = (
             Mode::Conservative { percent: 20.0 },
-            "pass {}",
-            s.id
-        );
-        assert_eq!(
-            n.mode,
             Mode::Conservative { percent: 40.0 },
-            "pass {}",
-            n.id
         );
+        assert_eq!((s.mode, n.mode), (twenty, forty), "pass {}", s.id);
         assert!(
             (s.conservative_time_s - n.conservative_time_s).abs() < 1e-9,
             "pass {}: {} s against {} s",
