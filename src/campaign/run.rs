@@ -71,6 +71,10 @@ impl Default for CampaignSettings {
         // What a pass measures at zero feed (edge forces, the servo's friction floor) is not
         // proportional to feed: an intercept keeps it from being read as a steep feed slope.
         learn.contour_features.push(learn::Feature::Intercept);
+        // A window's peak torque follows the thickest chip a flute cuts, its mean the removal
+        // rate: beside `feed_load`, `feed_chip` lets each point weigh the two (README, "Tight,
+        // calibrated bounds", for what it did over seeds 1-5).
+        learn.torque_features.push(learn::Feature::FeedChip);
         learn.torque_features.push(learn::Feature::Intercept);
         CampaignSettings {
             strategy: Strategy::PassToPass,
@@ -1135,6 +1139,19 @@ fn remove_stale(dir: &Path) -> Result<(), CampaignError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_campaign_learns_window_maxima_with_the_peak_chip() {
+        use learn::Feature::*;
+        let s = CampaignSettings::default().learn;
+        assert_eq!(s.locate.aggregate, learn::Aggregate::Max);
+        assert_eq!(
+            s.torque_features,
+            [Feed, Curvature, FeedLoad, FeedChip, Intercept]
+        );
+        assert_eq!(s.contour_features.last(), Some(&Intercept));
+        assert!(!s.contour_features.contains(&FeedChip));
+    }
 
     #[test]
     fn a_rerun_leaves_no_stale_pass_files_and_keeps_the_users() {

@@ -73,10 +73,11 @@ pub enum Feature {
     /// torque follows its thickest chip, not the removal rate [`Feature::FeedLoad`]
     /// measures: on the airfoil (seed 4, nomad3) the semi-finishing passes 8 and 9 ran
     /// 0.009–0.014 N·m above a `feed_load` model that had learned the feed from the 0.6 mm
-    /// cuts (five and eight of their points over the 3σ bound). Not a default: in place of
-    /// `feed_load` it lifted the airfoil's lowest coverage to 0.98–0.995, but let first
-    /// finishing passes of a level run feeds whose contour error the model underestimated
-    /// (README, "Tight, calibrated bounds").
+    /// cuts (five and eight of their points over the 3σ bound). The campaign's torque model
+    /// has it beside `feed_load` (`CampaignSettings::default`, whose targets are window
+    /// maxima); in place of `feed_load` in both models it lifted the airfoil's lowest
+    /// coverage to 0.98–0.995, but let first finishing passes of a level run feeds whose
+    /// contour error the model underestimated (README, "Tight, calibrated bounds").
     FeedChip,
     /// A constant 1.
     Intercept,
@@ -1143,6 +1144,13 @@ mod tests {
         // more than 3 % low.
         let (load, _) = predicted_peak_torque(&[Feed, Curvature, FeedLoad, Intercept]);
         assert!(truth - load > 0.03 * truth, "{load} against {truth}");
+        // Both, as the campaign's torque model has them: the chip carries the peak, and the
+        // removal rate is left what the data do not ask of it.
+        let (both, _) = predicted_peak_torque(&[Feed, Curvature, FeedLoad, FeedChip, Intercept]);
+        assert!(
+            (both - truth).abs() < 0.005 * truth,
+            "{both} against {truth}"
+        );
     }
 
     #[test]
