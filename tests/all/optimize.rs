@@ -1,6 +1,6 @@
 //! The feedrate optimizer on synthetic paths and models and on the sample parts.
 
-use feedopt::geom::passes::{self, PassClass};
+use feedopt::geom::passes::PassClass;
 use feedopt::geom::path::{Path, PathSettings, Piece};
 use feedopt::learn::{Band, PointPrediction, Predictor};
 use feedopt::limits::Limits;
@@ -104,22 +104,12 @@ fn circle_settles_where_axis_acceleration_binds() {
     );
 }
 
-/// The passes of a sample (`samples/NAME.nc`) or, for `gear_m4`, of the module-4 gear that was
-/// the sample until 2026-12-21 (`tests/data/gear_m4.nc`): its tooth roots are sharper corners
-/// than any sample's now, so the optimizers' tests keep it.
-fn sample_passes(name: &str) -> Vec<feedopt::geom::passes::Pass> {
-    let dir = if name == "gear_m4" {
-        "tests/data"
-    } else {
-        "samples"
-    };
-    let text = std::fs::read(format!("{}/{dir}/{name}.nc", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let program = feedopt::syntax::parse(&text);
-    let interp = feedopt::interp::interpret(&program, &Default::default());
-    passes::analyze(&interp.segments, &Default::default())
-        .unwrap()
-        .passes
-}
+/// The passes of a sample or of `gear_m4` (the module-4 gear kept as
+/// `tests/data/gear_m4.nc`: its tooth roots are sharper corners than any sample's now, so
+/// the optimizers' tests keep it), read as the benchmarks read them.
+#[path = "../../benches/support/passes.rs"]
+mod support;
+use support::passes_of as sample_passes;
 
 /// Every pass of each sample's first level (the other levels repeat the same contours):
 /// fine G1 chords, a tight leading and trailing edge, line–arc junctions, the gear's R4.6
