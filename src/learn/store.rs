@@ -561,7 +561,7 @@ impl Store {
             .collect()
     }
 
-    /// Per quantity and sample point j, the largest excess over the logs `used` of the
+    /// Per quantity and sample point j, the mean excess over the logs `used` of the
     /// point's cell maximum (the highest target of the rows Eq. 12 gives model j) over the
     /// row at s*_j itself, unit; 0 where a log lacks either. See [`PassPredictor`].
     fn cell_excess(&self, used: &[usize], assign: &[usize], n_points: usize) -> [Vec<f64>; 2] {
@@ -596,6 +596,32 @@ impl Store {
                 .map(|&(s, n)| if n > 0 { s / n as f64 } else { 0.0 })
                 .collect()
         })
+    }
+
+    /// Per sample point j of `pass`, the geometry at the other augmented rows Eq. 12 gives
+    /// model j, each at its place on this pass (where [`Observation`] puts its rows).
+    fn cell_geometry(
+        &self,
+        geom: &Geometry,
+        pass: usize,
+        n_points: usize,
+    ) -> Result<Vec<Vec<GeomFeatures>>, LearnError> {
+        let (_, table, row) = geom.table_of(pass).ok_or(LearnError::NotMatched { pass })?;
+        let assign = self.assignment(n_points);
+        let na = assign.len();
+        let lc = table.s_star_mm.last().copied().unwrap_or(0.0);
+        let mut cells = vec![Vec::new(); n_points];
+        for (k, &j) in assign.iter().enumerate() {
+            if own_row(j, na, n_points) == Some(k) {
+                continue;
+            }
+            let st = lc * k as f64 / (na.max(2) - 1) as f64;
+            let s_mm = row.from_contour(st, &table.s_star_mm);
+            if let Some(c) = cells.get_mut(j) {
+                c.push(GeomFeatures::at(geom, pass, s_mm));
+            }
+        }
+        Ok(cells)
     }
 
     /// Whether log pass `from` may train the models of pass `to` under `strategy`.
@@ -798,11 +824,13 @@ impl Store {
         let mut order: Vec<usize> = (0..row.s_mm.len()).collect();
         order.sort_by(|&a, &b| row.s_mm[a].total_cmp(&row.s_mm[b]).then(a.cmp(&b)));
         let [contour, torque] = set.posts;
+        let cells = self.cell_geometry(geom, pass, row.s_mm.len())?;
         let points = order
             .iter()
             .map(|&j| PointModel {
                 j,
                 geom: GeomFeatures::at(geom, pass, row.s_mm[j]),
+                cell: cells.get(j).cloned().unwrap_or_default(),
                 contour: contour[j].clone(),
                 torque: torque[j].clone(),
                 feed_hi_mm_s: [CONTOUR, TORQUE]
@@ -911,6 +939,9 @@ struct PointModel {
     feed_hi_mm_s: [f64; 2],
     /// Per quantity, how far the point's cell maximum has lain above the point (unit).
     excess: [f64; 2],
+    /// The geometry of the other rows of the point's cell on this pass (the rows Eq. 12
+    /// gives model j, the point's own left out).
+    cell: Vec<GeomFeatures>,
 }
 
 /// The learned [`Predictor`] of one pass.
@@ -919,10 +950,25 @@ struct PointModel {
 /// point there); the campaign counts a violation where any sample of the point's cell (the
 /// stretch nearer to s*_j than to its neighbours, five windows) exceeds the limit, and an
 /// error that peaks between two points (an airfoil's trailing edge) is seen by neither.
-/// So [`Predictor::predict`] adds to each mean the cell's excess: the mean over the logs
-/// that trained the models of how far the highest row of the point's cell lay above the
-/// row at the point. [`PassPredictor::at_points`] is the same predictor without it, the
-/// model of the rows at the points that its coverage and width are measured against.
+/// So [`Predictor::predict`] answers for the cell, two ways:
+///
+/// - the band is the highest-bound one of the model at each row of the cell (its own and
+///   the four others Eq. 12 gives model j), each at that row's geometry on this pass and at
+///   the asked feed: a tooth root's engagement between two points raises its cell's torque
+///   with the feed as the model says, where an excess measured at the training feeds (40–45 %
+///   of the kinematic limits on the first optimized pass of a class) does not. On the gear
+///   the first optimized passes of a class or level ran torque samples up to 3.3 % over
+///   T_max at such roots, each in a cell whose measured peak lay 0.014–0.027 N·m above the
+///   point's own row (nomad3, seeds 2 and 4);
+/// - its mean adds the cell's excess: the mean over the logs that trained the models of how
+///   far the highest row of the point's cell lay above the row at the point. It also holds
+///   what no feature sees (the airfoil's trailing edge; the highest of five noisy rows). The
+///   two overlap where the features see the peak, on the safe side: measured against the
+///   highest fitted row instead of the point's row, the excess left two contour-error
+///   samples over 15 µm on the airfoil (nomad3, seed 1).
+///
+/// [`PassPredictor::at_points`] is the same predictor without either, the model of the rows
+/// at the points that its coverage and width are measured against.
 #[derive(Debug, Clone)]
 pub struct PassPredictor {
     pub pass: usize,
@@ -942,13 +988,15 @@ impl PassPredictor {
         self.points.iter().map(|p| p.j).collect()
     }
 
-    /// The predictor of the points themselves: the same models without the cells' excess,
-    /// whose bands are of the row at s*_j, as [`PassPredictor::measured_points`] reads it
-    /// (for the bound's coverage and width against those rows).
+    /// The predictor of the points themselves: the same models without the cells' other
+    /// rows and excess, whose bands are of the row at s*_j, as
+    /// [`PassPredictor::measured_points`] reads it (for the bound's coverage and width
+    /// against those rows).
     pub fn at_points(&self) -> PassPredictor {
         let mut p = self.clone();
         for m in &mut p.points {
             m.excess = [0.0; 2];
+            m.cell.clear();
         }
         p
     }
@@ -1006,13 +1054,23 @@ impl Predictor for PassPredictor {
                 torque_nm: UNKNOWN,
             };
         };
+        let at = |post: &Posterior, features: &[Feature], q: usize, g: &GeomFeatures| {
+            let d_phi: Vec<f64> = features.iter().map(|f| f.d_value_d_feed(g)).collect();
+            let b = post.predict(&phi(features, feed_mm_s, g), &d_phi);
+            self.noise[q].band(b, feed_mm_s, p.feed_hi_mm_s[q])
+        };
+        // The highest bound over the cell's rows, each at its own geometry and this feed.
         let band = |post: &Posterior, features: &[Feature], q: usize| {
-            let d_phi: Vec<f64> = features.iter().map(|f| f.d_value_d_feed(&p.geom)).collect();
-            let b = post.predict(&phi(features, feed_mm_s, &p.geom), &d_phi);
-            let band = self.noise[q].band(b, feed_mm_s, p.feed_hi_mm_s[q]);
+            let mut top = at(post, features, q, &p.geom);
+            for g in &p.cell {
+                let b = at(post, features, q, g);
+                if b.bound() > top.bound() {
+                    top = b;
+                }
+            }
             Band {
-                mean: band.mean + p.excess[q],
-                ..band
+                mean: top.mean + p.excess[q],
+                ..top
             }
         };
         PointPrediction {

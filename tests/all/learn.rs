@@ -754,12 +754,11 @@ fn learn_constraint_covers_the_cell_its_bound_models_the_point() {
     }
     let p = store.predictor(&geom, 13).unwrap();
     let at = p.at_points();
+    // How far the cell's bound lies above the point's own.
     let excess = |i: usize| {
         let (c, o) = (p.predict(i, 9.0), at.predict(i, 9.0));
-        // Only the mean moves: the cell's excess is no noise of the point's own.
-        assert_eq!(c.contour_error_um.sigma, o.contour_error_um.sigma);
-        assert_eq!(c.torque_nm.sigma, o.torque_nm.sigma);
-        c.contour_error_um.mean - o.contour_error_um.mean
+        assert!(c.torque_nm.bound() >= o.torque_nm.bound());
+        c.contour_error_um.bound() - o.contour_error_um.bound()
     };
     let peak = p.sample_points().iter().position(|&j| j == 40).unwrap();
     assert!(excess(peak) > 4.5, "{}", excess(peak));
@@ -768,4 +767,51 @@ fn learn_constraint_covers_the_cell_its_bound_models_the_point() {
     let mut others: Vec<f64> = (0..101).filter(|&i| i != peak).map(excess).collect();
     others.sort_by(f64::total_cmp);
     assert!(others[0] >= 0.0 && others[50] < 1.5, "{others:?}");
+}
+
+#[test]
+fn learn_cell_bound_follows_its_deepest_row_to_a_new_feed() {
+    // Torque with the removal rate, T = 0.02 + 0.03 v (1 − cos φ_e): on the gear a tooth
+    // root's engagement lies between two sample points, in the cell of one of them, and its
+    // torque there grows faster with the feed than at the point. Four logs at 6–7.5 mm/s,
+    // as a campaign's first two levels have them, then pass 13 predicted at 10 mm/s: every
+    // cell's mean reaches the law at each of its rows.
+    let an = analysis("gear.nc");
+    let geom = geometry(&an);
+    let law = |v: f64, g: &GeomFeatures| 0.02 + 0.03 * v * (1.0 - g.engagement_rad.cos());
+    let mut store = Store::new(&geom, LearnSettings::default(), Strategy::PassToPass).unwrap();
+    let mut rng = Rng(23);
+    for (i, v) in [(1, 6.0), (7, 6.0), (1, 6.75), (7, 7.5)] {
+        let mut obs = synth_observation(&geom, i, v, &mut rng);
+        for r in obs.rows.iter_mut().flatten() {
+            r.torque_nm = Some(law(r.feed_mm_s, &r.geom) + 0.0005 * rng.normal());
+        }
+        store.add(obs, "synthetic");
+    }
+    let pass = 13;
+    let p = store.predictor(&geom, pass).unwrap();
+    let truth = synth_observation(&geom, pass, 10.0, &mut rng);
+    let (_, table, _) = geom.table_of(pass).unwrap();
+    let n = table.s_star_mm.len();
+    // The rows Eq. 12 gives each sample point (the nearest point in contour length).
+    let mut top = vec![0.0f64; n];
+    for (k, r) in truth.rows.iter().enumerate() {
+        let r = r.as_ref().unwrap();
+        let j = ((k as f64 * (n - 1) as f64 / 500.0).round() as usize).min(n - 1);
+        top[j] = top[j].max(law(10.0, &r.geom));
+    }
+    // The cell's mean, not its extrapolation σ, carries the deepest row: a constant excess
+    // measured at the training feeds falls 0.013 N·m short of the law at 10 mm/s.
+    let (mut short, mut deepest) = (Vec::new(), 0.0f64);
+    let at = p.at_points();
+    for (i, &j) in p.sample_points().iter().enumerate() {
+        let m = p.predict(i, 10.0).torque_nm.mean;
+        deepest = deepest.max(top[j] - at.predict(i, 10.0).torque_nm.mean);
+        if m < top[j] - 0.002 {
+            short.push((j, m, top[j]));
+        }
+    }
+    assert!(short.is_empty(), "{short:?}");
+    // The law does vary within cells: a root's row lies well above its point.
+    assert!(deepest > 0.02, "{deepest}");
 }
