@@ -35,6 +35,9 @@ pub struct PredictionQuality {
     /// Mean over the sample points of the contour-error bound's half-width 3σ, µm, at the
     /// measured feed.
     pub bound_half_width_contour_error_um: f64,
+    /// Share of the points' cell peaks (both quantities, the samples the violations count)
+    /// under the bound the optimizer constrained, read at the cell's highest reference feed.
+    pub constraint_coverage: f64,
 }
 
 /// One pass of a campaign.
@@ -222,6 +225,9 @@ pub struct SummaryRow {
     /// The lowest [`PredictionQuality::bound_coverage`] over the optimized passes (the
     /// passes whose feed the bound chose); null without one.
     pub min_optimized_bound_coverage: Option<f64>,
+    /// The lowest [`PredictionQuality::constraint_coverage`] over the optimized passes; null
+    /// without one.
+    pub min_optimized_constraint_coverage: Option<f64>,
     /// The mean over the optimized finishing passes of
     /// [`PredictionQuality::bound_half_width_contour_error_um`], µm; null without one.
     pub finishing_bound_half_width_um: Option<f64>,
@@ -287,12 +293,15 @@ impl SummaryRow {
             .filter_map(|p| p.prediction.map(|q| q.bound_coverage))
             .collect();
         let (min_bound_coverage, mean_bound_coverage) = min_mean(&coverage);
-        let optimized_coverage: Vec<f64> = report
+        let optimized: Vec<PredictionQuality> = report
             .passes
             .iter()
             .filter(|p| p.mode == Mode::Optimized)
-            .filter_map(|p| p.prediction.map(|q| q.bound_coverage))
+            .filter_map(|p| p.prediction)
             .collect();
+        let lowest = |f: fn(&PredictionQuality) -> f64| {
+            min_mean(&optimized.iter().map(f).collect::<Vec<_>>()).0
+        };
         let finishing: Vec<PredictionQuality> = report
             .passes
             .iter()
@@ -321,7 +330,8 @@ impl SummaryRow {
                 .count(),
             min_bound_coverage,
             mean_bound_coverage,
-            min_optimized_bound_coverage: min_mean(&optimized_coverage).0,
+            min_optimized_bound_coverage: lowest(|q| q.bound_coverage),
+            min_optimized_constraint_coverage: lowest(|q| q.constraint_coverage),
             finishing_bound_half_width_um: width,
             finishing_bound_width_to_spread: width
                 .zip(spread)
@@ -526,6 +536,7 @@ mod tests {
             bound_coverage: 0.98,
             bound_half_width_contour_error_um: 6.0,
             prediction_rms_contour_error_um: 1.5,
+            constraint_coverage: 0.97,
             ..Default::default()
         });
         let mut rough = pass(1, 6.0, 20.0, 0);
@@ -533,6 +544,7 @@ mod tests {
         rough.prediction = Some(PredictionQuality {
             bound_coverage: 1.0,
             bound_half_width_contour_error_um: 30.0,
+            constraint_coverage: 0.5,
             ..Default::default()
         });
         rough.fallback = Some("slower".into());
@@ -559,6 +571,7 @@ mod tests {
         assert_eq!(row.finishing_bound_half_width_um, Some(6.0));
         assert_eq!(row.finishing_bound_width_to_spread, Some(6.0 / 4.5));
         assert_eq!(row.min_optimized_bound_coverage, Some(0.98));
+        assert_eq!(row.min_optimized_constraint_coverage, Some(0.97));
         assert_eq!(row.last_level_vs_oracle, None);
         assert!(summary_table(std::slice::from_ref(&row)).contains("vs oracle"));
         let oracle = LastLevelOracle {

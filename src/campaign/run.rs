@@ -180,19 +180,31 @@ pub(super) fn load(
 }
 
 /// Per constraint point, the largest logged contour error (µm) and torque (N·m) of the log
-/// samples nearest to it. Samples are located near their reference progress (the trajectory's
-/// `s_mm`), so a log of thousands of rows costs no more than its length.
+/// samples nearest to it (the point's cell), and the highest reference feed among them, mm/s
+/// (the reference progress's central difference over the log's time). Samples are located
+/// near their reference progress (the trajectory's `s_mm`), so a log of thousands of rows
+/// costs no more than its length.
 pub(super) fn point_maxima(
     path: &GeomPath,
     log: &twin::Log,
     s_ref_mm: &[f64],
     points_s_mm: &[f64],
-) -> Vec<(f64, f64)> {
-    let mut out = vec![(0.0_f64, f64::NEG_INFINITY); points_s_mm.len()];
+) -> Vec<(f64, f64, f64)> {
+    let mut out = vec![(0.0_f64, f64::NEG_INFINITY, 0.0_f64); points_s_mm.len()];
     if points_s_mm.is_empty() {
         return out;
     }
-    for (row, &hint) in log.rows.iter().zip(s_ref_mm) {
+    let n = log.rows.len().min(s_ref_mm.len());
+    let feed = |i: usize| {
+        let (a, b) = (i.saturating_sub(1), (i + 1).min(n.saturating_sub(1)));
+        let dt = log.rows[b].t_s - log.rows[a].t_s;
+        if dt > 0.0 {
+            (s_ref_mm[b] - s_ref_mm[a]).abs() / dt
+        } else {
+            0.0
+        }
+    };
+    for (i, (row, &hint)) in log.rows.iter().zip(s_ref_mm).enumerate() {
         let (d_mm, s) = path.closest_near([row.x_mm, row.y_mm], hint, 1.0);
         if !d_mm.is_finite() {
             continue;
@@ -205,6 +217,7 @@ pub(super) fn point_maxima(
         };
         out[j].0 = out[j].0.max(d_mm * 1000.0);
         out[j].1 = out[j].1.max(row.spindle_torque_nm);
+        out[j].2 = out[j].2.max(feed(i));
     }
     for o in &mut out {
         if !o.1.is_finite() {
@@ -350,8 +363,14 @@ pub(super) fn observe(
     learn::Observation::new(geom, id, &log, settings).map_err(|e| pass_err(id, e))
 }
 
-/// Prediction quality of `predictor` against the measured points, each at its measured feed.
-fn quality(predictor: &PassPredictor, obs: &learn::Observation) -> Option<PredictionQuality> {
+/// Prediction quality of `predictor` against the measured points, each at its measured feed,
+/// and of its constraint against each point's cell `maxima` (`point_maxima`).
+fn quality(
+    predictor: &PassPredictor,
+    obs: &learn::Observation,
+    maxima: &[(f64, f64, f64)],
+) -> Option<PredictionQuality> {
+    let constraint_coverage = constraint_coverage(predictor, maxima);
     // The bound as a model of the rows at the points, without the cells' excess the
     // optimizer adds (see `PassPredictor`).
     let predictor = &predictor.at_points();
@@ -376,7 +395,30 @@ fn quality(predictor: &PassPredictor, obs: &learn::Observation) -> Option<Predic
         prediction_rms_torque_nm: rms.torque_nm,
         bound_coverage: covered as f64 / total as f64,
         bound_half_width_contour_error_um: width_sum / width_n.max(1) as f64,
+        constraint_coverage,
     })
+}
+
+/// The share of the points' cell peaks (contour error and torque, `point_maxima`) under the
+/// bound the optimizer constrained (`predictor` with its cells' rows and excess) at the
+/// highest reference feed of the cell: what the cap planner guarantees is that no feed in a
+/// cell exceeds the cap at which that bound meets the limit. 1 with no cell sampled.
+fn constraint_coverage(predictor: &PassPredictor, maxima: &[(f64, f64, f64)]) -> f64 {
+    let (mut held, mut total) = (0usize, 0usize);
+    for (i, &(err_um, torque_nm, feed_mm_s)) in maxima.iter().enumerate() {
+        if feed_mm_s <= 0.0 {
+            continue;
+        }
+        let p = predictor.predict(i, feed_mm_s);
+        held += usize::from(err_um <= p.contour_error_um.bound());
+        held += usize::from(torque_nm <= p.torque_nm.bound());
+        total += 2;
+    }
+    if total == 0 {
+        1.0
+    } else {
+        held as f64 / total as f64
+    }
 }
 
 /// The reference progress of each trajectory sample, mm (from `s_mm`, or `s` × length).
@@ -767,13 +809,13 @@ impl<'a> Campaign<'a> {
             });
         }
         let obs = observe(&self.geom, id, log_csv, &self.settings.learn)?;
-        let prediction = predictor.and_then(|p| quality(p, &obs));
         // The points of this pass, for the violation count and the charts.
         let points = self
             .store
             .predictor(&self.geom, id)
             .map_err(|e| pass_err(id, e))?;
         let maxima = point_maxima(&pass.path, log, s_ref, points.points_s_mm());
+        let prediction = predictor.and_then(|p| quality(p, &obs, &maxima));
         let e_max = self.limits.contour_error_um(pass.class);
         let violations = Violations {
             contour_error: maxima.iter().filter(|m| m.0 > e_max).count(),
@@ -908,7 +950,7 @@ pub(super) fn class_name(c: PassClass) -> &'static str {
 type Plotted = (
     PassPredictor,
     Vec<Option<learn::PointMeasurement>>,
-    Vec<(f64, f64)>,
+    Vec<(f64, f64, f64)>,
 );
 
 /// The charts of one pass: feed along the pass against the conservative profile and, where a
@@ -1005,7 +1047,7 @@ fn model_chart(
     quantity: Quantity,
     predictor: &PassPredictor,
     measured: &[Option<learn::PointMeasurement>],
-    maxima: &[(f64, f64)],
+    maxima: &[(f64, f64, f64)],
 ) -> LineChart {
     let s = predictor.points_s_mm();
     let (mut x, mut mean, mut lo, mut hi, mut meas, mut peak) =
@@ -1139,6 +1181,49 @@ fn remove_stale(dir: &Path) -> Result<(), CampaignError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn point_maxima_keep_each_cells_peaks_and_highest_reference_feed() {
+        use crate::geom::path::{PathSettings, Piece};
+        let path = GeomPath::new(
+            vec![Piece::line([0.0, 0.0], [10.0, 0.0])],
+            PathSettings::default(),
+        );
+        // 5 mm/s up to s = 4 mm, then 10 mm/s; 1 kHz; 2 µm off the path, 6 µm at s = 9 mm.
+        let (mut rows, mut s_ref) = (Vec::new(), Vec::new());
+        let (mut t, mut s) = (0.0, 0.0);
+        while s <= 10.0 {
+            let off_mm = if (s - 9.0f64).abs() < 0.006 {
+                0.006
+            } else {
+                0.002
+            };
+            rows.push(twin::LogRow {
+                t_s: t,
+                x_ref_mm: s,
+                y_ref_mm: 0.0,
+                z_ref_mm: 0.0,
+                x_mm: s,
+                y_mm: off_mm,
+                z_mm: 0.0,
+                spindle_torque_nm: 0.02 + 0.001 * s,
+                spindle_rpm: 10000.0,
+            });
+            s_ref.push(s);
+            t += 0.001;
+            s += if s < 4.0 { 0.005 } else { 0.01 };
+        }
+        let log = twin::Log { rows };
+        let m = point_maxima(&path, &log, &s_ref, &[0.0, 5.0, 10.0]);
+        // Cells: s < 2.5, 2.5–7.5, over 7.5 mm.
+        assert!((m[0].2 - 5.0).abs() < 1e-6, "{m:?}");
+        assert!((m[1].2 - 10.0).abs() < 1e-6, "{m:?}");
+        assert!(
+            (m[0].0 - 2.0).abs() < 1e-6 && (m[2].0 - 6.0).abs() < 1e-6,
+            "{m:?}"
+        );
+        assert!((m[1].1 - 0.0275).abs() < 1e-4, "{m:?}");
+    }
 
     #[test]
     fn the_campaign_learns_window_maxima_with_the_peak_chip() {

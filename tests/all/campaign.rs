@@ -67,6 +67,12 @@ fn campaign_small_part_optimizes_faster_within_limits() {
     // The 3σ bound, its noise taken from the pass's own class, covers the measured points of
     // the optimized pass (issue 15: at least 99 %), and its width is reported.
     assert!(q.bound_coverage >= 0.99 && q.bound_coverage <= 1.0, "{q:?}");
+    // The bound the optimizer constrained, read at each cell's highest feed, covers the
+    // cells' peaks, the samples the violations count.
+    assert!(
+        q.constraint_coverage >= 0.99 && q.constraint_coverage <= 1.0,
+        "{q:?}"
+    );
     assert!(
         q.bound_half_width_contour_error_um > 0.0 && q.bound_half_width_contour_error_um < 45.0,
         "{q:?}"
@@ -91,6 +97,7 @@ fn campaign_small_part_optimizes_faster_within_limits() {
         assert!(json["passes"][3].get(key).is_some(), "{key}");
     }
     assert!(json["passes"][3]["bound_coverage"].is_number());
+    assert!(json["passes"][3]["constraint_coverage"].is_number());
     assert!(json["passes"][3]["bound_half_width_contour_error_um"].is_number());
     // The charts: titled by the part's name, not its path; the cycle-time chart's categories
     // are passes; the contour error's 3σ band never goes below zero.
