@@ -39,6 +39,7 @@ use super::log::Log;
 use super::noise::{CONTOUR, Noise, Residuals, TORQUE, beyond_mm_s};
 use super::observe::{GeomFeatures, Geometry, LocateSettings, LogReport, Observation, TrainingRow};
 use super::{Band, LearnError, PointPrediction, Predictor};
+use crate::geom::matching::Row;
 use crate::geom::passes::PassClass;
 use serde::{Deserialize, Serialize};
 
@@ -598,32 +599,6 @@ impl Store {
         })
     }
 
-    /// Per sample point j of `pass`, the geometry at the other augmented rows Eq. 12 gives
-    /// model j, each at its place on this pass (where [`Observation`] puts its rows).
-    fn cell_geometry(
-        &self,
-        geom: &Geometry,
-        pass: usize,
-        n_points: usize,
-    ) -> Result<Vec<Vec<GeomFeatures>>, LearnError> {
-        let (_, table, row) = geom.table_of(pass).ok_or(LearnError::NotMatched { pass })?;
-        let assign = self.assignment(n_points);
-        let na = assign.len();
-        let lc = table.s_star_mm.last().copied().unwrap_or(0.0);
-        let mut cells = vec![Vec::new(); n_points];
-        for (k, &j) in assign.iter().enumerate() {
-            if own_row(j, na, n_points) == Some(k) {
-                continue;
-            }
-            let st = lc * k as f64 / (na.max(2) - 1) as f64;
-            let s_mm = row.from_contour(st, &table.s_star_mm);
-            if let Some(c) = cells.get_mut(j) {
-                c.push(GeomFeatures::at(geom, pass, s_mm));
-            }
-        }
-        Ok(cells)
-    }
-
     /// Whether log pass `from` may train the models of pass `to` under `strategy`.
     fn trains(&self, geom: &Geometry, strategy: Strategy, from: usize, to: usize) -> bool {
         let table = |p| geom.table_of(p).map(|t| t.0);
@@ -819,12 +794,12 @@ impl Store {
         pass: usize,
         strategy: Strategy,
     ) -> Result<PassPredictor, LearnError> {
-        let (set, _) = self.model_set(geom, pass, strategy)?;
-        let (_, _, row) = geom.table_of(pass).ok_or(LearnError::NotMatched { pass })?;
+        let (set, assign) = self.model_set(geom, pass, strategy)?;
+        let (_, table, row) = geom.table_of(pass).ok_or(LearnError::NotMatched { pass })?;
         let mut order: Vec<usize> = (0..row.s_mm.len()).collect();
         order.sort_by(|&a, &b| row.s_mm[a].total_cmp(&row.s_mm[b]).then(a.cmp(&b)));
         let [contour, torque] = set.posts;
-        let cells = self.cell_geometry(geom, pass, row.s_mm.len())?;
+        let cells = cell_geometry(geom, pass, (&table.s_star_mm, row), &assign);
         let points = order
             .iter()
             .map(|&j| PointModel {
@@ -1024,6 +999,31 @@ impl PassPredictor {
             })
             .collect()
     }
+}
+
+/// Per sample point j of `pass`, the geometry at the other augmented rows that `assign`
+/// (Eq. 12, the store's assignment) gives model j, each at its place on this pass (where
+/// [`Observation`] puts its rows); `s_star_mm` and `row` are the pass's matching table.
+fn cell_geometry(
+    geom: &Geometry,
+    pass: usize,
+    (s_star_mm, row): (&[f64], &Row),
+    assign: &[usize],
+) -> Vec<Vec<GeomFeatures>> {
+    let (na, n_points) = (assign.len(), s_star_mm.len());
+    let lc = s_star_mm.last().copied().unwrap_or(0.0);
+    let mut cells = vec![Vec::new(); n_points];
+    for (k, &j) in assign.iter().enumerate() {
+        if own_row(j, na, n_points) == Some(k) {
+            continue;
+        }
+        let st = lc * k as f64 / (na.max(2) - 1) as f64;
+        let s_mm = row.from_contour(st, s_star_mm);
+        if let Some(c) = cells.get_mut(j) {
+            c.push(GeomFeatures::at(geom, pass, s_mm));
+        }
+    }
+    cells
 }
 
 /// The augmented row (of `na`) that sits on sample point j (of `n_points`): the nearest in
