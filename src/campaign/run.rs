@@ -386,7 +386,6 @@ fn quality(
         total += 1;
         covered += usize::from(m.contour_error_um <= p.contour_error_um.bound());
         if let Some(t) = m.torque_nm {
-            let p = predictor.predict(j, m.torque_feed_mm_s);
             total += 1;
             covered += usize::from(t <= p.torque_nm.bound());
         }
@@ -1055,17 +1054,10 @@ fn model_chart(
         (vec![], vec![], vec![], vec![], vec![], vec![]);
     for (j, m) in measured.iter().enumerate() {
         let Some(m) = m else { continue };
+        let p = predictor.predict(j, m.feed_mm_s);
         let (band, value, max) = match quantity {
-            Quantity::ContourError => (
-                predictor.predict(j, m.feed_mm_s).contour_error_um,
-                Some(m.contour_error_um),
-                maxima[j].0,
-            ),
-            Quantity::Torque => (
-                predictor.predict(j, m.torque_feed_mm_s).torque_nm,
-                m.torque_nm,
-                maxima[j].1,
-            ),
+            Quantity::ContourError => (p.contour_error_um, Some(m.contour_error_um), maxima[j].0),
+            Quantity::Torque => (p.torque_nm, m.torque_nm, maxima[j].1),
         };
         let Some(value) = value else { continue };
         let lower = band.mean - 3.0 * band.sigma;

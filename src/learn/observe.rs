@@ -28,17 +28,7 @@
 //! reduced estimate of that value, while the window maximum would be biased upward by the
 //! measurement noise (the maximum of ~20–50 noisy samples) and would mix in the neighbours'
 //! geometry, which the paper names as a cause of poorly learned peaks (Sec. 4.3).
-//! [`Aggregate::Max`] is available for a more conservative reading (the campaign's, whose
-//! limits bound peaks): a row then also keeps the feed of the sample that set its torque
-//! maximum, and the torque model takes that as its target's feed. The torque follows the
-//! chip load at once, so a window that holds a steep change of feed (out of a capped tooth
-//! root) peaks at its fast end, while its mean feed lies in between: read at the mean feed,
-//! such peaks lay 3–7σ over the torque bound on the gear's optimized passes (nomad3,
-//! seed 4), whose lowest coverage was 0.896. The contour error keeps the window's mean
-//! feed: its peak's own feed is bound up with the window's geometry (at the airfoil's nose
-//! the error peaks at the apex, where the feed is lowest), and read there it taught the
-//! first optimized finishing pass a falling slope in feed, and 16.1–19.3 µm against 15
-//! (nomad3, seeds 2 and 4).
+//! [`Aggregate::Max`] is available for a more conservative reading.
 
 use super::log::{Dropped, Log, LogSample, dropped_summary, tally};
 use super::{LearnError, LearnSettings};
@@ -207,12 +197,6 @@ pub struct TrainingRow {
     pub contour_error_um: f64,
     /// None when no sample of the window had a torque.
     pub torque_nm: Option<f64>,
-    /// With window maxima ([`Aggregate::Max`]), the feed of the sample whose torque was the
-    /// window's largest, mm/s: the feed the torque target was measured at. None with means
-    /// (the target's feed is then [`TrainingRow::feed_mm_s`]), without torque and in stores
-    /// written before. The contour error keeps the window's mean feed (see the module doc).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub torque_feed_mm_s: Option<f64>,
     /// Samples in the window.
     pub samples: usize,
     pub geom: GeomFeatures,
@@ -558,8 +542,6 @@ struct Acc {
     feed: f64,
     tq: f64,
     ntq: usize,
-    /// With maxima, the feed of the sample that set `tq`, mm/s.
-    tq_feed: f64,
 }
 
 /// The augmented windows along the innermost contour's s*, into which samples are reduced.
@@ -617,11 +599,11 @@ impl Windows<'_> {
             a.feed += v;
             a.n += 1;
             if let Some(t) = smp.torque_nm {
-                if !self.max {
-                    a.tq += t;
-                } else if a.ntq == 0 || t > a.tq {
-                    (a.tq, a.tq_feed) = (t, v);
-                }
+                a.tq = if self.max && a.ntq > 0 {
+                    a.tq.max(t)
+                } else {
+                    a.tq + t
+                };
                 a.ntq += 1;
             }
             report.samples_used += 1;
@@ -646,7 +628,6 @@ impl Windows<'_> {
                     feed_mm_s: a.feed / n,
                     contour_error_um: if max { a.err } else { a.err / n },
                     torque_nm: (a.ntq > 0).then(|| if max { a.tq } else { a.tq / a.ntq as f64 }),
-                    torque_feed_mm_s: (max && a.ntq > 0).then_some(a.tq_feed),
                     samples: a.n,
                     geom: GeomFeatures::at(geom, pass, s_mm),
                 })

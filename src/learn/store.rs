@@ -299,16 +299,6 @@ fn target(row: &TrainingRow, q: usize) -> Option<f64> {
     }
 }
 
-/// The feed `target(row, q)` was measured at, mm/s: for a torque maximum its own sample's
-/// feed (where a window holds a steep change of feed its peak lies at the fast end, the
-/// window's mean feed in the middle), else the window's mean feed (see `observe`).
-fn target_feed_mm_s(row: &TrainingRow, q: usize) -> f64 {
-    match row.torque_feed_mm_s {
-        Some(v) if q == TORQUE => v,
-        _ => row.feed_mm_s,
-    }
-}
-
 /// Fit statistics of one sample point's models.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ModelStats {
@@ -462,7 +452,6 @@ impl Store {
                         r.feed_mm_s,
                         r.contour_error_um,
                         r.torque_nm.unwrap_or(0.0),
-                        r.torque_feed_mm_s.unwrap_or(0.0),
                     ]
                     .iter()
                     .all(|v| v.is_finite())
@@ -547,8 +536,7 @@ impl Store {
                     };
                     for q in [CONTOUR, TORQUE] {
                         if let Some(y) = target(row, q) {
-                            let v = target_feed_mm_s(row, q);
-                            out[q][j].add(&phi(self.features(q), v, &row.geom), y);
+                            out[q][j].add(&phi(self.features(q), row.feed_mm_s, &row.geom), y);
                         }
                     }
                 }
@@ -557,26 +545,21 @@ impl Store {
             .collect()
     }
 
-    /// Per quantity and log, the highest feed of its targets at each sample point
-    /// (`target_feed_mm_s`), mm/s (0 where it has none).
-    fn log_feed_hi(&self, assign: &[usize], n_points: usize) -> [Vec<Vec<f64>>; 2] {
-        [CONTOUR, TORQUE].map(|q| {
-            self.logs
-                .iter()
-                .map(|r| {
-                    let mut hi = vec![0.0f64; n_points];
-                    for (k, row) in r.observation.rows.iter().enumerate() {
-                        let h = assign.get(k).and_then(|&j| hi.get_mut(j));
-                        if let (Some(row), Some(h)) = (row, h)
-                            && target(row, q).is_some()
-                        {
-                            *h = h.max(target_feed_mm_s(row, q));
-                        }
+    /// Per log, the highest feed of its rows at each sample point, mm/s (0 where it has none).
+    fn log_feed_hi(&self, assign: &[usize], n_points: usize) -> Vec<Vec<f64>> {
+        self.logs
+            .iter()
+            .map(|r| {
+                let mut hi = vec![0.0f64; n_points];
+                for (k, row) in r.observation.rows.iter().enumerate() {
+                    if let (Some(row), Some(h)) = (row, assign.get(k).and_then(|&j| hi.get_mut(j)))
+                    {
+                        *h = h.max(row.feed_mm_s);
                     }
-                    hi
-                })
-                .collect()
-        })
+                }
+                hi
+            })
+            .collect()
     }
 
     /// Per quantity and sample point j, the mean excess over the logs `used` of the
@@ -702,7 +685,7 @@ impl Store {
         let feed_hi_mm_s = [CONTOUR, TORQUE].map(|q| {
             feed_hi(
                 &trusted_feed_logs(q, &used, class_of, Some(class)),
-                &feeds[q],
+                &feeds,
                 n_points,
             )
         });
@@ -730,9 +713,9 @@ impl Store {
         strategy: Strategy,
         (ti, class): (usize, PassClass),
         assign: &[usize],
-        (stats, feeds): (&[LogStats], &[Vec<Vec<f64>>; 2]),
+        (stats, feeds): (&[LogStats], &[Vec<f64>]),
     ) -> (Residuals, Residuals, Vec<ReplayStep>) {
-        let n_points = feeds[CONTOUR].first().map_or(0, Vec::len);
+        let n_points = feeds.first().map_or(0, Vec::len);
         let pass_of = |i: usize| self.logs[i].observation.pass;
         let mut all = Residuals::new();
         let mut of_class = Residuals::new();
@@ -760,7 +743,7 @@ impl Store {
             let hi = [CONTOUR, TORQUE].map(|q| {
                 feed_hi(
                     &trusted_feed_logs(q, &before, class_of, class_k),
-                    &feeds[q],
+                    feeds,
                     n_points,
                 )
             });
@@ -771,17 +754,16 @@ impl Store {
                     continue;
                 };
                 for q in [CONTOUR, TORQUE] {
-                    let v = target_feed_mm_s(row, q);
-                    let beyond = beyond_mm_s(v, hi[q].get(j).copied().unwrap_or(0.0));
+                    let beyond = beyond_mm_s(row.feed_mm_s, hi[q].get(j).copied().unwrap_or(0.0));
                     if let Some(y) = target(row, q) {
-                        let phi_j = phi(self.features(q), v, &row.geom);
+                        let phi_j = phi(self.features(q), row.feed_mm_s, &row.geom);
                         let e = y - posts[q][j].mean_at(&phi_j);
                         let at = (k, before.len());
-                        all.add(q, at, e, (v, beyond));
+                        all.add(q, at, e, (row.feed_mm_s, beyond));
                         if same_class {
-                            of_class.add(q, at, e, (v, beyond));
+                            of_class.add(q, at, e, (row.feed_mm_s, beyond));
                         }
-                        step.add(q, at, e, (v, 0.0));
+                        step.add(q, at, e, (row.feed_mm_s, 0.0));
                     }
                 }
             }
@@ -879,7 +861,7 @@ impl Store {
                     if let Some(y) = target(row, q) {
                         let e = y - set.posts[q][j].mean_at(&phi(
                             self.features(q),
-                            target_feed_mm_s(row, q),
+                            row.feed_mm_s,
                             &row.geom,
                         ));
                         ss[q][j] += e * e;
@@ -1012,7 +994,6 @@ impl PassPredictor {
                     .map(|r| PointMeasurement {
                         feed_mm_s: r.feed_mm_s,
                         contour_error_um: r.contour_error_um,
-                        torque_feed_mm_s: target_feed_mm_s(&r, TORQUE),
                         torque_nm: r.torque_nm,
                     })
             })
@@ -1102,12 +1083,8 @@ impl Predictor for PassPredictor {
 /// A measured value at one constraint point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PointMeasurement {
-    /// The window's mean feed, mm/s: the feed the contour error was measured at.
     pub feed_mm_s: f64,
     pub contour_error_um: f64,
-    /// The feed the torque was measured at, mm/s: with window maxima that of the peak's own
-    /// sample, else the window's mean feed (see [`TrainingRow::torque_feed_mm_s`]).
-    pub torque_feed_mm_s: f64,
     pub torque_nm: Option<f64>,
 }
 
@@ -1132,7 +1109,6 @@ pub fn prediction_rms(
         se += (m.contour_error_um - p.contour_error_um.mean).powi(2);
         ne += 1;
         if let Some(t) = m.torque_nm {
-            let p = predictor.predict(i, m.torque_feed_mm_s);
             st += (t - p.torque_nm.mean).powi(2);
             nt += 1;
         }

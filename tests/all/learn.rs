@@ -40,28 +40,17 @@ pub fn synth_log(
     err_um: &dyn Fn(f64) -> f64,
     torque: &dyn Fn(f64) -> f64,
 ) -> String {
-    let l = an.passes[pass].path.length();
-    synth_log_at(an, pass, &|_| feed_mm_s, (from * l, to * l), err_um, torque)
-}
-
-/// A log of `pass` whose feed at s is `feed_mm_s(s)`, over `s0..s1` (mm), as [`synth_log`].
-fn synth_log_at(
-    an: &Analysis,
-    pass: usize,
-    feed_mm_s: &dyn Fn(f64) -> f64,
-    (s0, s1): (f64, f64),
-    err_um: &dyn Fn(f64) -> f64,
-    torque: &dyn Fn(f64) -> f64,
-) -> String {
     let p = &an.passes[pass];
     let l = p.path.length();
     let mut out = String::from(
         "t_s,x_ref_mm,y_ref_mm,z_ref_mm,x_mm,y_mm,z_mm,spindle_torque_nm,spindle_rpm\n",
     );
-    let (mut s, mut k) = (s0, 0usize);
-    while s <= s1 + 1e-9 {
+    let (s0, s1) = (from * l, to * l);
+    let n = ((s1 - s0) / feed_mm_s / 0.001).floor() as usize;
+    for k in 0..=n {
         let t = k as f64 * 0.001;
-        let q = p.path.at(s.min(l));
+        let s = (s0 + feed_mm_s * t).min(l);
+        let q = p.path.at(s);
         let e = err_um(s) / 1000.0;
         let m = [q.p[0] - e * q.t[1], q.p[1] + e * q.t[0]];
         writeln!(
@@ -76,8 +65,6 @@ fn synth_log_at(
             torque(s)
         )
         .unwrap();
-        s += feed_mm_s(s) * 0.001;
-        k += 1;
     }
     out
 }
@@ -110,91 +97,6 @@ fn learn_log_reader_and_locator_recover_known_values() {
     assert!(worst[0] < 0.01, "feed off by {} mm/s", worst[0]);
     assert!(worst[1] < 0.3, "contour error off by {} µm", worst[1]);
     assert!(worst[2] < 2e-4, "torque off by {} N·m", worst[2]);
-}
-
-#[test]
-fn learn_window_torque_maxima_keep_the_feed_they_were_measured_at() {
-    // The feed steps from 4 to 12 mm/s in the middle of the pass and the torque rises with
-    // it: the window that holds the step peaks at its 12 mm/s end, and its row must say so,
-    // where its mean feed lies in between.
-    let an = analysis("tensile.nc");
-    let geom = geometry(&an);
-    let pass = 1;
-    let l = an.passes[pass].path.length();
-    let feed = move |s: f64| if s < 0.5 * l { 4.0 } else { 12.0 };
-    let err = |_: f64| 5.0;
-    // The torque also grows a little along the pass, so that a window's peak is its last
-    // sample (the one at the step reads the mean of the feeds either side).
-    let tq = move |s: f64| 0.002 * feed(s) + 1e-4 * s / l;
-    let text = synth_log_at(&an, pass, &feed, (0.0, l), &err, &tq);
-    let log = Log::from_csv(&text).unwrap();
-    let mut settings = LearnSettings::default();
-    settings.locate.aggregate = feedopt::learn::Aggregate::Max;
-    let obs = Observation::new(&geom, pass, &log, &settings).unwrap();
-    let rows: Vec<&TrainingRow> = obs.rows.iter().flatten().collect();
-    let step = rows
-        .iter()
-        .find(|r| r.feed_mm_s > 5.0 && r.feed_mm_s < 11.0)
-        .expect("a window holds the step");
-    assert_eq!(step.torque_feed_mm_s.map(f64::round), Some(12.0));
-    assert!((step.torque_nm.unwrap() - 0.024).abs() < 1e-4);
-    for r in &rows {
-        let v = r.torque_feed_mm_s.unwrap();
-        assert!(
-            v >= r.feed_mm_s - 0.5,
-            "peak at {v} mm/s in a window at {}",
-            r.feed_mm_s
-        );
-    }
-    // With means the target's feed is the window's own: no feed of a peak is kept.
-    let mean = Observation::new(&geom, pass, &log, &LearnSettings::default()).unwrap();
-    assert!(
-        mean.rows
-            .iter()
-            .flatten()
-            .all(|r| r.torque_feed_mm_s.is_none())
-    );
-}
-
-#[test]
-fn learn_torque_peak_of_a_feed_step_is_predicted_at_its_own_feed() {
-    // Two passes of one family at constant feeds teach the torque 0.002 N·m per mm/s; the
-    // next pass steps from 4 to 12 mm/s at one of its sample points. The window there peaks
-    // at 0.024 N·m, at its 12 mm/s end: the model reads it right at that sample's feed, and
-    // would read it 0.008 N·m low at the window's mean feed.
-    let an = analysis("tensile.nc");
-    let geom = geometry(&an);
-    let mut settings = LearnSettings::default();
-    settings.locate.aggregate = feedopt::learn::Aggregate::Max;
-    let mut store = Store::new(&geom, settings.clone(), Strategy::PassToPass).unwrap();
-    let tq_at = |v: f64| 0.002 * v;
-    let err = |_: f64| 5.0;
-    for (pass, v) in [(1, 4.0), (7, 12.0)] {
-        let l = an.passes[pass].path.length();
-        let tq = move |s: f64| tq_at(v) + 1e-5 * s / l;
-        let log = Log::from_csv(&synth_log(&an, pass, v, 0.0, 1.0, &err, &tq)).unwrap();
-        store.add(
-            Observation::new(&geom, pass, &log, &settings).unwrap(),
-            "constant",
-        );
-    }
-    let pass = 13;
-    let p = store.predictor(&geom, pass).unwrap().at_points();
-    let l = an.passes[pass].path.length();
-    let step_mm = p.points_s_mm()[50];
-    let feed = move |s: f64| if s < step_mm { 4.0 } else { 12.0 };
-    let tq = move |s: f64| tq_at(feed(s)) + 1e-5 * s / l;
-    let log = Log::from_csv(&synth_log_at(&an, pass, &feed, (0.0, l), &err, &tq)).unwrap();
-    let obs = Observation::new(&geom, pass, &log, &settings).unwrap();
-    let m = p.measured_points(&obs)[50].expect("the step's point is measured");
-    assert!(m.feed_mm_s > 5.0 && m.feed_mm_s < 11.0, "{m:?}");
-    assert!((m.torque_feed_mm_s - 12.0).abs() < 0.1, "{m:?}");
-    let t = m.torque_nm.unwrap();
-    let at_peak = p.predict(50, m.torque_feed_mm_s).torque_nm;
-    assert!((at_peak.mean - t).abs() < 5e-4, "{at_peak:?} against {t}");
-    assert!(t <= at_peak.bound());
-    let at_mean = p.predict(50, m.feed_mm_s).torque_nm;
-    assert!(t - at_mean.mean > 0.005, "{at_mean:?} against {t}");
 }
 
 #[test]
@@ -310,7 +212,6 @@ fn synth_observation(geom: &Geometry, pass: usize, v: f64, rng: &mut Rng) -> Obs
                 feed_mm_s: feed,
                 contour_error_um: truth_err(feed, &g) + 0.5 * rng.normal(),
                 torque_nm: Some(truth_tq(feed, &g) + 0.001 * rng.normal()),
-                torque_feed_mm_s: None,
                 samples: 30,
                 geom: g,
             })
@@ -409,7 +310,6 @@ fn learn_noise_adaptation_follows_eq_9_10() {
                     feed_mm_s: 6.0,
                     contour_error_um: c(j),
                     torque_nm: Some(c(j) / 1000.0),
-                    torque_feed_mm_s: None,
                     samples: 10,
                     geom: GeomFeatures::at(&geom, pass, s),
                 })
