@@ -544,6 +544,13 @@ struct Acc {
     ntq: usize,
 }
 
+/// Where augmented row k of `na` sits on a pass, mm: uniform in s* along the innermost
+/// contour (`s_star_mm`, the pass's matching table), mapped onto the pass by `row`.
+pub(super) fn augmented_row_s_mm(k: usize, na: usize, s_star_mm: &[f64], row: &Row) -> f64 {
+    let lc = s_star_mm.last().copied().unwrap_or(0.0);
+    row.from_contour(lc * k as f64 / (na.max(2) - 1) as f64, s_star_mm)
+}
+
 /// The augmented windows along the innermost contour's s*, into which samples are reduced.
 struct Windows<'a> {
     na: usize,
@@ -613,15 +620,14 @@ impl Windows<'_> {
 
     /// One training row per window that has samples, at the window's s on the pass.
     fn rows(&self, geom: &Geometry, pass: usize, acc: &[Acc]) -> Vec<Option<TrainingRow>> {
-        let (na, lc, max) = (self.na, self.contour_length_mm(), self.max);
+        let (na, max) = (self.na, self.max);
         acc.iter()
             .enumerate()
             .map(|(k, a)| {
                 if a.n == 0 {
                     return None;
                 }
-                let st = lc * k as f64 / (na - 1) as f64;
-                let s_mm = self.row.from_contour(st, self.s_star);
+                let s_mm = augmented_row_s_mm(k, na, self.s_star, self.row);
                 let n = a.n as f64;
                 Some(TrainingRow {
                     s_mm,

@@ -37,7 +37,9 @@
 use super::blr::{Posterior, Stats, scales};
 use super::log::Log;
 use super::noise::{CONTOUR, Noise, Residuals, TORQUE, beyond_mm_s};
-use super::observe::{GeomFeatures, Geometry, LocateSettings, LogReport, Observation, TrainingRow};
+use super::observe::{
+    GeomFeatures, Geometry, LocateSettings, LogReport, Observation, TrainingRow, augmented_row_s_mm,
+};
 use super::{Band, LearnError, PointPrediction, Predictor};
 use crate::geom::matching::Row;
 use crate::geom::passes::PassClass;
@@ -1011,14 +1013,12 @@ fn cell_geometry(
     assign: &[usize],
 ) -> Vec<Vec<GeomFeatures>> {
     let (na, n_points) = (assign.len(), s_star_mm.len());
-    let lc = s_star_mm.last().copied().unwrap_or(0.0);
     let mut cells = vec![Vec::new(); n_points];
     for (k, &j) in assign.iter().enumerate() {
         if own_row(j, na, n_points) == Some(k) {
             continue;
         }
-        let st = lc * k as f64 / (na.max(2) - 1) as f64;
-        let s_mm = row.from_contour(st, s_star_mm);
+        let s_mm = augmented_row_s_mm(k, na, s_star_mm, row);
         if let Some(c) = cells.get_mut(j) {
             c.push(GeomFeatures::at(geom, pass, s_mm));
         }
