@@ -399,6 +399,76 @@ fn quality(
     })
 }
 
+/// The columns of a predicted pass's `points.csv` ([`points_csv`]).
+const POINTS_HEADER: [&str; 18] = [
+    "point",
+    "s_mm",
+    "feed_mm_s",
+    "contour_error_um",
+    "contour_error_mean_um",
+    "contour_error_sigma_um",
+    "contour_error_bound_um",
+    "torque_nm",
+    "torque_mean_nm",
+    "torque_sigma_nm",
+    "torque_bound_nm",
+    "cell_feed_max_mm_s",
+    "cell_peak_contour_error_um",
+    "cell_contour_error_bound_um",
+    "cell_peak_torque_nm",
+    "cell_torque_bound_nm",
+    "contour_error_limit_um",
+    "torque_limit_nm",
+];
+
+/// Per constraint point of a predicted pass, what [`quality`] and [`constraint_coverage`]
+/// compare, so that a script can check the report's coverages and widths: the measured row
+/// at the point (its feed, contour error and torque) against the point's own band at that
+/// feed (mean, σ, mean + 3σ), and the cell's peaks (`point_maxima`) against the bound the
+/// plan was held to at the cell's highest reference feed; `limits` are the pass's contour
+/// error (µm) and torque (N·m) limits. A field is empty where the log did not cover the point,
+/// logged no torque, or sampled no row of the cell.
+fn points_csv(
+    predictor: &PassPredictor,
+    measured: &[Option<learn::PointMeasurement>],
+    maxima: &[(f64, f64, f64)],
+    (limit_um, limit_nm): (f64, f64),
+) -> String {
+    let own = predictor.at_points();
+    let num = |v: Option<f64>| v.map(|v| format!("{v}")).unwrap_or_default();
+    let mut w = crate::csvio::csv_writer(256 * maxima.len() + 512);
+    // Writing into a Vec cannot fail, and every row has the header's length.
+    let _ = w.write_record(POINTS_HEADER);
+    for (i, &s_mm) in predictor.points_s_mm().iter().enumerate() {
+        let m = measured.get(i).copied().flatten();
+        let band = m.map(|m| own.predict(i, m.feed_mm_s));
+        let cell = maxima.get(i).copied().filter(|c| c.2 > 0.0);
+        let bound = cell.map(|c| predictor.predict(i, c.2));
+        let row = [
+            Some(i as f64),
+            Some(s_mm),
+            m.map(|m| m.feed_mm_s),
+            m.map(|m| m.contour_error_um),
+            band.map(|b| b.contour_error_um.mean),
+            band.map(|b| b.contour_error_um.sigma),
+            band.map(|b| b.contour_error_um.bound()),
+            m.and_then(|m| m.torque_nm),
+            band.map(|b| b.torque_nm.mean),
+            band.map(|b| b.torque_nm.sigma),
+            band.map(|b| b.torque_nm.bound()),
+            cell.map(|c| c.2),
+            cell.map(|c| c.0),
+            bound.map(|b| b.contour_error_um.bound()),
+            cell.map(|c| c.1),
+            bound.map(|b| b.torque_nm.bound()),
+            Some(limit_um),
+            Some(limit_nm),
+        ];
+        let _ = w.write_record(row.map(num));
+    }
+    crate::csvio::csv_text(w)
+}
+
 /// The share of the points' cell peaks (contour error and torque, `point_maxima`) under the
 /// bound the optimizer constrained (`predictor` with its cells' rows and excess) at the
 /// highest reference feed of the cell: what the cap planner guarantees is that no feed in a
@@ -861,6 +931,14 @@ impl<'a> Campaign<'a> {
             let csv = traj.to_csv();
             write(&pdir, "trajectory.csv", csv.as_bytes(), &mut files, &rel)?;
             write(&pdir, "log.csv", log_csv.as_bytes(), &mut files, &rel)?;
+            if let Some((predictor, points, maxima)) = &measured.plotted {
+                let limits = (
+                    self.limits.contour_error_um(pass.class),
+                    self.limits.torque_nm,
+                );
+                let csv = points_csv(predictor, points, maxima, limits);
+                write(&pdir, "points.csv", csv.as_bytes(), &mut files, &rel)?;
+            }
         }
         if self.geom.table_of(id).is_some() {
             let json = self.store.to_json();
@@ -1138,9 +1216,10 @@ pub fn cycle_time_chart(report: &CampaignReport) -> BarChart {
 }
 
 /// The files a campaign writes into each `pass_NN/` folder.
-const PASS_FILES: [&str; 6] = [
+const PASS_FILES: [&str; 7] = [
     "trajectory.csv",
     "log.csv",
+    "points.csv",
     "model.json",
     "feed.svg",
     "contour_error.svg",
@@ -1246,6 +1325,7 @@ mod tests {
             std::fs::create_dir_all(dir.join(p)).unwrap();
             std::fs::write(dir.join(p).join("log.csv"), "old").unwrap();
             std::fs::write(dir.join(p).join("feed.svg"), "old").unwrap();
+            std::fs::write(dir.join(p).join("points.csv"), "old").unwrap();
         }
         std::fs::write(dir.join("pass_12/notes.txt"), "mine").unwrap();
         std::fs::create_dir_all(dir.join("pass_x")).unwrap();
@@ -1254,6 +1334,7 @@ mod tests {
         assert!(!dir.join("pass_03").exists());
         assert!(!dir.join("pass_12/log.csv").exists());
         assert!(!dir.join("pass_12/feed.svg").exists());
+        assert!(!dir.join("pass_12/points.csv").exists());
         assert!(dir.join("pass_12/notes.txt").exists());
         assert!(dir.join("pass_x/log.csv").exists());
         let _ = std::fs::remove_dir_all(&dir);

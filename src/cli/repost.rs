@@ -104,9 +104,10 @@ pub fn pass_of_log(path: &Path) -> Option<usize> {
 }
 
 /// Why a CSV file in a logs folder is not a measurement log (`feedopt campaign` writes
-/// `trajectory.csv` beside `log.csv`), from its header: a log has the measured position and
-/// the spindle torque (`x_mm`, `y_mm`, `spindle_torque_nm`). `None` for a log, or a file that
-/// cannot be read (reading it then says why).
+/// `trajectory.csv`, and on a predicted pass `points.csv`, beside `log.csv`), from its
+/// header: a log has the measured position and the spindle torque (`x_mm`, `y_mm`,
+/// `spindle_torque_nm`). `None` for a log, or a file that cannot be read (reading it then
+/// says why).
 fn not_a_log(path: &Path) -> Option<String> {
     use std::io::BufRead;
     let f = std::fs::File::open(path).ok()?;
@@ -120,7 +121,9 @@ fn not_a_log(path: &Path) -> Option<String> {
     if missing.is_empty() {
         return None;
     }
-    let what = if names.contains(&"feed_mm_s") {
+    let what = if names.contains(&"cell_peak_contour_error_um") {
+        "a campaign's per-point predictions (points.csv), not a log"
+    } else if names.contains(&"feed_mm_s") {
         "a trajectory, not a log"
     } else {
         "not a log"
@@ -468,6 +471,14 @@ mod tests {
             "{why}"
         );
         assert_eq!(not_a_log(&log), None);
+        let points = dir.join("points.csv");
+        std::fs::write(
+            &points,
+            "point,s_mm,feed_mm_s,contour_error_um,torque_nm,cell_peak_contour_error_um\n",
+        )
+        .unwrap();
+        let why = not_a_log(&points).unwrap();
+        assert!(why.contains("points.csv") && why.contains("x_mm"), "{why}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -78,6 +78,44 @@ fn campaign_small_part_optimizes_faster_within_limits() {
         "{q:?}"
     );
     assert!(report.total.cycle_time_s < report.total.conservative_time_s);
+    // points.csv holds what the coverages compare: counted from it, they are the report's.
+    let text = std::fs::read_to_string(dir.join("pass_03/points.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<Option<f64>>> = lines
+        .map(|l| l.split(',').map(|f| f.parse().ok()).collect())
+        .collect();
+    assert_eq!(rows.len(), 101);
+    let share = |pairs: &[(&str, &str)]| {
+        let (mut held, mut total) = (0usize, 0usize);
+        for r in &rows {
+            for (value, bound) in pairs {
+                if let (Some(v), Some(b)) = (r[col(value)], r[col(bound)]) {
+                    held += usize::from(v <= b);
+                    total += 1;
+                }
+            }
+        }
+        held as f64 / total as f64
+    };
+    let points = [
+        ("contour_error_um", "contour_error_bound_um"),
+        ("torque_nm", "torque_bound_nm"),
+    ];
+    let cells = [
+        ("cell_peak_contour_error_um", "cell_contour_error_bound_um"),
+        ("cell_peak_torque_nm", "cell_torque_bound_nm"),
+    ];
+    assert_eq!(share(&points), q.bound_coverage);
+    assert_eq!(share(&cells), q.constraint_coverage);
+    assert!(last.files.iter().any(|f| f == "pass_03/points.csv"));
+    assert!(
+        !report.passes[0]
+            .files
+            .iter()
+            .any(|f| f.ends_with("points.csv"))
+    );
     // The files the report names exist; the report is JSON with the fields.
     for p in &report.passes {
         for f in &p.files {
