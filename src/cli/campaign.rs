@@ -38,7 +38,8 @@ pub struct CampaignArgs {
     /// Machine only the first N levels.
     #[arg(long, value_name = "N")]
     pub levels: Option<usize>,
-    /// Do not write the per-pass trajectory and log CSV files (about 100 bytes per ms).
+    /// Do not write the per-pass CSV files: trajectory and log (about 100 bytes per ms), and
+    /// on a predicted pass points.csv (each sample point's prediction against its measurement).
     #[arg(long)]
     pub no_csv: bool,
     /// Do not write SVG charts.
