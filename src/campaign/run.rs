@@ -11,7 +11,9 @@ use super::report::{CampaignReport, PassReport, PredictionQuality, Totals, Viola
 use crate::geom::passes::{self, Analysis, Pass, PassClass};
 use crate::geom::path::Path as GeomPath;
 use crate::interp::{self, Segment};
-use crate::learn::{self, Geometry, LearnSettings, PassPredictor, Predictor, Store};
+use crate::learn::{
+    self, Geometry, LearnSettings, PassPredictor, PointPrediction, Predictor, Store,
+};
 use crate::limits::Limits;
 use crate::optim::OptimSettings;
 use crate::traj::{self, Trajectory};
@@ -363,24 +365,58 @@ pub(super) fn observe(
     learn::Observation::new(geom, id, &log, settings).map_err(|e| pass_err(id, e))
 }
 
-/// Prediction quality of `predictor` against the measured points, each at its measured feed,
-/// and of its constraint against each point's cell `maxima` (`point_maxima`).
-fn quality(
+/// One constraint point of a predicted pass, its prediction against its measurement: the
+/// measured row at the point with the point's own band at the row's feed (the model of the
+/// rows at the points, without the cells' excess the optimizer adds; see `PassPredictor`),
+/// and the cell's peaks (`point_maxima`: contour error µm, torque N·m, highest reference
+/// feed mm/s) with the bound the optimizer constrained at that feed. What [`quality`] counts
+/// and `points.csv` ([`points_csv`]) lists.
+#[derive(Debug, Clone, Copy)]
+struct PointCheck {
+    s_mm: f64,
+    /// None where the log did not cover the point.
+    row: Option<(learn::PointMeasurement, PointPrediction)>,
+    /// None where the log sampled no row of the cell.
+    cell: Option<((f64, f64, f64), PointPrediction)>,
+}
+
+/// The [`PointCheck`] of each point of `predictor` (`own` its [`PassPredictor::at_points`],
+/// `measured` the rows there, `maxima` the cells' peaks), in the predictor's order.
+fn point_checks(
     predictor: &PassPredictor,
-    obs: &learn::Observation,
+    own: &PassPredictor,
+    measured: &[Option<learn::PointMeasurement>],
     maxima: &[(f64, f64, f64)],
+) -> Vec<PointCheck> {
+    let points = predictor.points_s_mm().iter().enumerate();
+    points
+        .map(|(i, &s_mm)| PointCheck {
+            s_mm,
+            row: measured
+                .get(i)
+                .copied()
+                .flatten()
+                .map(|m| (m, own.predict(i, m.feed_mm_s))),
+            cell: maxima
+                .get(i)
+                .copied()
+                .filter(|c| c.2 > 0.0)
+                .map(|c| (c, predictor.predict(i, c.2))),
+        })
+        .collect()
+}
+
+/// Prediction quality of `own`, the points' own models, against the `measured` rows, each at
+/// its measured feed, and of the constraint against each point's cell peaks (`checks`).
+fn quality(
+    own: &PassPredictor,
+    measured: &[Option<learn::PointMeasurement>],
+    checks: &[PointCheck],
 ) -> Option<PredictionQuality> {
-    let constraint_coverage = constraint_coverage(predictor, maxima);
-    // The bound as a model of the rows at the points, without the cells' excess the
-    // optimizer adds (see `PassPredictor`).
-    let predictor = &predictor.at_points();
-    let measured = predictor.measured_points(obs);
-    let rms = learn::prediction_rms(predictor, &measured);
+    let rms = learn::prediction_rms(own, measured);
     let (mut covered, mut total) = (0usize, 0usize);
     let (mut width_sum, mut width_n) = (0.0, 0usize);
-    for (j, m) in measured.iter().enumerate() {
-        let Some(m) = m else { continue };
-        let p = predictor.predict(j, m.feed_mm_s);
+    for (m, p) in checks.iter().filter_map(|c| c.row) {
         width_sum += p.contour_error_um.bound() - p.contour_error_um.mean;
         width_n += 1;
         total += 1;
@@ -395,7 +431,7 @@ fn quality(
         prediction_rms_torque_nm: rms.torque_nm,
         bound_coverage: covered as f64 / total as f64,
         bound_half_width_contour_error_um: width_sum / width_n.max(1) as f64,
-        constraint_coverage,
+        constraint_coverage: constraint_coverage(checks),
     })
 }
 
@@ -421,32 +457,23 @@ const POINTS_HEADER: [&str; 18] = [
     "torque_limit_nm",
 ];
 
-/// Per constraint point of a predicted pass, what [`quality`] and [`constraint_coverage`]
-/// compare, so that a script can check the report's coverages and widths: the measured row
-/// at the point (its feed, contour error and torque) against the point's own band at that
-/// feed (mean, σ, mean + 3σ), and the cell's peaks (`point_maxima`) against the bound the
-/// plan was held to at the cell's highest reference feed; `limits` are the pass's contour
-/// error (µm) and torque (N·m) limits. A field is empty where the log did not cover the point,
-/// logged no torque, or sampled no row of the cell.
-fn points_csv(
-    predictor: &PassPredictor,
-    measured: &[Option<learn::PointMeasurement>],
-    maxima: &[(f64, f64, f64)],
-    (limit_um, limit_nm): (f64, f64),
-) -> String {
-    let own = predictor.at_points();
+/// The `checks` of a predicted pass as CSV, so that a script can check the report's
+/// coverages and widths: per point the measured row (feed, contour error, torque) against
+/// the point's own band at that feed (mean, σ, mean + 3σ), and the cell's peaks against the
+/// bound the plan was held to at the cell's highest reference feed; `limits` are the pass's
+/// contour error (µm) and torque (N·m) limits. A field is empty where the log did not cover
+/// the point, logged no torque, or sampled no row of the cell.
+fn points_csv(checks: &[PointCheck], (limit_um, limit_nm): (f64, f64)) -> String {
     let num = |v: Option<f64>| v.map(|v| format!("{v}")).unwrap_or_default();
-    let mut w = crate::csvio::csv_writer(256 * maxima.len() + 512);
+    let mut w = crate::csvio::csv_writer(256 * checks.len() + 512);
     // Writing into a Vec cannot fail, and every row has the header's length.
     let _ = w.write_record(POINTS_HEADER);
-    for (i, &s_mm) in predictor.points_s_mm().iter().enumerate() {
-        let m = measured.get(i).copied().flatten();
-        let band = m.map(|m| own.predict(i, m.feed_mm_s));
-        let cell = maxima.get(i).copied().filter(|c| c.2 > 0.0);
-        let bound = cell.map(|c| predictor.predict(i, c.2));
+    for (i, c) in checks.iter().enumerate() {
+        let (m, band) = (c.row.map(|r| r.0), c.row.map(|r| r.1));
+        let (peak, bound) = (c.cell.map(|r| r.0), c.cell.map(|r| r.1));
         let row = [
             Some(i as f64),
-            Some(s_mm),
+            Some(c.s_mm),
             m.map(|m| m.feed_mm_s),
             m.map(|m| m.contour_error_um),
             band.map(|b| b.contour_error_um.mean),
@@ -456,10 +483,10 @@ fn points_csv(
             band.map(|b| b.torque_nm.mean),
             band.map(|b| b.torque_nm.sigma),
             band.map(|b| b.torque_nm.bound()),
-            cell.map(|c| c.2),
-            cell.map(|c| c.0),
+            peak.map(|p| p.2),
+            peak.map(|p| p.0),
             bound.map(|b| b.contour_error_um.bound()),
-            cell.map(|c| c.1),
+            peak.map(|p| p.1),
             bound.map(|b| b.torque_nm.bound()),
             Some(limit_um),
             Some(limit_nm),
@@ -471,15 +498,12 @@ fn points_csv(
 
 /// The share of the points' cell peaks (contour error and torque, `point_maxima`) under the
 /// bound the optimizer constrained (`predictor` with its cells' rows and excess) at the
-/// highest reference feed of the cell: what the cap planner guarantees is that no feed in a
-/// cell exceeds the cap at which that bound meets the limit. 1 with no cell sampled.
-fn constraint_coverage(predictor: &PassPredictor, maxima: &[(f64, f64, f64)]) -> f64 {
+/// highest reference feed of the cell (`checks`): what the cap planner guarantees is that no
+/// feed in a cell exceeds the cap at which that bound meets the limit. 1 with no cell
+/// sampled.
+fn constraint_coverage(checks: &[PointCheck]) -> f64 {
     let (mut held, mut total) = (0usize, 0usize);
-    for (i, &(err_um, torque_nm, feed_mm_s)) in maxima.iter().enumerate() {
-        if feed_mm_s <= 0.0 {
-            continue;
-        }
-        let p = predictor.predict(i, feed_mm_s);
+    for ((err_um, torque_nm, _), p) in checks.iter().filter_map(|c| c.cell) {
         held += usize::from(err_um <= p.contour_error_um.bound());
         held += usize::from(torque_nm <= p.torque_nm.bound());
         total += 2;
@@ -619,6 +643,9 @@ struct Measured {
     max_contour_error_um: f64,
     max_torque_nm: f64,
     plotted: Option<Plotted>,
+    /// Per point, the prediction against the measurement (`points.csv`); None where no model
+    /// predicted the pass.
+    checks: Option<Vec<PointCheck>>,
 }
 
 /// A pass's conservative profile and its two times.
@@ -876,6 +903,7 @@ impl<'a> Campaign<'a> {
                 max_contour_error_um: m.max_contour_error_um,
                 max_torque_nm: m.max_torque_nm,
                 plotted: None,
+                checks: None,
             });
         }
         let obs = observe(&self.geom, id, log_csv, &self.settings.learn)?;
@@ -885,7 +913,16 @@ impl<'a> Campaign<'a> {
             .predictor(&self.geom, id)
             .map_err(|e| pass_err(id, e))?;
         let maxima = point_maxima(&pass.path, log, s_ref, points.points_s_mm());
-        let prediction = predictor.and_then(|p| quality(p, &obs, &maxima));
+        let checked = predictor.map(|p| {
+            let own = p.at_points();
+            let measured = own.measured_points(&obs);
+            let checks = point_checks(p, &own, &measured, &maxima);
+            (quality(&own, &measured, &checks), checks)
+        });
+        let (prediction, checks) = match checked {
+            Some((q, c)) => (q, Some(c)),
+            None => (None, None),
+        };
         let e_max = self.limits.contour_error_um(pass.class);
         let violations = Violations {
             contour_error: maxima.iter().filter(|m| m.0 > e_max).count(),
@@ -902,6 +939,7 @@ impl<'a> Campaign<'a> {
             max_contour_error_um: maxima.iter().map(|m| m.0).fold(0.0, f64::max),
             max_torque_nm: maxima.iter().map(|m| m.1).fold(0.0, f64::max),
             plotted,
+            checks,
         })
     }
 
@@ -931,12 +969,12 @@ impl<'a> Campaign<'a> {
             let csv = traj.to_csv();
             write(&pdir, "trajectory.csv", csv.as_bytes(), &mut files, &rel)?;
             write(&pdir, "log.csv", log_csv.as_bytes(), &mut files, &rel)?;
-            if let Some((predictor, points, maxima)) = &measured.plotted {
+            if let Some(checks) = &measured.checks {
                 let limits = (
                     self.limits.contour_error_um(pass.class),
                     self.limits.torque_nm,
                 );
-                let csv = points_csv(predictor, points, maxima, limits);
+                let csv = points_csv(checks, limits);
                 write(&pdir, "points.csv", csv.as_bytes(), &mut files, &rel)?;
             }
         }
