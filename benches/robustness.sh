@@ -17,7 +17,11 @@
 # seed and machine) and OUT_DIR/robustness.md (per run and part: pass-to-pass against
 # level-to-level, the paper's margin, violations, the last level against the oracle, the
 # lowest 3σ coverage of an optimized pass, of its points' own bounds and of the constraint,
-# and the finishing bound's half-width). Needs jq.
+# the finishing bound's half-width, and the calibration z sd of contour error and torque over
+# the optimized passes) and OUT_DIR/calibration.md (pass-to-pass, per machine, part, class and
+# the class's first optimized pass against its later ones: the measured rows standardized by
+# their points' own bands, z = (measured − mean) / σ, pooled; a calibrated σ gives z sd ≈ 1,
+# under 1 a band wider than the errors it covers, over 1 a narrower one). Needs jq.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -59,11 +63,38 @@ jq -r '
   def f1: if . == null then "-" else (. * 10 | round / 10 | tostring) end;
   def f3: if . == null then "-" else (. * 1000 | round / 1000 | tostring) end;
   def paper: {"airfoil": "16.4", "tensile": "13.1", "gear": "12.6"}[.];
-  "| machine | seed | part | p2p s | l2l s | p2p vs l2l % (paper) | violations p2p / l2l | last level p2p vs oracle % (confirmed) | min optimized coverage p2p | min constraint coverage p2p | finishing half-width µm p2p | fallbacks p2p |",
-  "|---|---|---|---|---|---|---|---|---|---|---|---|",
+  def f2: if . == null then "-" else (. * 100 | round / 100 | tostring) end;
+  "| machine | seed | part | p2p s | l2l s | p2p vs l2l % (paper) | violations p2p / l2l | last level p2p vs oracle % (confirmed) | min optimized coverage p2p | min constraint coverage p2p | finishing half-width µm p2p | z sd contour / torque p2p | fallbacks p2p |",
+  "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
   (group_by([.machine, .seed, .part])[]
    | (map(select(.strategy == "pass-to-pass"))[0]) as $p
    | (map(select(.strategy == "level-to-level"))[0]) as $l
-   | "| \($p.machine) | \($p.seed) | \($p.part) | \($p.total_time_s | f1) | \($l.total_time_s | f1) | \(100 * ($l.total_time_s - $p.total_time_s) / $l.total_time_s | f1) (\($p.part | paper)) | \($p.violations) / \($l.violations) | \($p.last_level_vs_oracle | f1) (\($p.oracle_last_level_confirmed // "-")/\($p.oracle_last_level_passes // "-")) | \($p.min_optimized_bound_coverage | f3) | \($p.min_optimized_constraint_coverage | f3) | \($p.finishing_bound_half_width_um | f1) | \($p.fallbacks) |")
+   | "| \($p.machine) | \($p.seed) | \($p.part) | \($p.total_time_s | f1) | \($l.total_time_s | f1) | \(100 * ($l.total_time_s - $p.total_time_s) / $l.total_time_s | f1) (\($p.part | paper)) | \($p.violations) / \($l.violations) | \($p.last_level_vs_oracle | f1) (\($p.oracle_last_level_confirmed // "-")/\($p.oracle_last_level_passes // "-")) | \($p.min_optimized_bound_coverage | f3) | \($p.min_optimized_constraint_coverage | f3) | \($p.finishing_bound_half_width_um | f1) | \($p.optimized_calibration.contour_error.z_sd | f2) / \($p.optimized_calibration.torque.z_sd | f2) | \($p.fallbacks) |")
 ' "$out/robustness.json" > "$out/robustness.md"
 cat "$out/robustness.md"
+
+# Calibration per class: every optimized pass of every pass-to-pass campaign, the first of its
+# class in its campaign apart from the later ones, each quantity's z pooled over their points.
+for report in "$out"/*_seed*/*_pass-to-pass/report.json; do
+  [ -f "$report" ] || continue
+  run=$(basename "$(dirname "$(dirname "$report")")")
+  jq --arg m "${run%_seed*}" '.part as $part
+    | [.passes[] | select(.mode == "optimized" and .calibration != null)]
+    | group_by(.class)[] | sort_by(.id) | to_entries[]
+    | {machine: $m, part: $part, class: .value.class,
+       pass: (if .key == 0 then "first" else "later" end), calibration: .value.calibration}' \
+    "$report"
+done | jq -s -r '
+  def pool: (map(.points) | add) as $n
+    | if $n == 0 then null else
+        (map(.points * .z_mean) | add / $n) as $m
+        | {mean: $m, sd: ((map(.points * (.z_sd * .z_sd + .z_mean * .z_mean)) | add / $n)
+                          - $m * $m | if . < 0 then 0 else . end | sqrt)} end;
+  def f2: if . == null then "-" else (. * 100 | round / 100 | tostring) end;
+  def cell: if . == null then "-" else "\(.mean | f2) / \(.sd | f2)" end;
+  "| machine | part | class | pass | passes | contour error z mean / sd | torque z mean / sd |",
+  "|---|---|---|---|---|---|---|",
+  (group_by([.machine, .part, .class, .pass])[]
+   | "| \(.[0].machine) | \(.[0].part) | \(.[0].class) | \(.[0].pass) | \(length) | \(map(.calibration.contour_error) | pool | cell) | \(map(.calibration.torque) | pool | cell) |")
+' > "$out/calibration.md"
+cat "$out/calibration.md"

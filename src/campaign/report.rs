@@ -38,6 +38,66 @@ pub struct PredictionQuality {
     /// Share of the points' cell peaks (both quantities, the samples the violations count)
     /// under the bound the optimizer constrained, read at the cell's highest reference feed.
     pub constraint_coverage: f64,
+    /// How the measured rows sit in the points' own bands (the rows `bound_coverage`
+    /// counts), per quantity: a check of σ itself, where coverage only counts the tail.
+    pub calibration: Calibration,
+}
+
+/// The measured rows of a pass standardized by their points' own bands, z = (measured −
+/// mean) / σ at the measured feed, per quantity. A calibrated band gives z a mean near 0 and
+/// a standard deviation near 1; a standard deviation under 1 is a σ wider than the errors it
+/// covers (the bound costs feed for nothing), over 1 a narrower one (the 3σ bound covers
+/// less than it claims).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Calibration {
+    pub contour_error: ZStats,
+    pub torque: ZStats,
+}
+
+/// The mean and standard deviation of standardized residuals z, and how many there were.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ZStats {
+    pub z_mean: f64,
+    pub z_sd: f64,
+    pub points: usize,
+}
+
+impl ZStats {
+    /// The statistics of `z` (non-finite values left out; zeros when none is left).
+    pub fn of(z: impl IntoIterator<Item = f64>) -> ZStats {
+        let (mut n, mut sum, mut sum_sq) = (0usize, 0.0, 0.0);
+        for v in z.into_iter().filter(|v| v.is_finite()) {
+            n += 1;
+            sum += v;
+            sum_sq += v * v;
+        }
+        ZStats::from_moments(n, sum, sum_sq)
+    }
+
+    /// The statistics of the union of the samples `parts` describe (each part weighted by
+    /// its points): what `of` gives on all their z at once.
+    pub fn pool<'a>(parts: impl IntoIterator<Item = &'a ZStats>) -> ZStats {
+        let (mut n, mut sum, mut sum_sq) = (0usize, 0.0, 0.0);
+        for p in parts {
+            let k = p.points as f64;
+            n += p.points;
+            sum += k * p.z_mean;
+            sum_sq += k * (p.z_sd * p.z_sd + p.z_mean * p.z_mean);
+        }
+        ZStats::from_moments(n, sum, sum_sq)
+    }
+
+    fn from_moments(n: usize, sum: f64, sum_sq: f64) -> ZStats {
+        if n == 0 {
+            return ZStats::default();
+        }
+        let mean = sum / n as f64;
+        ZStats {
+            z_mean: mean,
+            z_sd: (sum_sq / n as f64 - mean * mean).max(0.0).sqrt(),
+            points: n,
+        }
+    }
 }
 
 /// One pass of a campaign.
@@ -237,6 +297,9 @@ pub struct SummaryRow {
     /// 1 is a bound exactly as wide as the errors it covers; issue 15 asks for at most 2.
     /// Null without an optimized finishing pass.
     pub finishing_bound_width_to_spread: Option<f64>,
+    /// [`PredictionQuality::calibration`] pooled over the optimized passes (every point's z
+    /// at once); null without one.
+    pub optimized_calibration: Option<Calibration>,
     /// The cycle time of the campaign's last level, s.
     pub last_level_time_s: f64,
     /// The oracle's time of the same level (the sum over its passes of
@@ -336,6 +399,10 @@ impl SummaryRow {
             finishing_bound_width_to_spread: width
                 .zip(spread)
                 .and_then(|(w, s)| (s > 0.0).then(|| w / s)),
+            optimized_calibration: (!optimized.is_empty()).then(|| Calibration {
+                contour_error: ZStats::pool(optimized.iter().map(|q| &q.calibration.contour_error)),
+                torque: ZStats::pool(optimized.iter().map(|q| &q.calibration.torque)),
+            }),
             last_level_time_s: report.levels.last().map_or(0.0, |l| l.totals.cycle_time_s),
             oracle_last_level_time_s: None,
             last_level_vs_oracle: None,
@@ -547,6 +614,8 @@ mod tests {
             constraint_coverage: 0.5,
             ..Default::default()
         });
+        finishing.prediction.as_mut().unwrap().calibration.torque = ZStats::of([1.0, -1.0]);
+        rough.prediction.as_mut().unwrap().calibration.torque = ZStats::of([5.0]);
         rough.fallback = Some("slower".into());
         let mut r = CampaignReport {
             version: 1,
@@ -572,6 +641,13 @@ mod tests {
         assert_eq!(row.finishing_bound_width_to_spread, Some(6.0 / 4.5));
         assert_eq!(row.min_optimized_bound_coverage, Some(0.98));
         assert_eq!(row.min_optimized_constraint_coverage, Some(0.97));
+        // Calibration pools only the optimized passes' points.
+        let cal = row.optimized_calibration.unwrap();
+        assert_eq!(
+            (cal.torque.z_mean, cal.torque.z_sd, cal.torque.points),
+            (0.0, 1.0, 2)
+        );
+        assert_eq!(cal.contour_error.points, 0);
         assert_eq!(row.last_level_vs_oracle, None);
         assert!(summary_table(std::slice::from_ref(&row)).contains("vs oracle"));
         let oracle = LastLevelOracle {
@@ -612,5 +688,27 @@ mod tests {
             ),
             (None, None)
         );
+        assert_eq!(row.optimized_calibration, None);
+    }
+
+    #[test]
+    fn z_statistics_pool_to_those_of_all_the_points() {
+        let (a, b) = ([0.5, -1.0, 2.0], [3.0, 1.0]);
+        let all = ZStats::of(a.iter().chain(&b).copied());
+        let pooled = ZStats::pool(&[ZStats::of(a), ZStats::of(b)]);
+        assert_eq!(all.points, 5);
+        assert!((all.z_mean - 1.1).abs() < 1e-12, "{all:?}");
+        // Population variance of the five values: mean of squares 15.25 / 5 − 1.1².
+        assert!(
+            (all.z_sd - (15.25f64 / 5.0 - 1.21).sqrt()).abs() < 1e-12,
+            "{all:?}"
+        );
+        assert!((pooled.z_mean - all.z_mean).abs() < 1e-12);
+        assert!((pooled.z_sd - all.z_sd).abs() < 1e-12);
+        assert_eq!(pooled.points, 5);
+        // Non-finite z (a band without σ) are left out; none left is all zeros.
+        assert_eq!(ZStats::of([f64::NAN, 2.0]).points, 1);
+        assert_eq!(ZStats::of([f64::INFINITY]), ZStats::default());
+        assert_eq!(ZStats::pool(&[]), ZStats::default());
     }
 }

@@ -7,7 +7,9 @@
 
 use super::plots::{self, BarChart, LineChart, Series, Shade};
 use super::protocol::{self, Mode, Percents, Strategy};
-use super::report::{CampaignReport, PassReport, PredictionQuality, Totals, Violations};
+use super::report::{
+    Calibration, CampaignReport, PassReport, PredictionQuality, Totals, Violations, ZStats,
+};
 use crate::geom::passes::{self, Analysis, Pass, PassClass};
 use crate::geom::path::Path as GeomPath;
 use crate::interp::{self, Segment};
@@ -416,14 +418,17 @@ fn quality(
     let rms = learn::prediction_rms(own, measured);
     let (mut covered, mut total) = (0usize, 0usize);
     let (mut width_sum, mut width_n) = (0.0, 0usize);
+    let (mut z_contour, mut z_torque) = (Vec::new(), Vec::new());
     for (m, p) in checks.iter().filter_map(|c| c.row) {
         width_sum += p.contour_error_um.bound() - p.contour_error_um.mean;
         width_n += 1;
         total += 1;
         covered += usize::from(m.contour_error_um <= p.contour_error_um.bound());
+        z_contour.push(p.contour_error_um.z(m.contour_error_um));
         if let Some(t) = m.torque_nm {
             total += 1;
             covered += usize::from(t <= p.torque_nm.bound());
+            z_torque.push(p.torque_nm.z(t));
         }
     }
     (rms.points > 0 && total > 0).then(|| PredictionQuality {
@@ -432,6 +437,10 @@ fn quality(
         bound_coverage: covered as f64 / total as f64,
         bound_half_width_contour_error_um: width_sum / width_n.max(1) as f64,
         constraint_coverage: constraint_coverage(checks),
+        calibration: Calibration {
+            contour_error: ZStats::of(z_contour),
+            torque: ZStats::of(z_torque),
+        },
     })
 }
 

@@ -54,6 +54,16 @@ impl Band {
     pub fn d_bound_d_feed(&self) -> f64 {
         self.d_mean_d_feed + Self::K_SIGMA * self.d_sigma_d_feed
     }
+
+    /// `measured` standardized by the band, (measured − mean) / σ; not finite where σ is 0
+    /// or not finite.
+    pub fn z(&self, measured: f64) -> f64 {
+        if self.sigma > 0.0 && self.sigma.is_finite() {
+            (measured - self.mean) / self.sigma
+        } else {
+            f64::NAN
+        }
+    }
 }
 
 /// Predicted contour error (µm) and spindle torque (N·m) at one constraint point.
@@ -114,4 +124,22 @@ pub enum LearnError {
     Settings(String),
     #[error(transparent)]
     Store(#[from] StoreError),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Band;
+
+    #[test]
+    fn z_is_the_measurement_in_sigmas_above_the_mean() {
+        let b = Band {
+            mean: 4.0,
+            sigma: 2.0,
+            ..Band::default()
+        };
+        assert_eq!(b.z(10.0), 3.0);
+        assert_eq!(b.z(b.bound()), Band::K_SIGMA);
+        assert_eq!(b.z(3.0), -0.5);
+        assert!(Band::default().z(1.0).is_nan());
+    }
 }

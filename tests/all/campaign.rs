@@ -109,6 +109,41 @@ fn campaign_small_part_optimizes_faster_within_limits() {
     ];
     assert_eq!(share(&points), q.bound_coverage);
     assert_eq!(share(&cells), q.constraint_coverage);
+    // And the calibration: each row's z against the point's own band, from the file.
+    let z_stats = |value: &str, mean: &str, sigma: &str| {
+        let z: Vec<f64> = rows
+            .iter()
+            .filter_map(|r| Some((r[col(value)]? - r[col(mean)]?) / r[col(sigma)]?))
+            .collect();
+        let m = z.iter().sum::<f64>() / z.len() as f64;
+        let var = z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64 - m * m;
+        (m, var.max(0.0).sqrt(), z.len())
+    };
+    for (stats, (value, mean, sigma)) in [
+        (
+            q.calibration.contour_error,
+            (
+                "contour_error_um",
+                "contour_error_mean_um",
+                "contour_error_sigma_um",
+            ),
+        ),
+        (
+            q.calibration.torque,
+            ("torque_nm", "torque_mean_nm", "torque_sigma_nm"),
+        ),
+    ] {
+        let (m, sd, n) = z_stats(value, mean, sigma);
+        assert_eq!(stats.points, n, "{value}");
+        assert!(n > 90, "{value}: {n} rows");
+        assert!((stats.z_mean - m).abs() < 1e-9, "{value}: {stats:?} vs {m}");
+        assert!((stats.z_sd - sd).abs() < 1e-9, "{value}: {stats:?} vs {sd}");
+        // Not a degenerate band: the rows scatter within it.
+        assert!(
+            stats.z_sd > 0.05 && stats.z_mean.abs() < 3.0,
+            "{value}: {stats:?}"
+        );
+    }
     assert!(last.files.iter().any(|f| f == "pass_03/points.csv"));
     assert!(
         !report.passes[0]
@@ -137,6 +172,8 @@ fn campaign_small_part_optimizes_faster_within_limits() {
     assert!(json["passes"][3]["bound_coverage"].is_number());
     assert!(json["passes"][3]["constraint_coverage"].is_number());
     assert!(json["passes"][3]["bound_half_width_contour_error_um"].is_number());
+    assert!(json["passes"][3]["calibration"]["torque"]["z_sd"].is_number());
+    assert!(json["passes"][3]["calibration"]["contour_error"]["points"].is_u64());
     // The charts: titled by the part's name, not its path; the cycle-time chart's categories
     // are passes; the contour error's 3σ band never goes below zero.
     let svg = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap();
