@@ -408,14 +408,10 @@ fn point_checks(
         .collect()
 }
 
-/// Prediction quality of `own`, the points' own models, against the `measured` rows, each at
-/// its measured feed, and of the constraint against each point's cell peaks (`checks`).
-fn quality(
-    own: &PassPredictor,
-    measured: &[Option<learn::PointMeasurement>],
-    checks: &[PointCheck],
-) -> Option<PredictionQuality> {
-    let rms = learn::prediction_rms(own, measured);
+/// Prediction quality of the points' own models against the measured rows, each at its
+/// measured feed, and of the constraint against each point's cell peaks (`checks`).
+fn quality(checks: &[PointCheck]) -> Option<PredictionQuality> {
+    let rms = learn::PredictionRms::of(checks.iter().filter_map(|c| c.row));
     let (mut covered, mut total) = (0usize, 0usize);
     let (mut width_sum, mut width_n) = (0.0, 0usize);
     let (mut z_contour, mut z_torque) = (Vec::new(), Vec::new());
@@ -926,7 +922,7 @@ impl<'a> Campaign<'a> {
             let own = p.at_points();
             let measured = own.measured_points(&obs);
             let checks = point_checks(p, &own, &measured, &maxima);
-            (quality(&own, &measured, &checks), checks)
+            (quality(&checks), checks)
         });
         let (prediction, checks) = match checked {
             Some((q, c)) => (q, Some(c)),

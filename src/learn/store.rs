@@ -1102,28 +1102,38 @@ pub fn prediction_rms(
     predictor: &impl Predictor,
     measured: &[Option<PointMeasurement>],
 ) -> PredictionRms {
-    let (mut se, mut st, mut ne, mut nt) = (0.0, 0.0, 0usize, 0usize);
-    for (i, m) in measured.iter().enumerate() {
-        let Some(m) = m else { continue };
-        let p = predictor.predict(i, m.feed_mm_s);
-        se += (m.contour_error_um - p.contour_error_um.mean).powi(2);
-        ne += 1;
-        if let Some(t) = m.torque_nm {
-            st += (t - p.torque_nm.mean).powi(2);
-            nt += 1;
+    PredictionRms::of(
+        measured
+            .iter()
+            .enumerate()
+            .filter_map(|(i, m)| m.as_ref().map(|m| (*m, predictor.predict(i, m.feed_mm_s)))),
+    )
+}
+
+impl PredictionRms {
+    /// The RMS over `pairs`, each a measurement with its prediction at the measured feed.
+    pub fn of(pairs: impl IntoIterator<Item = (PointMeasurement, PointPrediction)>) -> Self {
+        let (mut se, mut st, mut ne, mut nt) = (0.0, 0.0, 0usize, 0usize);
+        for (m, p) in pairs {
+            se += (m.contour_error_um - p.contour_error_um.mean).powi(2);
+            ne += 1;
+            if let Some(t) = m.torque_nm {
+                st += (t - p.torque_nm.mean).powi(2);
+                nt += 1;
+            }
         }
-    }
-    let rms = |s: f64, n: usize| {
-        if n > 0 {
-            (s / n as f64).sqrt()
-        } else {
-            f64::NAN
+        let rms = |s: f64, n: usize| {
+            if n > 0 {
+                (s / n as f64).sqrt()
+            } else {
+                f64::NAN
+            }
+        };
+        PredictionRms {
+            contour_um: rms(se, ne),
+            torque_nm: rms(st, nt),
+            points: ne,
         }
-    };
-    PredictionRms {
-        contour_um: rms(se, ne),
-        torque_nm: rms(st, nt),
-        points: ne,
     }
 }
 
