@@ -23,6 +23,28 @@ impl Violations {
     }
 }
 
+/// The model's own expectation of [`Violations`]: per quantity, the sum over a pass's
+/// constraint points of the probability, under the band the optimizer held the point's cell
+/// to, that the cell's peak exceeds the limit. A 3σ bound that is calibrated and binding
+/// expects 0.00135 of a violation per binding cell, so a measured count far under this
+/// expectation says the bands are wider than the errors, one far over it narrower.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ExpectedViolations {
+    pub contour_error: f64,
+    pub torque: f64,
+}
+
+impl ExpectedViolations {
+    pub fn total(&self) -> f64 {
+        self.contour_error + self.torque
+    }
+
+    pub fn add(&mut self, other: ExpectedViolations) {
+        self.contour_error += other.contour_error;
+        self.torque += other.torque;
+    }
+}
+
 /// How well the model predicted a pass before it was cut (only for passes with a model).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct PredictionQuality {
@@ -127,6 +149,9 @@ pub struct PassReport {
     pub max_torque_nm: f64,
     pub torque_limit_nm: f64,
     pub violations: Violations,
+    /// What the model expected of `violations` ([`ExpectedViolations`]); null on a pass no
+    /// model predicted.
+    pub expected_violations: Option<ExpectedViolations>,
     pub windows: usize,
     pub slp_iterations: usize,
     pub backups: usize,
@@ -173,6 +198,8 @@ pub struct Totals {
     pub conservative_time_s: f64,
     pub conservative_full_kinematics_time_s: f64,
     pub violations: Violations,
+    /// The sum of the passes' [`PassReport::expected_violations`] (those with a model).
+    pub expected_violations: ExpectedViolations,
     pub max_contour_error_ratio: f64,
     pub max_torque_ratio: f64,
     pub backups: usize,
@@ -203,6 +230,9 @@ impl Totals {
             t.conservative_time_s += p.conservative_time_s;
             t.conservative_full_kinematics_time_s += p.conservative_full_kinematics_time_s;
             t.violations.add(p.violations);
+            if let Some(e) = p.expected_violations {
+                t.expected_violations.add(e);
+            }
             t.max_contour_error_ratio = t
                 .max_contour_error_ratio
                 .max(p.max_contour_error_um / p.contour_error_limit_um);
@@ -272,6 +302,8 @@ pub struct SummaryRow {
     /// The conservative feed with 100 % of A and J (see [`PassReport`]), s.
     pub conservative_full_kinematics_time_s: f64,
     pub violations: usize,
+    /// What the models expected of `violations` (both quantities, [`ExpectedViolations`]).
+    pub expected_violations: f64,
     pub max_contour_error_ratio: f64,
     pub max_torque_ratio: f64,
     pub compute_time_s: f64,
@@ -415,6 +447,7 @@ impl SummaryRow {
             conservative_time_s: report.total.conservative_time_s,
             conservative_full_kinematics_time_s: report.total.conservative_full_kinematics_time_s,
             violations: report.total.violations.total(),
+            expected_violations: report.total.expected_violations.total(),
             max_contour_error_ratio: report.total.max_contour_error_ratio,
             max_torque_ratio: report.total.max_torque_ratio,
             compute_time_s: report.total.compute_time_s,
@@ -522,6 +555,10 @@ mod tests {
                 contour_error: viol,
                 torque: 0,
             },
+            expected_violations: (level > 0).then_some(ExpectedViolations {
+                contour_error: 0.25,
+                torque: 0.5,
+            }),
             windows: 3,
             slp_iterations: 9,
             backups: 1,
@@ -553,10 +590,16 @@ mod tests {
         assert_eq!(r.levels.len(), 2);
         assert_eq!(r.total.cycle_time_s, 15.0);
         assert_eq!(r.total.violations.total(), 2);
+        // Expected violations sum over the passes a model predicted (the second), and are
+        // null on the others.
+        assert_eq!(r.total.expected_violations.total(), 0.75);
         assert!((r.total.max_contour_error_ratio - 50.0 / 45.0).abs() < 1e-12);
         let json = serde_json::to_value(&r).unwrap();
         assert_eq!(json["passes"][0]["mode"], "optimized");
         assert_eq!(json["strategy"], "pass-to-pass");
+        assert!(json["passes"][0]["expected_violations"].is_null());
+        assert_eq!(json["passes"][1]["expected_violations"]["torque"], 0.5);
+        assert_eq!(SummaryRow::of(&r).expected_violations, 0.75);
         let mut l2l = SummaryRow::of(&r);
         l2l.strategy = Strategy::LevelToLevel;
         l2l.total_time_s = 20.0;

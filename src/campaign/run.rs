@@ -8,7 +8,8 @@
 use super::plots::{self, BarChart, LineChart, Series, Shade};
 use super::protocol::{self, Mode, Percents, Strategy};
 use super::report::{
-    Calibration, CampaignReport, PassReport, PredictionQuality, Totals, Violations, ZStats,
+    Calibration, CampaignReport, ExpectedViolations, PassReport, PredictionQuality, Totals,
+    Violations, ZStats,
 };
 use crate::geom::passes::{self, Analysis, Pass, PassClass};
 use crate::geom::path::Path as GeomPath;
@@ -520,6 +521,23 @@ fn constraint_coverage(checks: &[PointCheck]) -> f64 {
     }
 }
 
+/// What the constraint's bands expected of the violations the cells' peaks in `checks` are
+/// counted by, against `limits` (contour error µm, torque N·m): per quantity the sum over the
+/// cells of the probability of a peak over the limit, under the band the optimizer held the
+/// cell to (the one [`constraint_coverage`] reads). A cell whose band is not finite adds
+/// nothing.
+fn expected_violations(
+    checks: &[PointCheck],
+    (limit_um, limit_nm): (f64, f64),
+) -> ExpectedViolations {
+    let mut e = ExpectedViolations::default();
+    for (_, p) in checks.iter().filter_map(|c| c.cell) {
+        e.contour_error += p.contour_error_um.exceedance(limit_um).unwrap_or(0.0);
+        e.torque += p.torque_nm.exceedance(limit_nm).unwrap_or(0.0);
+    }
+    e
+}
+
 /// The reference progress of each trajectory sample, mm (from `s_mm`, or `s` × length).
 pub(super) fn reference_s_mm(traj: &Trajectory, length_mm: f64) -> Vec<f64> {
     if let Some(s) = traj.column("s_mm") {
@@ -645,6 +663,7 @@ impl Motion {
 struct Measured {
     prediction: Option<PredictionQuality>,
     violations: Violations,
+    expected_violations: Option<ExpectedViolations>,
     max_contour_error_um: f64,
     max_torque_nm: f64,
     plotted: Option<Plotted>,
@@ -775,6 +794,7 @@ impl<'a> Campaign<'a> {
             max_torque_nm: measured.max_torque_nm,
             torque_limit_nm: limits.torque_nm,
             violations: measured.violations,
+            expected_violations: measured.expected_violations,
             windows: motion.windows,
             slp_iterations: motion.slp_iterations,
             backups: motion.backups,
@@ -905,6 +925,7 @@ impl<'a> Campaign<'a> {
             return Ok(Measured {
                 prediction: None,
                 violations: Violations::default(),
+                expected_violations: None,
                 max_contour_error_um: m.max_contour_error_um,
                 max_torque_nm: m.max_torque_nm,
                 plotted: None,
@@ -918,17 +939,18 @@ impl<'a> Campaign<'a> {
             .predictor(&self.geom, id)
             .map_err(|e| pass_err(id, e))?;
         let maxima = point_maxima(&pass.path, log, s_ref, points.points_s_mm());
+        let e_max = self.limits.contour_error_um(pass.class);
         let checked = predictor.map(|p| {
             let own = p.at_points();
             let measured = own.measured_points(&obs);
             let checks = point_checks(p, &own, &measured, &maxima);
-            (quality(&checks), checks)
+            let expected = expected_violations(&checks, (e_max, self.limits.torque_nm));
+            (quality(&checks), expected, checks)
         });
-        let (prediction, checks) = match checked {
-            Some((q, c)) => (q, Some(c)),
-            None => (None, None),
+        let (prediction, expected_violations, checks) = match checked {
+            Some((q, e, c)) => (q, Some(e), Some(c)),
+            None => (None, None, None),
         };
-        let e_max = self.limits.contour_error_um(pass.class);
         let violations = Violations {
             contour_error: maxima.iter().filter(|m| m.0 > e_max).count(),
             torque: maxima
@@ -941,6 +963,7 @@ impl<'a> Campaign<'a> {
         Ok(Measured {
             prediction,
             violations,
+            expected_violations,
             max_contour_error_um: maxima.iter().map(|m| m.0).fold(0.0, f64::max),
             max_torque_nm: maxima.iter().map(|m| m.1).fold(0.0, f64::max),
             plotted,
@@ -1303,6 +1326,45 @@ fn remove_stale(dir: &Path) -> Result<(), CampaignError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn expected_violations_sum_each_cells_tail_over_the_limit() {
+        let band = |mean: f64, sigma: f64| learn::Band {
+            mean,
+            sigma,
+            ..learn::Band::default()
+        };
+        let cell = |c: learn::Band, t: learn::Band| PointCheck {
+            s_mm: 0.0,
+            row: None,
+            cell: Some((
+                (0.0, 0.0, 5.0),
+                PointPrediction {
+                    contour_error_um: c,
+                    torque_nm: t,
+                },
+            )),
+        };
+        let checks = vec![
+            // Contour error at its 3σ bound (15 = 9 + 3·2); torque at its mean.
+            cell(band(9.0, 2.0), band(0.075, 0.003)),
+            // Far under both limits.
+            cell(band(3.0, 1.0), band(0.03, 0.002)),
+            // An unknown band and a cell the log never sampled add nothing.
+            cell(band(9.0, f64::INFINITY), band(0.03, f64::NAN)),
+            PointCheck {
+                s_mm: 1.0,
+                row: None,
+                cell: None,
+            },
+        ];
+        let e = expected_violations(&checks, (15.0, 0.075));
+        let tail3 = 0.5 * libm::erfc(3.0 / std::f64::consts::SQRT_2);
+        let tail12 = 0.5 * libm::erfc(12.0 / std::f64::consts::SQRT_2);
+        assert!((e.contour_error - (tail3 + tail12)).abs() < 1e-15, "{e:?}");
+        assert!((e.torque - 0.5).abs() < 1e-12, "{e:?}");
+        assert_eq!(expected_violations(&[], (15.0, 0.075)).total(), 0.0);
+    }
 
     #[test]
     fn point_maxima_keep_each_cells_peaks_and_highest_reference_feed() {

@@ -64,6 +64,20 @@ impl Band {
             f64::NAN
         }
     }
+
+    /// The probability that a value of the band exceeds `limit`, read as a normal
+    /// distribution (the reading behind the 3σ bound: 0.00135 at the bound); None where σ is
+    /// not finite or the band is not a number.
+    pub fn exceedance(&self, limit: f64) -> Option<f64> {
+        if !(self.mean.is_finite() && self.sigma.is_finite() && self.sigma >= 0.0) {
+            return None;
+        }
+        if self.sigma == 0.0 {
+            return Some(if self.mean > limit { 1.0 } else { 0.0 });
+        }
+        let k = (limit - self.mean) / self.sigma;
+        Some(0.5 * libm::erfc(k / std::f64::consts::SQRT_2))
+    }
 }
 
 /// Predicted contour error (µm) and spindle torque (N·m) at one constraint point.
@@ -141,5 +155,33 @@ mod tests {
         assert_eq!(b.z(b.bound()), Band::K_SIGMA);
         assert_eq!(b.z(3.0), -0.5);
         assert!(Band::default().z(1.0).is_nan());
+    }
+
+    #[test]
+    fn exceedance_is_the_normal_tail_above_the_limit() {
+        let b = Band {
+            mean: 4.0,
+            sigma: 2.0,
+            ..Band::default()
+        };
+        let p = |limit: f64| b.exceedance(limit).unwrap();
+        // At the 3σ bound, one sided: 1 − Φ(3) = 0.001349898…
+        assert!(
+            (p(b.bound()) - 0.001_349_898).abs() < 1e-9,
+            "{}",
+            p(b.bound())
+        );
+        assert!((p(4.0) - 0.5).abs() < 1e-15);
+        // Φ(1) = 0.841344746…
+        assert!((p(2.0) - 0.841_344_746).abs() < 1e-9);
+        assert!(p(100.0) < 1e-300 && p(-100.0) == 1.0);
+        let exact = Band { sigma: 0.0, ..b };
+        assert_eq!(exact.exceedance(3.9), Some(1.0));
+        assert_eq!(exact.exceedance(4.0), Some(0.0));
+        let unknown = Band {
+            sigma: f64::INFINITY,
+            ..b
+        };
+        assert_eq!(unknown.exceedance(5.0), None);
     }
 }

@@ -144,6 +144,35 @@ fn campaign_small_part_optimizes_faster_within_limits() {
             "{value}: {stats:?}"
         );
     }
+    // The expected violations: each cell adds its band's tail over the limit, at least the
+    // 3σ tail where the bound reaches the limit, at most one.
+    let e = last.expected_violations.expect("a predicted pass");
+    for (expected, (bound, limit)) in [
+        (
+            e.contour_error,
+            ("cell_contour_error_bound_um", "contour_error_limit_um"),
+        ),
+        (e.torque, ("cell_torque_bound_nm", "torque_limit_nm")),
+    ] {
+        let cells: Vec<(f64, f64)> = rows
+            .iter()
+            .filter_map(|r| Some((r[col(bound)]?, r[col(limit)]?)))
+            .collect();
+        let binding = cells.iter().filter(|(b, l)| b >= l).count();
+        assert!(
+            expected >= 0.00134 * binding as f64 && expected <= cells.len() as f64,
+            "{bound}: {expected} with {binding} of {} cells binding",
+            cells.len()
+        );
+    }
+    assert!(report.passes[0].expected_violations.is_none());
+    let sum: f64 = report
+        .passes
+        .iter()
+        .filter_map(|p| p.expected_violations)
+        .map(|e| e.total())
+        .sum();
+    assert!((report.total.expected_violations.total() - sum).abs() < 1e-12);
     assert!(last.files.iter().any(|f| f == "pass_03/points.csv"));
     assert!(
         !report.passes[0]
@@ -174,6 +203,8 @@ fn campaign_small_part_optimizes_faster_within_limits() {
     assert!(json["passes"][3]["bound_half_width_contour_error_um"].is_number());
     assert!(json["passes"][3]["calibration"]["torque"]["z_sd"].is_number());
     assert!(json["passes"][3]["calibration"]["contour_error"]["points"].is_u64());
+    assert!(json["passes"][3]["expected_violations"]["torque"].is_number());
+    assert!(json["total"]["expected_violations"]["contour_error"].is_number());
     // The charts: titled by the part's name, not its path; the cycle-time chart's categories
     // are passes; the contour error's 3σ band never goes below zero.
     let svg = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap();
