@@ -15,7 +15,8 @@
 # a third of the cost). It then writes
 # OUT_DIR/robustness.json (one object per run, part and strategy: the summary.json row with
 # seed and machine) and OUT_DIR/robustness.md (per run and part: pass-to-pass against
-# level-to-level, the paper's margin, violations, the last level against the oracle, the
+# level-to-level, the paper's margin, violations and what the models expected of them
+# (`expected_violations`), the last level against the oracle, the
 # lowest 3σ coverage of an optimized pass, of its points' own bounds and of the constraint,
 # the finishing bound's half-width, and the calibration z sd of contour error and torque over
 # the optimized passes) and OUT_DIR/calibration.md (pass-to-pass, per machine, part, class and
@@ -64,12 +65,12 @@ jq -r '
   def f3: if . == null then "-" else (. * 1000 | round / 1000 | tostring) end;
   def paper: {"airfoil": "16.4", "tensile": "13.1", "gear": "12.6"}[.];
   def f2: if . == null then "-" else (. * 100 | round / 100 | tostring) end;
-  "| machine | seed | part | p2p s | l2l s | p2p vs l2l % (paper) | violations p2p / l2l | last level p2p vs oracle % (confirmed) | min optimized coverage p2p | min constraint coverage p2p | finishing half-width µm p2p | z sd contour / torque p2p | fallbacks p2p |",
+  "| machine | seed | part | p2p s | l2l s | p2p vs l2l % (paper) | violations p2p / l2l (the models' expectation) | last level p2p vs oracle % (confirmed) | min optimized coverage p2p | min constraint coverage p2p | finishing half-width µm p2p | z sd contour / torque p2p | fallbacks p2p |",
   "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
   (group_by([.machine, .seed, .part])[]
    | (map(select(.strategy == "pass-to-pass"))[0]) as $p
    | (map(select(.strategy == "level-to-level"))[0]) as $l
-   | "| \($p.machine) | \($p.seed) | \($p.part) | \($p.total_time_s | f1) | \($l.total_time_s | f1) | \(100 * ($l.total_time_s - $p.total_time_s) / $l.total_time_s | f1) (\($p.part | paper)) | \($p.violations) / \($l.violations) | \($p.last_level_vs_oracle | f1) (\($p.oracle_last_level_confirmed // "-")/\($p.oracle_last_level_passes // "-")) | \($p.min_optimized_bound_coverage | f3) | \($p.min_optimized_constraint_coverage | f3) | \($p.finishing_bound_half_width_um | f1) | \($p.optimized_calibration.contour_error.z_sd | f2) / \($p.optimized_calibration.torque.z_sd | f2) | \($p.fallbacks) |")
+   | "| \($p.machine) | \($p.seed) | \($p.part) | \($p.total_time_s | f1) | \($l.total_time_s | f1) | \(100 * ($l.total_time_s - $p.total_time_s) / $l.total_time_s | f1) (\($p.part | paper)) | \($p.violations) / \($l.violations) (\($p.expected_violations | f2) / \($l.expected_violations | f2)) | \($p.last_level_vs_oracle | f1) (\($p.oracle_last_level_confirmed // "-")/\($p.oracle_last_level_passes // "-")) | \($p.min_optimized_bound_coverage | f3) | \($p.min_optimized_constraint_coverage | f3) | \($p.finishing_bound_half_width_um | f1) | \($p.optimized_calibration.contour_error.z_sd | f2) / \($p.optimized_calibration.torque.z_sd | f2) | \($p.fallbacks) |")
 ' "$out/robustness.json" > "$out/robustness.md"
 cat "$out/robustness.md"
 
