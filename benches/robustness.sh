@@ -65,7 +65,7 @@ jq -r '
   def f3: if . == null then "-" else (. * 1000 | round / 1000 | tostring) end;
   def paper: {"airfoil": "16.4", "tensile": "13.1", "gear": "12.6"}[.];
   def f2: if . == null then "-" else (. * 100 | round / 100 | tostring) end;
-  "| machine | seed | part | p2p s | l2l s | p2p vs l2l % (paper) | violations p2p / l2l (the models' expectation) | last level p2p vs oracle % (confirmed) | min optimized coverage p2p | min constraint coverage p2p | finishing half-width µm p2p | z sd contour / torque p2p | fallbacks p2p |",
+  "| machine | seed | part | p2p s | l2l s | p2p vs l2l % (paper) | violations p2p / l2l (expected) | last level p2p vs oracle % (confirmed) | min optimized coverage p2p | min constraint coverage p2p | finishing half-width µm p2p | z sd contour / torque p2p | fallbacks p2p |",
   "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
   (group_by([.machine, .seed, .part])[]
    | (map(select(.strategy == "pass-to-pass"))[0]) as $p
